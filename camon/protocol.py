@@ -1,0 +1,209 @@
+"""Wire messages and keys: typed msgspec Structs, MessagePack on the wire.
+
+Every message carries the schema version `v`; a payload that does not decode
+into the expected struct, or that has another version, raises
+`MalformedMessage`, which receivers count, log and drop.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, TypeVar
+
+import msgspec
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+ActionName = Literal["forward", "left", "right", "found", "noop"]
+Clock = Literal["lockstep", "realtime"]
+
+
+class MalformedMessage(ValueError):
+    """A payload that is not a valid message of the expected type."""
+
+
+class _Msg(msgspec.Struct, forbid_unknown_fields=False, kw_only=True):
+    v: int = SCHEMA_VERSION
+
+
+# ------------------------------------------------------------------ keys
+
+
+class Keys:
+    """The keyspace of one team: every key starts with camon/<team>/."""
+
+    def __init__(self, team: str = "default"):
+        if not team or any(c in team for c in "/*$#?") or team.strip() != team:
+            raise ValueError(f"invalid team name {team!r}: use letters, digits, '-' or '_'")
+        self.team = team
+        self.root = f"camon/{team}"
+
+    @property
+    def episode(self) -> str:
+        return f"{self.root}/sim/episode"
+
+    @property
+    def score(self) -> str:
+        return f"{self.root}/sim/score"
+
+    @property
+    def frame(self) -> str:
+        return f"{self.root}/sim/frame"
+
+    @property
+    def alive_sim(self) -> str:
+        return f"{self.root}/alive/sim"
+
+    def alive_agent(self, rid: int | str = "*") -> str:
+        return f"{self.root}/alive/agent/{rid}"
+
+    def act(self, rid: int | str = "*") -> str:
+        return f"{self.root}/agent/{rid}/act"
+
+    def obs(self, rid: int | str) -> str:
+        return f"{self.root}/agent/{rid}/obs"
+
+    @staticmethod
+    def robot_of(key: str) -> int | None:
+        """The robot id in a key like .../agent/<id>/act or .../alive/agent/<id>."""
+        parts = str(key).split("/")
+        for i, p in enumerate(parts[:-1]):
+            if p == "agent":
+                try:
+                    return int(parts[i + 1])
+                except ValueError:
+                    return None
+        return None
+
+
+# ------------------------------------------------------------------ simulator
+
+
+class EpisodeRequest(_Msg):
+    """The query on sim/episode."""
+
+    op: Literal["reset", "info", "observe"]
+    seed: int = 0
+    agents: int = 3
+    goals: int = 3
+    max_steps: int = 500
+    clock: Clock | None = None
+    robot: int = 0  # for observe
+
+
+class RoomInfo(_Msg):
+    id: int
+    type: str
+    rect: tuple[float, float, float, float]
+
+
+class EpisodeInfo(_Msg):
+    episode: int
+    seed: int
+    agents: int
+    goals: list[str]
+    max_steps: int
+    clock: Clock
+    done: bool
+    round: int
+    bounds: tuple[float, float, float, float]
+    rooms: list[RoomInfo]
+
+
+class ErrorReply(_Msg):
+    error: str
+
+
+class Action(_Msg):
+    """A robot's action for its observation number `step`."""
+
+    episode: int
+    robot: int
+    step: int
+    action: ActionName
+
+
+class Observation(_Msg):
+    episode: int
+    robot: int
+    step: int
+    x: float
+    y: float
+    yaw: float
+    width: int
+    height: int
+    rgb: bytes  # uint8 HxWx3
+    depth: bytes  # float32 HxW, metres
+    semantic: bytes  # uint8 HxW category ids
+    instance: bytes  # uint16 HxW instance ids
+    collided: bool = False
+    found: bool | None = None  # None: no `found` this step
+    found_category: str | None = None
+    done: bool = False
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """rgb, depth, semantic, instance as NumPy arrays (read-only views)."""
+        h, w = self.height, self.width
+        try:
+            return (
+                np.frombuffer(self.rgb, np.uint8).reshape(h, w, 3),
+                np.frombuffer(self.depth, np.float32).reshape(h, w),
+                np.frombuffer(self.semantic, np.uint8).reshape(h, w),
+                np.frombuffer(self.instance, np.uint16).reshape(h, w),
+            )
+        except ValueError as e:
+            raise MalformedMessage(f"observation arrays do not match {w}x{h}: {e}") from e
+
+
+class RobotScore(_Msg):
+    id: int
+    steps: int
+    path_length: float
+    collisions: int
+    alive: bool
+    x: float
+    y: float
+    yaw: float
+
+
+class Score(_Msg):
+    episode: int
+    round: int
+    done: bool
+    goals: list[str]
+    found: list[str]
+    metrics: dict[str, float]
+    robots: list[RobotScore]
+    dropped: dict[str, int]
+
+
+class Frame(_Msg):
+    episode: int
+    round: int
+    jpeg: bytes
+
+
+# ------------------------------------------------------------------ codec
+
+T = TypeVar("T", bound=_Msg)
+
+_encoder = msgspec.msgpack.Encoder()
+_decoders: dict[type, msgspec.msgpack.Decoder] = {}
+
+
+def encode(msg: _Msg) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode(payload: bytes | bytearray | memoryview, kind: type[T]) -> T:
+    """Decode and validate; raises MalformedMessage on anything else."""
+    dec = _decoders.get(kind)
+    if dec is None:
+        dec = _decoders[kind] = msgspec.msgpack.Decoder(kind)
+    try:
+        msg = dec.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError) as e:
+        raise MalformedMessage(f"not a valid {kind.__name__}: {e}") from e
+    if msg.v != SCHEMA_VERSION:
+        raise MalformedMessage(f"{kind.__name__} of schema version {msg.v}, expected {SCHEMA_VERSION}")
+    return msg

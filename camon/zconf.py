@@ -1,0 +1,68 @@
+"""Zenoh session configuration shared by every process.
+
+Endpoints are always explicit and multicast scouting is off, so that processes
+never find each other by accident (two test runs on one machine, say).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+from collections.abc import Sequence
+
+import zenoh
+
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/[^\s]+$")
+
+
+class ConfigError(ValueError):
+    """A bad endpoint, mode or configuration file."""
+
+
+def check_endpoint(ep: str) -> str:
+    if not _ENDPOINT.match(ep):
+        raise ConfigError(f"invalid Zenoh endpoint {ep!r}: expected e.g. tcp/127.0.0.1:7447")
+    if ep.startswith(("tcp/", "udp/", "tls/", "quic/")) and not re.search(r":\d+(#.*)?$", ep.split("?")[0]):
+        raise ConfigError(f"invalid Zenoh endpoint {ep!r}: missing :PORT")
+    return ep
+
+
+def make_config(
+    mode: str = "client",
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    lease_ms: int | None = None,
+) -> zenoh.Config:
+    """A Zenoh config: the file (if any) first, then the explicit options."""
+    if mode not in ("client", "peer", "router"):
+        raise ConfigError(f"invalid Zenoh mode {mode!r}: expected client, peer or router")
+    try:
+        conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    except Exception as e:  # zenoh raises its own ZError for unreadable files
+        raise ConfigError(f"cannot load Zenoh config {config_file!r}: {e}") from e
+    conf.insert_json5("mode", json.dumps(mode))
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if lease_ms is not None:
+        conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+        conf.insert_json5("transport/link/tx/keep_alive", "4")
+    return conf
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    try:
+        return zenoh.open(conf)
+    except Exception as e:
+        raise ConfigError(f"cannot open a Zenoh session: {e}") from e
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that is free now (the usual small race is acceptable here)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]

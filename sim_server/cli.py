@@ -1,0 +1,99 @@
+"""`camon-sim`: the simulator server, or `--render-house` to draw a house."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from camon.proc import LOG_LEVELS, setup_logging, stop_on_signals
+from camon.protocol import EpisodeRequest, Keys
+from camon.zconf import ConfigError, make_config, open_session
+
+log = logging.getLogger("camon.sim")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="camon-sim", description="The CAMON MuJoCo simulator server (Zenoh).")
+    p.add_argument("--team", default="default", help="team name: keys live under camon/<team>/ (default: default)")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to (repeatable)")
+    p.add_argument("--mode", default="router", choices=("router", "peer", "client"),
+                   help="Zenoh mode (default router: robots in client mode can connect straight to the simulator)")
+    p.add_argument("--config", metavar="FILE", help="Zenoh JSON5 configuration file (options here override it)")
+    p.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
+    p.add_argument("--width", type=int, default=320, help="camera width in pixels (default 320)")
+    p.add_argument("--height", type=int, default=240, help="camera height in pixels (default 240)")
+    p.add_argument("--frame-hz", type=float, default=2.0, help="rate of the top-down sim/frame stream (0: off)")
+    p.add_argument("--join-timeout", type=float, default=60.0,
+                   help="seconds after a reset before robots that never joined are retired (default 60)")
+    p.add_argument("--seed", type=int, help="start an episode at once with this seed (else wait for a reset query)")
+    p.add_argument("--agents", type=int, default=3, help="robots in the episode started by --seed (default 3)")
+    p.add_argument("--goals", type=int, default=3, help="goal categories (default 3)")
+    p.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
+    p.add_argument("--render-house", metavar="FILE.png", help="draw the house of --seed to a PNG and exit")
+    p.add_argument("--log-level", default="info", choices=LOG_LEVELS)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.log_level, "sim")
+    if args.render_house:
+        from sim_server.houses import generate_house
+        from sim_server.plan import render_house_png
+
+        if args.seed is None:
+            print("camon-sim: --render-house needs --seed S", file=sys.stderr)
+            return 2
+        house = generate_house(args.seed)
+        try:
+            render_house_png(house, args.render_house)
+        except OSError as e:
+            print(f"camon-sim: {e}", file=sys.stderr)
+            return 1
+        print(f"wrote {args.render_house}: seed {args.seed}, {len(house.rooms)} rooms, "
+              f"{len(house.doors)} doors, {len(house.objects)} objects")
+        return 0
+
+    from sim_server.server import SimServer
+    from sim_server.world import WorldConfig
+
+    try:
+        keys = Keys(args.team)
+        config = WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
+                             width=args.width, height=args.height)
+        conf = make_config(args.mode, args.listen, args.connect, args.config)
+    except (ConfigError, ValueError) as e:
+        print(f"camon-sim: {e}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    try:
+        session = open_session(conf)
+    except ConfigError as e:
+        print(f"camon-sim: {e}", file=sys.stderr)
+        return 1
+    server = None
+    try:
+        server = SimServer(session, keys, config, clock=args.clock, frame_hz=args.frame_hz,
+                           join_timeout_s=args.join_timeout)
+        server.start()
+        if args.seed is not None:
+            server.reset(EpisodeRequest(op="reset", seed=args.seed, agents=args.agents, goals=args.goals,
+                                        max_steps=args.max_steps))
+        server.run(stop)
+    except ValueError as e:
+        print(f"camon-sim: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if server is not None:
+            server.close()
+        session.close()
+        log.info("simulator stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,104 @@
+"""Offscreen rendering of the robots' cameras: RGB and depth in one pass, then
+a segmentation pass decoded to (category, instance) ids per pixel.
+
+Written against MuJoCo's low-level API rather than `mujoco.Renderer` so that
+one pass yields RGB and depth together. Shadows are off: on llvmpipe a shadow
+map costs ~35 ms a frame, everything else about 1.5 ms.
+"""
+
+from __future__ import annotations
+
+import os
+
+import mujoco
+import numpy as np
+
+
+def _gl_context(width: int, height: int):
+    # Chosen here, not by `mujoco.GLContext`, which was bound when mujoco was
+    # first imported: a program that imported mujoco before sim_server would
+    # otherwise get GLFW, which needs a display.
+    backend = os.environ.get("MUJOCO_GL", "egl").lower()
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    else:
+        from mujoco.glfw import GLContext
+    return GLContext(width, height)
+
+
+class CameraRenderer:
+    """Renders named cameras of one model; not thread-safe (one GL context)."""
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int, geom_category: np.ndarray,
+                 geom_instance: np.ndarray):
+        self.model = model
+        self.width = width
+        self.height = height
+        self._gl = _gl_context(width, height)
+        self._gl.make_current()
+        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+        self._scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom + 50))
+        self._seg_scene = mujoco.MjvScene(model, maxgeom=max(1000, 2 * model.ngeom + 50))
+        self._seg_scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
+        self._seg_scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+        self._opt = mujoco.MjvOption()
+        self._pert = mujoco.MjvPerturb()
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._rgb = np.empty((height, width, 3), np.uint8)
+        self._depth = np.empty((height, width), np.float32)
+        self._seg = np.empty((height, width, 3), np.uint8)
+        self._geom_category = geom_category
+        self._geom_instance = geom_instance
+        self._seg_lut: tuple[np.ndarray, np.ndarray] | None = None
+        extent = model.stat.extent
+        self._near = float(model.vis.map.znear * extent)
+        self._far = float(model.vis.map.zfar * extent)
+
+    def _lookup(self) -> tuple[np.ndarray, np.ndarray]:
+        # Segment ids index the scene's geoms, whose order depends only on the
+        # model and the options, both fixed: build the table once.
+        scn = self._seg_scene
+        n = scn.ngeom
+        if self._seg_lut is None or self._seg_lut[0].shape[0] != n + 1:
+            cat = np.zeros(n + 1, np.uint8)
+            inst = np.zeros(n + 1, np.uint16)
+            for i in range(n):
+                g = scn.geoms[i]
+                if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.segid >= 0:
+                    cat[g.segid + 1] = self._geom_category[g.objid]
+                    inst[g.segid + 1] = self._geom_instance[g.objid]
+            self._seg_lut = (cat, inst)
+        return self._seg_lut
+
+    def render(self, data: mujoco.MjData, camera_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb uint8 HxWx3, linear depth float32 metres, category uint8,
+        instance uint16), all with row 0 at the top of the image."""
+        self._gl.make_current()
+        self._cam.fixedcamid = camera_id
+        cat_all = mujoco.mjtCatBit.mjCAT_ALL
+        mujoco.mjv_updateScene(self.model, data, self._opt, self._pert, self._cam, cat_all, self._scene)
+        mujoco.mjr_render(self._rect, self._scene, self._con)
+        mujoco.mjr_readPixels(self._rgb, self._depth, self._rect, self._con)
+        mujoco.mjv_updateScene(self.model, data, self._opt, self._pert, self._cam, cat_all, self._seg_scene)
+        mujoco.mjr_render(self._rect, self._seg_scene, self._con)
+        mujoco.mjr_readPixels(self._seg, None, self._rect, self._con)
+        rgb = np.flipud(self._rgb).copy()
+        # OpenGL's non-linear depth buffer to metres along the optical axis.
+        zbuf = np.flipud(self._depth)
+        depth = (self._near / (1.0 - zbuf * (1.0 - self._near / self._far))).astype(np.float32)
+        seg = np.flipud(self._seg)
+        segid = seg[..., 0].astype(np.int32) | (seg[..., 1].astype(np.int32) << 8) | (seg[..., 2].astype(np.int32) << 16)
+        cat_lut, inst_lut = self._lookup()
+        segid = np.clip(segid, 0, cat_lut.shape[0] - 1)
+        return rgb, depth, cat_lut[segid], inst_lut[segid]
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._con.free()
+            self._gl.free()
+            self._gl = None

@@ -1,0 +1,445 @@
+"""The MuJoCo world of one episode: a house, N robots, their actions and
+observations, in the Gymnasium manner (`reset(seed=...)`, `step(actions)`),
+usable as a plain Python object without Zenoh.
+
+Robots are mocap bodies, which MuJoCo gives no contacts, so moves are checked
+against the house's exact rectangles (walls, furniture) and against the other
+robots by distance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from xml.sax.saxutils import quoteattr
+
+import mujoco
+import numpy as np
+
+from camon.categories import CATEGORY_ID, FLOOR, HM3D_CATEGORIES, ROBOT, VOID, WALL
+from sim_server.geometry import points_to_rects_distance
+from sim_server.houses import ROBOT_RADIUS, WALL_HEIGHT, House, HouseObject, generate_house
+from sim_server.render import CameraRenderer
+from sim_server.scoring import EpisodeScorer, Oracle, StepEvent
+
+ACTIONS: tuple[str, ...] = ("forward", "left", "right", "found", "noop")
+FORWARD_STEP = 0.25
+TURN_ANGLE = math.radians(30.0)
+FOUND_RADIUS = 1.0
+# A target counts as visible when this many of its pixels are in the frame.
+VISIBLE_MIN_PIXELS = 10
+
+
+class InvalidAction(ValueError):
+    """An action that is not one of ACTIONS, or for a robot not in the episode."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    num_robots: int = 3
+    num_goals: int = 3
+    max_steps: int = 500
+    width: int = 320
+    height: int = 240
+    hfov_deg: float = 79.0
+    camera_height: float = 0.88
+    depth_min: float = 0.5
+    depth_max: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.num_robots <= 64:
+            raise ValueError(f"num_robots must be 1..64, got {self.num_robots}")
+        if not 1 <= self.num_goals <= 8:
+            raise ValueError(f"num_goals must be 1..8, got {self.num_goals}")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be positive, got {self.max_steps}")
+        if not (16 <= self.width <= 2048 and 16 <= self.height <= 2048):
+            raise ValueError(f"image size {self.width}x{self.height} out of range")
+
+
+@dataclass(frozen=True)
+class Pose:
+    x: float
+    y: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class FoundResult:
+    success: bool
+    category: str | None = None  # the goal category claimed, when success
+    instance: int | None = None
+
+
+@dataclass
+class Observation:
+    """What one robot senses after a step.
+
+    depth is in metres along the optical axis; readings beyond depth_max are
+    saturated to depth_max, readings nearer than depth_min are 0 (no return).
+    semantic holds category ids (camon.categories), instance the object
+    instance ids (0: not an object).
+    """
+
+    robot: int
+    step: int
+    pose: Pose
+    rgb: np.ndarray
+    depth: np.ndarray
+    semantic: np.ndarray
+    instance: np.ndarray
+    collided: bool = False
+    found: FoundResult | None = None
+    done: bool = False
+
+
+@dataclass
+class RobotState:
+    id: int
+    pose: Pose
+    start: Pose
+    steps: int = 0
+    path_length: float = 0.0
+    collisions: int = 0
+    alive: bool = True
+    last_instance: np.ndarray | None = field(default=None, repr=False)
+
+
+@dataclass
+class StepResult:
+    observations: dict[int, Observation]
+    events: list[StepEvent]
+    done: bool
+
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+
+
+def _norm_angle(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def build_mjcf(house: House, config: WorldConfig) -> tuple[str, list[tuple[int, int]]]:
+    """The MJCF of a house with robots, and per geom its (category, instance)
+    in declaration order (which is MuJoCo's geom id order)."""
+    fovy = math.degrees(2 * math.atan(math.tan(math.radians(config.hfov_deg) / 2) * config.height / config.width))
+    b = house.bounds
+    extent = 10.0
+    lines = [
+        '<mujoco model="camon_house">',
+        f'<statistic extent="{extent}" center="{b.cx:.3f} {b.cy:.3f} 1"/>',
+        '<visual>',
+        '<quality offsamples="0" shadowsize="0"/>',
+        f'<global offwidth="{max(config.width, 64)}" offheight="{max(config.height, 64)}"/>',
+        # near/far are fractions of the extent: 5 cm and 40 m.
+        '<map znear="0.005" zfar="4"/>',
+        '<headlight ambient="0.45 0.45 0.45" diffuse="0.35 0.35 0.35" specular="0 0 0"/>',
+        '</visual>',
+        '<worldbody>',
+        '<light directional="true" castshadow="false" dir="0.3 0.2 -1" diffuse="0.5 0.5 0.5"/>',
+    ]
+    labels: list[tuple[int, int]] = []
+
+    def geom(name: str, shape: str, pos, size, rgba, cat: int, inst: int) -> None:
+        p = " ".join(f"{v:.4f}" for v in pos)
+        s = " ".join(f"{v:.4f}" for v in size)
+        c = " ".join(f"{v:.3f}" for v in rgba)
+        lines.append(f'<geom name={quoteattr(name)} type="{shape}" pos="{p}" size="{s}" rgba="{c}" '
+                     f'contype="0" conaffinity="0"/>')
+        labels.append((cat, inst))
+
+    floor_tints = {"bathroom": (0.82, 0.84, 0.86), "kitchen": (0.78, 0.76, 0.70), "hallway": (0.70, 0.66, 0.60)}
+    for room in house.rooms:
+        r = room.rect
+        tint = floor_tints.get(room.type, (0.62, 0.50, 0.38))
+        geom(f"floor_{room.id}", "box", (r.cx, r.cy, -0.01), (r.w / 2, r.h / 2, 0.01), (*tint, 1), FLOOR, 0)
+    for i, w in enumerate(house.walls):
+        geom(f"wall_{i}", "box", (w.cx, w.cy, WALL_HEIGHT / 2), (w.w / 2, w.h / 2, WALL_HEIGHT / 2),
+             (0.88, 0.86, 0.80, 1), WALL, 0)
+    for obj in house.objects:
+        cid = CATEGORY_ID[obj.category]
+        for k, p in enumerate(obj.parts):
+            if p.shape == "cylinder":
+                geom(f"obj{obj.instance}_{obj.category}_{k}", "cylinder", (p.x, p.y, p.z), (p.hx, p.hz), p.rgba,
+                     cid, obj.instance)
+            else:
+                geom(f"obj{obj.instance}_{obj.category}_{k}", "box", (p.x, p.y, p.z), (p.hx, p.hy, p.hz), p.rgba,
+                     cid, obj.instance)
+    for rid in range(config.num_robots):
+        hue = (rid * 0.61803) % 1.0
+        rgba = (0.3 + 0.6 * hue, 0.35, 0.9 - 0.6 * hue, 1)
+        lines.append(f'<body name="robot{rid}" mocap="true" pos="0 0 0">')
+        lines.append(f'<geom name="robot{rid}_body" type="cylinder" pos="0 0 0.3" size="{ROBOT_RADIUS} 0.3" '
+                     f'rgba="{rgba[0]:.3f} {rgba[1]:.3f} {rgba[2]:.3f} 1" contype="0" conaffinity="0"/>')
+        labels.append((ROBOT, 0))
+        # MuJoCo cameras look along their -z with +y up: x right = world -y,
+        # y up = world +z, so yaw 0 looks along world +x.
+        lines.append(f'<camera name="cam{rid}" pos="0 0 {config.camera_height}" xyaxes="0 -1 0 0 0 1" '
+                     f'fovy="{fovy:.4f}"/>')
+        lines.append('</body>')
+    lines += ['</worldbody>', '</mujoco>']
+    return "\n".join(lines), labels
+
+
+class World:
+    """One house and its robots. Deterministic by seed."""
+
+    def __init__(self, config: WorldConfig | None = None):
+        self.config = config or WorldConfig()
+        self.house: House | None = None
+        self.robots: dict[int, RobotState] = {}
+        self.goals: list[str] = []
+        self.found: dict[str, tuple[int, int, int]] = {}  # category -> (robot, step, instance)
+        self.scorer: EpisodeScorer | None = None
+        self.oracle: Oracle | None = None
+        self.seed: int | None = None
+        self._model: mujoco.MjModel | None = None
+        self._data: mujoco.MjData | None = None
+        self._renderer: CameraRenderer | None = None
+        self._obs: dict[int, Observation] = {}
+
+    # ------------------------------------------------------------- episode
+
+    def reset(self, seed: int, *, num_robots: int | None = None, num_goals: int | None = None,
+              max_steps: int | None = None, goals: list[str] | None = None) -> dict[int, Observation]:
+        """Start an episode: the house, goals and start poses all follow from seed."""
+        cfg = self.config
+        overrides = {k: v for k, v in (("num_robots", num_robots), ("num_goals", num_goals),
+                                        ("max_steps", max_steps)) if v is not None}
+        if overrides:
+            cfg = WorldConfig(**{**cfg.__dict__, **overrides})
+        house = generate_house(seed)
+        rng = np.random.default_rng([seed, 7919])
+        self.goals = self._sample_goals(house, cfg.num_goals, rng) if goals is None else self._check_goals(house, goals)
+        rebuild = self._model is None or self.house is None or self.house.seed != seed or \
+            cfg.num_robots != self.config.num_robots or cfg.width != self.config.width or \
+            cfg.height != self.config.height
+        self.config = cfg
+        self.house = house
+        self.seed = seed
+        if rebuild:
+            self._build()
+        self.found = {}
+        starts = self._sample_starts(house, cfg.num_robots, rng)
+        self.robots = {i: RobotState(i, p, p) for i, p in enumerate(starts)}
+        for r in self.robots.values():
+            self._place(r)
+        self.oracle = Oracle(house, [(p.x, p.y) for p in starts], self.goals)
+        self.scorer = EpisodeScorer(self.goals, self.oracle, cfg.num_robots)
+        self._obs = {}
+        return {rid: self._observe(rid) for rid in self.robots}
+
+    def _build(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+        xml, labels = build_mjcf(self.house, self.config)
+        self._model = mujoco.MjModel.from_xml_string(xml)
+        self._data = mujoco.MjData(self._model)
+        cats = np.array([c for c, _ in labels], np.uint8)
+        insts = np.array([i for _, i in labels], np.uint16)
+        assert self._model.ngeom == len(labels)
+        self._renderer = CameraRenderer(self._model, self.config.width, self.config.height, cats, insts)
+
+    @staticmethod
+    def _check_goals(house: House, goals: list[str]) -> list[str]:
+        for g in goals:
+            if not any(house.is_reachable(o) for o in house.objects_of(g)):
+                raise ValueError(f"goal {g!r} has no reachable instance in house {house.seed}")
+        if len(set(goals)) != len(goals):
+            raise ValueError(f"goals repeat a category: {goals}")
+        return list(goals)
+
+    @staticmethod
+    def _sample_goals(house: House, m: int, rng: np.random.Generator) -> list[str]:
+        reachable = sorted({o.category for o in house.objects if house.is_reachable(o)})
+        # HM3D categories first, as in the benchmark; others fill up.
+        primary = [c for c in reachable if c in HM3D_CATEGORIES]
+        other = [c for c in reachable if c not in HM3D_CATEGORIES]
+        pick = list(rng.permutation(primary))[:m] if primary else []
+        if len(pick) < m:
+            pick += list(rng.permutation(other))[: m - len(pick)]
+        if len(pick) < m:
+            raise ValueError(f"house {house.seed} has only {len(pick)} reachable categories, {m} goals asked")
+        return [str(c) for c in pick]
+
+    def _sample_starts(self, house: House, n: int, rng: np.random.Generator) -> list[Pose]:
+        spec = house.grid_spec()
+        free = house.reachable()
+        # Keep starts clear of furniture by more than the robot radius, so the
+        # first turn is never a wall-hugging one.
+        cells = np.argwhere(free)
+        starts: list[Pose] = []
+        for idx in rng.permutation(len(cells)):
+            r, c = cells[int(idx)]
+            x, y = spec.to_world(int(r), int(c))
+            if self._blocked_static(x, y, margin=0.05):
+                continue
+            if any(math.hypot(x - p.x, y - p.y) < 1.0 for p in starts):
+                continue
+            yaw = _norm_angle(int(rng.integers(12)) * TURN_ANGLE)
+            starts.append(Pose(round(x, 3), round(y, 3), yaw))
+            if len(starts) == n:
+                return starts
+        raise ValueError(f"house {house.seed} has room for only {len(starts)} robots, {n} asked")
+
+    # ------------------------------------------------------------- physics
+
+    def _blocked_static(self, x: float, y: float, margin: float = 0.0) -> bool:
+        d = points_to_rects_distance(np.array([x]), np.array([y]), self.house.obstacle_array())
+        b = self.house.bounds
+        inside = b.x0 + ROBOT_RADIUS < x < b.x1 - ROBOT_RADIUS and b.y0 + ROBOT_RADIUS < y < b.y1 - ROBOT_RADIUS
+        return (not inside) or float(d[0]) < ROBOT_RADIUS + margin
+
+    def _forward_blocked(self, robot: RobotState, x1: float, y1: float) -> bool:
+        x0, y0 = robot.pose.x, robot.pose.y
+        ts = np.linspace(0.2, 1.0, 5)
+        px, py = x0 + ts * (x1 - x0), y0 + ts * (y1 - y0)
+        if float(points_to_rects_distance(px, py, self.house.obstacle_array()).min()) < ROBOT_RADIUS:
+            return True
+        b = self.house.bounds
+        if not (b.x0 + ROBOT_RADIUS < x1 < b.x1 - ROBOT_RADIUS and b.y0 + ROBOT_RADIUS < y1 < b.y1 - ROBOT_RADIUS):
+            return True
+        for other in self.robots.values():
+            if other.id != robot.id and other.alive and math.hypot(other.pose.x - x1, other.pose.y - y1) < 2 * ROBOT_RADIUS:
+                return True
+        return False
+
+    def _place(self, robot: RobotState) -> None:
+        body = self._model.body(f"robot{robot.id}").mocapid[0]
+        self._data.mocap_pos[body] = (robot.pose.x, robot.pose.y, 0.0)
+        self._data.mocap_quat[body] = _yaw_quat(robot.pose.yaw)
+
+    def _nearest_visible_goal(self, robot: RobotState) -> HouseObject | None:
+        best, best_d = None, math.inf
+        frame = robot.last_instance
+        for g in self.goals:
+            if g in self.found:
+                continue
+            for obj in self.house.objects_of(g):
+                d = obj.footprint.distance(robot.pose.x, robot.pose.y)
+                if d > FOUND_RADIUS or d >= best_d:
+                    continue
+                if frame is not None and int((frame == obj.instance).sum()) >= VISIBLE_MIN_PIXELS:
+                    best, best_d = obj, d
+        return best
+
+    def step(self, actions: dict[int, str]) -> StepResult:
+        """Apply one action per robot (in id order), then observe each robot
+        that acted. Robots not in `actions` stay where they are."""
+        if self.house is None:
+            raise RuntimeError("reset() before step()")
+        for rid, action in actions.items():
+            if rid not in self.robots:
+                raise InvalidAction(f"robot {rid} is not in this episode")
+            if action not in ACTIONS:
+                raise InvalidAction(f"unknown action {action!r}; expected one of {', '.join(ACTIONS)}")
+        events: list[StepEvent] = []
+        collided: dict[int, bool] = {}
+        found: dict[int, FoundResult] = {}
+        for rid in sorted(actions):
+            robot = self.robots[rid]
+            action = actions[rid]
+            if self.done or not robot.alive or robot.steps >= self.config.max_steps:
+                continue
+            robot.steps += 1
+            ev = StepEvent(robot=rid, action=action, step=robot.steps)
+            p = robot.pose
+            if action == "forward":
+                x1, y1 = p.x + FORWARD_STEP * math.cos(p.yaw), p.y + FORWARD_STEP * math.sin(p.yaw)
+                if self._forward_blocked(robot, x1, y1):
+                    robot.collisions += 1
+                    ev.collided = True
+                else:
+                    robot.pose = Pose(x1, y1, p.yaw)
+                    robot.path_length += FORWARD_STEP
+                    ev.distance = FORWARD_STEP
+            elif action in ("left", "right"):
+                sign = 1.0 if action == "left" else -1.0
+                robot.pose = Pose(p.x, p.y, _norm_angle(p.yaw + sign * TURN_ANGLE))
+            elif action == "found":
+                obj = self._nearest_visible_goal(robot)
+                if obj is None:
+                    ev.found_failed = True
+                    found[rid] = FoundResult(False)
+                else:
+                    self.found[obj.category] = (rid, robot.steps, obj.instance)
+                    ev.found_category = obj.category
+                    found[rid] = FoundResult(True, obj.category, obj.instance)
+            collided[rid] = ev.collided
+            self._place(robot)
+            events.append(ev)
+        for ev in events:
+            self.scorer.update(ev)
+        done = self.done
+        obs = {}
+        for ev in events:
+            obs[ev.robot] = self._observe(ev.robot, collided.get(ev.robot, False), found.get(ev.robot))
+        if done:
+            for o in obs.values():
+                o.done = True
+        return StepResult(obs, events, done)
+
+    def retire(self, rid: int) -> None:
+        """Mark a robot dead (its process is gone): it no longer acts or blocks."""
+        if rid in self.robots:
+            self.robots[rid].alive = False
+
+    def revive(self, rid: int) -> None:
+        if rid in self.robots:
+            self.robots[rid].alive = True
+
+    @property
+    def done(self) -> bool:
+        if self.house is None:
+            return False
+        if all(g in self.found for g in self.goals):
+            return True
+        return all((not r.alive) or r.steps >= self.config.max_steps for r in self.robots.values())
+
+    def robot_done(self, rid: int) -> bool:
+        r = self.robots[rid]
+        return self.done or r.steps >= self.config.max_steps
+
+    # ------------------------------------------------------------- sensing
+
+    def render(self, rid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The raw camera of one robot: rgb, depth (unclipped), semantic, instance."""
+        mujoco.mj_kinematics(self._model, self._data)
+        mujoco.mj_camlight(self._model, self._data)
+        cam = self._model.camera(f"cam{rid}").id
+        return self._renderer.render(self._data, cam)
+
+    def _observe(self, rid: int, collided: bool = False, found: FoundResult | None = None) -> Observation:
+        rgb, depth, sem, inst = self.render(rid)
+        cfg = self.config
+        depth = np.where(depth < cfg.depth_min, 0.0, np.minimum(depth, cfg.depth_max)).astype(np.float32)
+        robot = self.robots[rid]
+        robot.last_instance = inst
+        obs = Observation(rid, robot.steps, robot.pose, rgb, depth, sem, inst, collided, found, self.robot_done(rid))
+        self._obs[rid] = obs
+        return obs
+
+    def observation(self, rid: int) -> Observation:
+        """The latest observation of a robot (rendered at reset or its last step)."""
+        if rid not in self._obs:
+            raise InvalidAction(f"robot {rid} is not in this episode")
+        return self._obs[rid]
+
+    def score(self) -> dict:
+        return self.scorer.summary() if self.scorer else {}
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+__all__ = ["ACTIONS", "FOUND_RADIUS", "InvalidAction", "Observation", "Pose", "FoundResult", "World", "WorldConfig",
+           "StepResult", "VOID"]
