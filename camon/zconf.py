@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import re
 import socket
+import threading
+import time
 from collections.abc import Sequence
 
 import zenoh
@@ -54,11 +56,18 @@ def make_config(
     return conf
 
 
-def open_session(conf: zenoh.Config) -> zenoh.Session:
-    try:
-        return zenoh.open(conf)
-    except Exception as e:
-        raise ConfigError(f"cannot open a Zenoh session: {e}") from e
+def open_session(conf: zenoh.Config, wait_s: float = 0.0, stop: threading.Event | None = None) -> zenoh.Session:
+    """Open a session; a client whose router is not up yet retries for up to
+    wait_s (in short attempts, so that a signal can still stop the process)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return zenoh.open(conf)
+        except Exception as e:  # zenoh.ZError: no finer types are exposed
+            retry = "Unable to connect" in str(e) and time.monotonic() < deadline
+            if not retry or (stop is not None and stop.is_set()):
+                raise ConfigError(f"cannot open a Zenoh session: {e}") from e
+            time.sleep(0.2)
 
 
 def free_port(host: str = "127.0.0.1") -> int:

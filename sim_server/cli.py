@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     stop = stop_on_signals()
     try:
-        session = open_session(conf)
+        session = open_session(conf, wait_s=60.0, stop=stop)
     except ConfigError as e:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 1

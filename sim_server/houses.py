@@ -172,7 +172,8 @@ class House:
             "rooms": [{"id": r.id, "type": r.type, "rect": list(r.rect.as_tuple())} for r in self.rooms],
             "doors": [{"id": d.id, "x": d.x, "y": d.y, "width": d.width, "rooms": list(d.rooms)} for d in self.doors],
             "objects": [
-                {"instance": o.instance, "category": o.category, "room": o.room, "footprint": list(o.footprint.as_tuple())}
+                {"instance": o.instance, "category": o.category, "room": o.room,
+                 "footprint": list(o.footprint.as_tuple())}
                 for o in self.objects
             ],
         }
@@ -460,7 +461,7 @@ def _assign_types(rng: np.random.Generator, rects: list[Rect]) -> list[str]:
     rest = [t for t in wanted if t not in ("bathroom", "hallway", "living_room")]
     order = sorted(free)
     rng.shuffle(order)
-    for i, t in zip(order, rest):
+    for i, t in zip(order, rest, strict=False):
         take(i, t)
     assert all(t in ROOM_TYPES for t in types)
     return [t for t in types if t is not None]

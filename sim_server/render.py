@@ -92,7 +92,8 @@ class CameraRenderer:
         zbuf = np.flipud(self._depth)
         depth = (self._near / (1.0 - zbuf * (1.0 - self._near / self._far))).astype(np.float32)
         seg = np.flipud(self._seg)
-        segid = seg[..., 0].astype(np.int32) | (seg[..., 1].astype(np.int32) << 8) | (seg[..., 2].astype(np.int32) << 16)
+        seg32 = seg.astype(np.int32)
+        segid = seg32[..., 0] | (seg32[..., 1] << 8) | (seg32[..., 2] << 16)
         cat_lut, inst_lut = self._lookup()
         segid = np.clip(segid, 0, cat_lut.shape[0] - 1)
         return rgb, depth, cat_lut[segid], inst_lut[segid]

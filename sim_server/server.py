@@ -86,7 +86,8 @@ class SimServer:
         s = self.session
         put = self._events.put
         cb = zenoh.handlers.Callback
-        self._entities.append(s.declare_queryable(self.keys.episode, cb(lambda q: put(("query", q)), None, indirect=False)))
+        self._entities.append(
+            s.declare_queryable(self.keys.episode, cb(lambda q: put(("query", q)), None, indirect=False)))
         self._entities.append(s.declare_subscriber(self.keys.act(), cb(
             lambda smp: put(("act", smp.payload.to_bytes(), str(smp.key_expr))), None, indirect=False)))
         self._entities.append(s.liveliness().declare_subscriber(self.keys.alive_agent(), cb(

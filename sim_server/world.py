@@ -301,7 +301,9 @@ class World:
         if not (b.x0 + ROBOT_RADIUS < x1 < b.x1 - ROBOT_RADIUS and b.y0 + ROBOT_RADIUS < y1 < b.y1 - ROBOT_RADIUS):
             return True
         for other in self.robots.values():
-            if other.id != robot.id and other.alive and math.hypot(other.pose.x - x1, other.pose.y - y1) < 2 * ROBOT_RADIUS:
+            if other.id == robot.id or not other.alive:
+                continue
+            if math.hypot(other.pose.x - x1, other.pose.y - y1) < 2 * ROBOT_RADIUS:
                 return True
         return False
 

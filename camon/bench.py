@@ -1,0 +1,119 @@
+"""`camon bench`: figures printed beside the limit they are compared against,
+measured in the same run (DESIGN section 6). `--json` prints one list of rows
+{"figure", "value", "unit", "limit", "ratio", "params"}."""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import time
+
+import zenoh
+
+from camon.procgroup import ProcessGroup, python_cmd
+from camon.protocol import Keys, MalformedMessage, Score, decode
+from camon.simclient import SimClient
+from camon.zconf import free_port, make_config, open_session
+
+
+def row(figure: str, value: float, unit: str, limit: float | None, params: dict) -> dict:
+    return {"figure": figure, "value": round(value, 3), "unit": unit,
+            "limit": None if limit is None else round(limit, 3),
+            "ratio": None if not limit else round(value / limit, 3), "params": params}
+
+
+def raw_render_rate(robots: int, seed: int, rounds: int, width: int, height: int) -> float:
+    """Robot-steps per second of the bare in-process render loop of the same
+    scene: each round renders every robot's camera, nothing else."""
+    from sim_server.world import World, WorldConfig
+
+    with World(WorldConfig(num_robots=robots, width=width, height=height)) as world:
+        world.reset(seed)
+        for _ in range(3):
+            for rid in range(robots):
+                world.render(rid)
+        t0 = time.perf_counter()
+        for _ in range(rounds):
+            for rid in range(robots):
+                world.render(rid)
+        return robots * rounds / (time.perf_counter() - t0)
+
+
+def served_rate(robots: int, seed: int, rounds: int, width: int, height: int, warmup: int = 10) -> float:
+    """Robot-steps per second that camon-sim delivers over Zenoh (lockstep) to
+    `robots` client processes that answer each observation at once."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    team = f"bench{robots}"
+    total = rounds + warmup
+    with ProcessGroup() as group:
+        group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", team, "--width", str(width),
+                                      "--height", str(height), "--log-level", "warning"))
+        for i in range(robots):
+            group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
+                                                "--team", team, "--policy", "scripted", "--log-level", "warning"))
+        keys = Keys(team)
+        with open_session(make_config("client", connect=[endpoint]), wait_s=60.0) as session:
+            sim = SimClient(session, keys)
+            sim.wait_for_sim(60)
+            # Every robot must be up before the reset, or the first rounds
+            # would run with fewer robots than asked.
+            deadline = time.monotonic() + 60
+            while len([r for r in session.liveliness().get(keys.alive_agent(), timeout=1.0) if r.ok]) < robots:
+                if time.monotonic() > deadline:
+                    raise RuntimeError("benchmark robots did not come up")
+                time.sleep(0.1)
+            scores: queue.SimpleQueue = queue.SimpleQueue()
+            sub = session.declare_subscriber(keys.score, zenoh.handlers.Callback(
+                lambda s: scores.put((time.perf_counter(), s.payload.to_bytes())), None, indirect=False))
+            info = sim.reset(seed, robots, 3, total)
+            start: tuple[float, int] | None = None
+            end: tuple[float, int] | None = None
+            deadline = time.monotonic() + 30 + total * robots * 0.2
+            while time.monotonic() < deadline:
+                try:
+                    t, payload = scores.get(timeout=1.0)
+                    score = decode(payload, Score)
+                except (queue.Empty, MalformedMessage):
+                    continue
+                if score.episode != info.episode:
+                    continue
+                steps = sum(r.steps for r in score.robots)
+                if start is None and score.round >= warmup:
+                    start = (t, steps)
+                if start is not None:
+                    end = (t, steps)
+                if score.done:
+                    break
+            sub.undeclare()
+    if start is None or end is None or end[0] <= start[0]:
+        raise RuntimeError("the served episode produced no measurable rounds")
+    return (end[1] - start[1]) / (end[0] - start[0])
+
+
+def bench_sim(robot_counts: list[int], seed: int, rounds: int, width: int, height: int, out=sys.stderr) -> list[dict]:
+    rows = []
+    for n in robot_counts:
+        print(f"bench sim: {n} robot(s), {rounds} rounds at {width}x{height} ...", file=out, flush=True)
+        raw = raw_render_rate(n, seed, rounds, width, height)
+        served = served_rate(n, seed, rounds, width, height)
+        rows.append(row("sim_steps_per_s", served, "robot-steps/s", raw,
+                        {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed,
+                         "clock": "lockstep", "limit_is": "raw in-process render loop"}))
+    return rows
+
+
+def print_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, int], float] | None = None) -> None:
+    if as_json:
+        print(json.dumps(rows))
+        return
+    print(f"{'figure':<18}{'params':<24}{'value':>12}{'limit':>12}{'ratio':>8}  target")
+    for r in rows:
+        p = r["params"]
+        desc = f"robots={p['robots']}" if "robots" in p else ""
+        target = (targets or {}).get((r["figure"], p.get("robots")))
+        t = f">= {target}" if target is not None else ""
+        flag = "" if target is None or r["ratio"] is None else ("  ok" if r["ratio"] >= target else "  BELOW")
+        print(f"{r['figure']:<18}{desc:<24}{r['value']:>12.1f}{(r['limit'] or 0):>12.1f}"
+              f"{(r['ratio'] or 0):>8.3f}  {t}{flag}")
+    print("value: robot-steps/s served over Zenoh; limit: the raw in-process render loop of the same scene")
