@@ -24,6 +24,7 @@ class RandomWalk:
         self._turning = 0
         self._turn_dir = "left"
         self._cooldown = 0
+        self._avoid = 0  # steps of plain wandering after bumping while steering to a goal
 
     def set_goals(self, goals: list[str], found: list[str] = ()) -> None:
         self.goals = set(goals)
@@ -32,8 +33,13 @@ class RandomWalk:
     def act(self, depth: np.ndarray, semantic: np.ndarray, collided: bool) -> str:
         h, w = depth.shape
         self._cooldown = max(0, self._cooldown - 1)
+        self._avoid = max(0, self._avoid - 1)
         remaining = [CATEGORY_ID[g] for g in self.goals - self.found]
-        if remaining:
+        if collided and remaining and self._avoid == 0:
+            # Something low or beside the goal is in the way: wander off a while
+            # instead of pushing into it.
+            self._avoid = 8
+        if remaining and self._avoid == 0:
             mask = np.isin(semantic, remaining)
             if mask.sum() >= 30:
                 near = mask & (depth > 0) & (depth <= REACH_M)
@@ -42,13 +48,15 @@ class RandomWalk:
                     return "found"
                 cols = np.nonzero(mask)[1]
                 centre = cols.mean() / w
-                if centre < 0.38:
+                # The dead band is wider than one 30-degree turn (about 0.38
+                # of the 79-degree view), so steering cannot oscillate.
+                if centre < 0.3:
                     return "left"
-                if centre > 0.62:
+                if centre > 0.7:
                     return "right"
-                if self._blocked(depth, 0.45):
-                    return "left" if self.rng.random() < 0.5 else "right"
-                return "forward"
+                if not self._blocked(depth, 0.45):
+                    return "forward"
+                self._avoid = 8
         if self._turning > 0:
             self._turning -= 1
             return self._turn_dir
@@ -60,7 +68,6 @@ class RandomWalk:
         if self.rng.random() < 0.1:
             return "left" if self.rng.random() < 0.5 else "right"
         return "forward"
-
 
     @staticmethod
     def _blocked(depth: np.ndarray, within: float) -> bool:

@@ -632,12 +632,17 @@ def _front_vector(k: int) -> tuple[float, float]:
     return [(0.0, 1.0), (-1.0, 0.0), (0.0, -1.0), (1.0, 0.0)][k % 4]
 
 
-def _room_ok(house_rooms: list[Room], doors: list[Door], walls: list[Rect], objects: list[HouseObject],
+def _room_ok(bounds: Rect, doors: list[Door], walls: list[Rect], objects: list[HouseObject],
              spec: GridSpec, room: Room) -> bool:
     """Everything placed so far keeps the house connected and its objects
     reachable: doors, the room's floor and each object of the room."""
     occ = spec.rasterize(walls + [o.footprint for o in objects if o.support is None])
-    main = largest_component(traversable_grid(spec, occ, ROBOT_RADIUS))
+    free = traversable_grid(spec, occ, ROBOT_RADIUS)
+    main = largest_component(free)
+    # No pocket: furniture must never wall off free floor a robot could stand
+    # on, or the ground truth would hold space that nobody can reach.
+    if (free & ~main)[spec.rect_slice(bounds)].any():
+        return False
     for d in doors:
         r, c = spec.to_cell(d.x, d.y)
         if not main[r, c]:
@@ -723,7 +728,7 @@ def _try_generate(rng: np.random.Generator, seed: int) -> House | None:
                 if not placed:
                     continue
                 placer.objects.extend(placed)
-                if not _room_ok(rooms, doors, walls, placer.objects, spec, room):
+                if not _room_ok(bounds, doors, walls, placer.objects, spec, room):
                     del placer.objects[before:]
                     continue
                 next_inst += len(placed)

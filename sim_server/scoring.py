@@ -221,7 +221,9 @@ def geodesic_from(traversable: np.ndarray, source: np.ndarray, res: float) -> np
     phi = np.where(source, -1.0, 1.0)
     phi = np.ma.MaskedArray(phi, mask=~(traversable | source))
     d = skfmm.distance(phi, dx=res)
-    out = np.asarray(d.filled(np.inf), dtype=np.float64)
+    # skfmm puts the zero level set half a cell from the source cells' centres;
+    # add it back so distances run centre to centre.
+    out = np.asarray(d.filled(np.inf), dtype=np.float64) + 0.5 * res
     out[source] = 0.0
     out[out < 0] = 0.0
     return out

@@ -382,6 +382,18 @@ class World:
                 o.done = True
         return StepResult(obs, events, done)
 
+    def teleport(self, rid: int, x: float, y: float, yaw: float) -> Observation:
+        """Put a robot at a pose without a step (tests, scripted tours); the
+        pose must be free for the robot's body."""
+        if rid not in self.robots:
+            raise InvalidAction(f"robot {rid} is not in this episode")
+        if self._blocked_static(x, y):
+            raise InvalidAction(f"pose ({x:.2f}, {y:.2f}) is inside an obstacle or outside the house")
+        robot = self.robots[rid]
+        robot.pose = Pose(x, y, _norm_angle(yaw))
+        self._place(robot)
+        return self._observe(rid)
+
     def retire(self, rid: int) -> None:
         """Mark a robot dead (its process is gone): it no longer acts or blocks."""
         if rid in self.robots:

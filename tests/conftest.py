@@ -1,0 +1,40 @@
+"""Shared fixtures: real OS processes that are always cleaned up."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import pytest
+
+from camon.procgroup import ProcessGroup
+from camon.zconf import free_port
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture
+def procs(tmp_path):
+    """A ProcessGroup whose children are stopped (SIGTERM, then SIGKILL) at the
+    end of the test, pass or fail; their logs are in tmp_path/logs."""
+    group = ProcessGroup(log_dir=str(tmp_path / "logs"))
+    try:
+        yield group
+    finally:
+        group.close()
+
+
+@pytest.fixture
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+def py(*args: str) -> list[str]:
+    return [sys.executable, *args]
+
+
+def logs_of(tmp_path) -> str:
+    d = tmp_path / "logs"
+    if not d.exists():
+        return ""
+    return "\n".join(f"--- {p.name}\n{p.read_text(errors='replace')[-3000:]}" for p in sorted(d.iterdir()))

@@ -1,0 +1,98 @@
+"""`camon run` end to end: real simulator and robot processes, the result
+table and JSON, Ctrl-C, and no process left behind."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+BIN = os.path.dirname(sys.executable)
+CAMON = os.path.join(BIN, "camon")
+
+
+def processes_with(marker: str) -> list[int]:
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if marker in cmd:
+            found.append(int(pid))
+    return found
+
+
+@pytest.mark.slow
+def test_camon_run_writes_a_result_and_leaves_nothing(tmp_path):
+    team = f"runtest{os.getpid()}"
+    out = tmp_path / "result.json"
+    r = subprocess.run([CAMON, "run", "--agents", "3", "--seed", "5", "--max-steps", "150", "--team", team,
+                        "--out", str(out), "--log-dir", str(tmp_path / "logs")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "progress" in r.stdout and "robot" in r.stdout
+    res = json.loads(out.read_text())
+    assert res["config"]["agents"] == 3 and res["config"]["seed"] == 5
+    assert len(res["goals"]) == 3 and set(res["found"]) <= set(res["goals"])
+    assert 0.0 <= res["metrics"]["progress"] <= 1.0
+    assert res["metrics"]["progress"] == pytest.approx(len(res["found"]) / 3)
+    assert [a["id"] for a in res["agents"]] == [0, 1, 2]
+    assert all(0 < a["steps"] <= 150 for a in res["agents"])
+    # Real work: the robots moved.
+    assert sum(a["path_length"] for a in res["agents"]) > 1.0
+    assert processes_with(team) == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_camon_run_stops_everything_on_a_signal(tmp_path, sig):
+    team = f"sigtest{os.getpid()}{int(sig)}"
+    p = subprocess.Popen([CAMON, "run", "--agents", "2", "--max-steps", "100000", "--team", team, "--quiet"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(processes_with(team)) < 4 and time.monotonic() < deadline:  # camon, sim, 2 robots
+            time.sleep(0.2)
+        assert len(processes_with(team)) >= 4
+        time.sleep(2.0)
+        p.send_signal(sig)
+        rc = p.wait(timeout=30)
+        assert rc != 0  # interrupted, not a result
+        deadline = time.monotonic() + 10
+        while processes_with(team) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert processes_with(team) == []
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+@pytest.mark.parametrize("argv,msg", [
+    (["run", "--agents", "0"], "--agents"),
+    (["run", "--seed", "-3"], "--seed"),
+    (["run", "--team", "a/b"], "team"),
+    (["run", "--clock", "fast"], "clock"),
+    (["bench", "sim", "--robots", "x"], "integers"),
+    (["bench", "sim", "--rounds", "2"], "rounds"),
+    (["nothing"], "invalid choice"),
+])
+def test_bad_arguments_say_what_is_wrong(argv, msg):
+    r = subprocess.run([CAMON, *argv], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert msg in r.stderr and "Traceback" not in r.stderr
+
+
+def test_agent_bad_arguments():
+    agent = os.path.join(BIN, "camon-agent")
+    for argv in (["--id", "-1"], ["--id", "1", "--connect", "nonsense"], ["--id", "x"]):
+        r = subprocess.run([agent, *argv], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (argv, r.stderr)
+        assert "Traceback" not in r.stderr
