@@ -95,8 +95,11 @@ def bench_sim(robot_counts: list[int], seed: int, rounds: int, width: int, heigh
     rows = []
     for n in robot_counts:
         print(f"bench sim: {n} robot(s), {rounds} rounds at {width}x{height} ...", file=out, flush=True)
+        # The limit is the better of two raw runs, one either side of the
+        # served run, so a busy moment cannot flatter the ratio.
         raw = raw_render_rate(n, seed, rounds, width, height)
         served = served_rate(n, seed, rounds, width, height)
+        raw = max(raw, raw_render_rate(n, seed, rounds, width, height))
         rows.append(row("sim_steps_per_s", served, "robot-steps/s", raw,
                         {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed,
                          "clock": "lockstep", "limit_is": "raw in-process render loop"}))

@@ -1,4 +1,4 @@
-"""`camon`: the umbrella command (run, bench)."""
+"""`camon`: the umbrella command (run, bench, llm-check)."""
 
 from __future__ import annotations
 
@@ -46,6 +46,15 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--width", type=int, default=320)
     sim.add_argument("--height", type=int, default=240)
     sim.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    check = sub.add_parser("llm-check", help="send one member and one leader prompt to a model endpoint and "
+                                              "say whether its answers are valid and how long they took")
+    check.add_argument("--base-url", required=True,
+                       help="OpenAI-compatible API root, e.g. http://127.0.0.1:8000/v1")
+    check.add_argument("--model", required=True, help="model name the endpoint knows")
+    check.add_argument("--api-key-env", default="OPENAI_API_KEY",
+                       help="environment variable holding the API key (default OPENAI_API_KEY; unset: no key)")
+    check.add_argument("--timeout", type=float, default=60.0, help="seconds per request (default 60)")
+    check.add_argument("--retries", type=int, default=2, help="retries on 429, 5xx and timeouts (default 2)")
     return p
 
 
@@ -55,7 +64,25 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args)
     if args.command == "bench":
         return _bench(args)
+    if args.command == "llm-check":
+        return _llm_check(args)
     return 2
+
+
+def _llm_check(args) -> int:
+    from camon.chat import ChatClient
+    from camon.llmcheck import llm_check
+
+    try:
+        chat = ChatClient(args.base_url, args.model, api_key_env=args.api_key_env, timeout_s=args.timeout,
+                          max_retries=args.retries)
+    except ValueError as e:
+        print(f"camon llm-check: {e}", file=sys.stderr)
+        return 2
+    ok = llm_check(chat, sys.stdout)
+    print("model OK: both answers valid" if ok else "model NOT usable as is: the robots would fall back to the "
+          "commonsense planner", file=sys.stdout)
+    return 0 if ok else 1
 
 
 def _run(args) -> int:
