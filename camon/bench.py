@@ -120,3 +120,65 @@ def print_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, int], f
         print(f"{r['figure']:<18}{desc:<24}{r['value']:>12.1f}{(r['limit'] or 0):>12.1f}"
               f"{(r['ratio'] or 0):>8.3f}  {t}{flag}")
     print("value: robot-steps/s served over Zenoh; limit: the raw in-process render loop of the same scene")
+
+
+def bench_perception(seeds: list[int], out=sys.stderr) -> list[dict]:
+    """Map update, topology update and room segmentation times at the default
+    resolution, on frames recorded from the simulator's scripted tours. The
+    limit of each is the time the simulator takes to render one robot's
+    observation of the same scenes, measured in the same run: perception
+    that keeps under it keeps up with the world."""
+    import numpy as np
+
+    from camon.perception.mapping import SemanticMap
+    from camon.perception.rooms import RoomSegmenter
+    from camon.perception.topology import Topology
+    from camon.perception.tour import record_tour
+    from sim_server.world import World, WorldConfig
+
+    map_ms: list[float] = []
+    topo_ms: list[float] = []
+    rooms_ms: list[float] = []
+    render_ms: list[float] = []
+    with World(WorldConfig(num_robots=1)) as world:
+        for seed in seeds:
+            print(f"bench perception: recording the tour of seed {seed} ...", file=out, flush=True)
+            t0 = time.perf_counter()
+            tour = record_tour(world, seed, keep_frames=False)
+            render_ms.append((time.perf_counter() - t0) * 1000 / max(1, len(tour.frames)))
+            smap, topo, seg = SemanticMap(), Topology(), RoomSegmenter()
+            for i, f in enumerate(tour.frames):
+                t = time.perf_counter()
+                smap.update(f.depth, *f.pose, f.semantic, f.instance)
+                map_ms.append((time.perf_counter() - t) * 1000)
+                if i % 12 == 11:  # after each panorama, as a robot does
+                    t = time.perf_counter()
+                    topo.update(smap, force=True)
+                    topo_ms.append((time.perf_counter() - t) * 1000)
+                    t = time.perf_counter()
+                    seg.update(smap)
+                    rooms_ms.append((time.perf_counter() - t) * 1000)
+    limit = float(np.median(render_ms))
+    params = {"seeds": seeds, "width": 320, "height": 240, "resolution_m": 0.05,
+              "limit_is": "simulator render time of one observation"}
+    rows = []
+    for name, values in (("map_update_ms", map_ms), ("topology_update_ms", topo_ms),
+                         ("room_segmentation_ms", rooms_ms)):
+        for stat, q in (("p50", 50), ("p95", 95)):
+            rows.append(row(name, float(np.percentile(values, q)), "ms", limit,
+                            {**params, "stat": stat, "samples": len(values)}))
+    return rows
+
+
+def print_ms_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, str], float] | None = None) -> None:
+    if as_json:
+        print(json.dumps(rows))
+        return
+    print(f"{'figure':<24}{'stat':<6}{'value ms':>10}{'limit ms':>10}{'ratio':>8}  target")
+    for r in rows:
+        stat = r["params"].get("stat", "")
+        target = (targets or {}).get((r["figure"], stat))
+        t = "" if target is None else f"< {target} ms " + ("ok" if r["value"] < target else "ABOVE")
+        print(f"{r['figure']:<24}{stat:<6}{r['value']:>10.2f}{(r['limit'] or 0):>10.2f}{(r['ratio'] or 0):>8.3f}  {t}")
+    if rows:
+        print(f"limit: {rows[0]['params']['limit_is']}, measured in the same run")

@@ -18,6 +18,16 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
+def _int_list0(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of integers, got {text!r}") from None
+    if not values or any(v < 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected non-negative integers, got {text!r}")
+    return values
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="camon", description="CAMON runtime: cooperative multi-robot object navigation.")
     p.add_argument("--version", action="version", version=f"camon {__version__}")
@@ -46,6 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--width", type=int, default=320)
     sim.add_argument("--height", type=int, default=240)
     sim.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
+    perc.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="tour seeds (default 0,1,2)")
+    perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
     check = sub.add_parser("llm-check", help="send one member and one leader prompt to a model endpoint and "
                                               "say whether its answers are valid and how long they took")
     check.add_argument("--base-url", required=True,
@@ -119,6 +132,10 @@ def _bench(args) -> int:
             return 2
         rows = bench.bench_sim(args.robots, args.seed, args.rounds, args.width, args.height)
         bench.print_rows(rows, args.json, targets={("sim_steps_per_s", 3): 0.8})
+        return 0
+    if args.bench == "perception":
+        rows = bench.bench_perception(args.seeds)
+        bench.print_ms_rows(rows, args.json, targets={("map_update_ms", "p50"): 10.0})
         return 0
     return 2
 

@@ -23,6 +23,7 @@ GROW_BLOCK_M = 4.0  # the map grows by at least this much on a side
 OBSTACLE_MIN_H = 0.05  # lower than this is floor
 OBSTACLE_MAX_H = 2.0  # higher than this is not in the robot's way (and ceilings are not rendered)
 FIRST_CATEGORY_ID = 4  # camon.categories: ids 0-3 are structural
+ROBOT_RADIUS = 0.18
 
 
 @dataclass(frozen=True)
@@ -222,6 +223,8 @@ class SemanticMap:
         poly = np.concatenate([[[c_cam, r_cam]], np.stack([fc, fr], axis=1)]).astype(np.int32)
         free = np.zeros(self.shape, np.uint8)
         cv2.fillPoly(free, [poly], 1)
+        # The floor under the robot is free: it stands there.
+        cv2.circle(free, (int(c_cam), int(r_cam)), int(ROBOT_RADIUS / self.res), 1, -1)
         before = int(self.explored.sum())
         self.explored |= free.astype(bool)
 

@@ -1,0 +1,278 @@
+"""Perception on simulator-rendered frames: the map, the waypoint graph, the
+rooms, the describer; and over 20 seeds against the ground truth."""
+
+import asyncio
+import json
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from camon.describe import Describer, jpeg_data_url, semantic_description
+from camon.perception.mapping import DetectionNoise, SemanticMap
+from camon.perception.panorama import RoomViews
+from camon.perception.rooms import RoomSegmenter, guess_room_type
+from camon.perception.topology import Topology, skeleton_graph
+from camon.perception.tour import record_tour, score_tour
+from sim_server.world import World, WorldConfig
+
+
+@pytest.fixture(scope="module")
+def world():
+    with World(WorldConfig(num_robots=1)) as w:
+        yield w
+
+
+def spin(world, smap, x=None, y=None):
+    r = world.robots[0]
+    x = r.pose.x if x is None else x
+    y = r.pose.y if y is None else y
+    for k in range(12):
+        o = world.teleport(0, x, y, k * math.pi / 6)
+        smap.update(o.depth, o.pose.x, o.pose.y, o.pose.yaw, o.semantic, o.instance)
+    return o
+
+
+def test_map_of_one_panorama_matches_the_truth(world):
+    world.reset(seed=3)
+    smap = SemanticMap()
+    spin(world, smap)
+    assert smap.explored.sum() > 2000 and smap.obstacle.sum() > 100 and smap.wall.sum() > 50
+    # Every obstacle cell is within one cell of a true obstacle.
+    spec = world.house.grid_spec()
+    occ = spec.rasterize(world.house.floor_obstacles())
+    import cv2
+
+    near = cv2.dilate(occ.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    r, c = np.nonzero(smap.obstacle)
+    x, y = smap.cell_to_world(r, c)
+    gr, gc = np.floor((y - spec.oy) / spec.res).astype(int), np.floor((x - spec.ox) / spec.res).astype(int)
+    assert near[gr, gc].mean() > 0.99
+    # Objects seen are remembered with the right category, near their footprint.
+    assert smap.instances
+    for inst in smap.instances.values():
+        obj = next(o for o in world.house.objects if o.instance == inst.instance)
+        assert inst.category == obj.category
+        px, py = inst.position()
+        assert obj.footprint.distance(px, py) < 0.3
+        assert inst.frames
+
+
+def test_the_map_grows_as_the_robot_sees_farther(world):
+    world.reset(seed=7)
+    smap = SemanticMap()
+    o = world.observation(0)
+    smap.update(o.depth, o.pose.x, o.pose.y, o.pose.yaw, o.semantic, o.instance)
+    first_shape, first_origin = smap.shape, smap.origin
+    explored_before = smap.explored.copy()
+    # Go to the far end of the house: the arrays grow, old cells keep their place.
+    far = max(world.house.rooms, key=lambda rm: math.dist((rm.interior.cx, rm.interior.cy), (o.pose.x, o.pose.y)))
+    from camon.perception.tour import _free_near
+
+    fx, fy = _free_near(world, far.interior.cx, far.interior.cy)
+    spin(world, smap, fx, fy)
+    assert smap.shape != first_shape
+    dr, dc = first_origin[0] - smap.origin[0], first_origin[1] - smap.origin[1]
+    h, w = explored_before.shape
+    assert (smap.explored[dr:dr + h, dc:dc + w] | smap.obstacle[dr:dr + h, dc:dc + w])[explored_before].all()
+
+
+def test_a_robot_against_a_wall(world):
+    world.reset(seed=3)
+    r = world.robots[0]
+    # Drive forward until the wall stops us; the wall is then < 0.5 m: depth 0.
+    for _ in range(100):
+        o = world.step({0: "forward"}).observations[0]
+        if o.collided:
+            break
+    assert o.collided
+    smap = SemanticMap()
+    smap.update(o.depth, r.pose.x, r.pose.y, r.pose.yaw, o.semantic, o.instance)
+    assert (o.depth == 0).mean() > 0.3
+    # No return is not an obstacle far away, and no free space is invented through the wall.
+    ahead_x = r.pose.x + 0.6 * math.cos(r.pose.yaw)
+    ahead_y = r.pose.y + 0.6 * math.sin(r.pose.yaw)
+    rr, cc = smap.world_to_cell(ahead_x, ahead_y)
+    assert not smap.explored[rr, cc]
+
+
+def test_nothing_in_view_and_depth_at_the_clip_limits():
+    smap = SemanticMap()
+    # Nothing within range anywhere: all readings saturate at 5 m.
+    far = np.full((240, 320), 5.0, np.float32)
+    smap.update(far, 0.0, 0.0, 0.0, np.zeros((240, 320), np.uint8), np.zeros((240, 320), np.uint16))
+    assert smap.obstacle.sum() == 0 and not smap.instances
+    r, c = smap.world_to_cell(4.5, 0.0)
+    assert smap.explored[r, c]  # free out to the range
+    r, c = smap.world_to_cell(5.6, 0.0)
+    assert not smap.explored[r, c]  # and not beyond
+    # Everything too near: nothing is known but the floor under the robot.
+    smap2 = SemanticMap()
+    smap2.update(np.zeros((240, 320), np.float32), 0.0, 0.0, 0.0)
+    assert 0 < smap2.explored.sum() <= math.pi * (0.18 / 0.05 + 1) ** 2 and smap2.obstacle.sum() == 0
+    # A flat wall exactly at the near limit, 0.5 m ahead: obstacles there, free before it.
+    smap3 = SemanticMap()
+    smap3.update(np.full((240, 320), 0.5, np.float32), 0.0, 0.0, 0.0)
+    r, c = smap3.world_to_cell(0.52, 0.0)
+    assert smap3.obstacle[r - 1:r + 2, c - 1:c + 2].any()
+    r, c = smap3.world_to_cell(0.3, 0.0)
+    assert smap3.explored[r, c]
+
+
+def test_detection_noise_misses_and_confuses(world):
+    world.reset(seed=3)
+    clean, noisy = SemanticMap(), SemanticMap(noise=DetectionNoise(miss_rate=0.0, confuse_rate=1.0, seed=1))
+    spin(world, clean)
+    spin(world, noisy)
+    assert clean.instances and noisy.instances
+    wrong = [i for i in noisy.instances if noisy.instances[i].category != clean.instances[i].category]
+    assert len(wrong) == len(noisy.instances)
+    missing = SemanticMap(noise=DetectionNoise(miss_rate=1.0))
+    spin(world, missing)
+    assert not missing.instances
+    with pytest.raises(ValueError):
+        DetectionNoise(miss_rate=1.5)
+
+
+def test_skeleton_graph_on_a_hand_made_grid():
+    # A plus-shaped corridor: one junction, four ends; lengths about 1 m each.
+    nav = np.zeros((61, 61), bool)
+    nav[28:33, 5:56] = True
+    nav[5:56, 28:33] = True
+    g = skeleton_graph(nav, 0.05)
+    kinds = sorted(d["kind"] for _, d in g.nodes(data=True))
+    assert kinds == ["end", "end", "end", "end", "junction"]
+    for _, _, d in g.edges(data=True):
+        assert 0.9 < d["length"] < 1.35
+    # Short spurs are pruned: a 0.3 m stub off a long corridor leaves one edge.
+    nav = np.zeros((40, 100), bool)
+    nav[18:23, 5:95] = True
+    nav[12:23, 48:53] = True
+    g = skeleton_graph(nav, 0.05)
+    assert g.number_of_edges() == 1 and nx.number_connected_components(g) == 1
+
+
+def test_topology_is_lazy_and_connected_per_free_region(world):
+    world.reset(seed=5)
+    smap = SemanticMap()
+    topo = Topology()
+    spin(world, smap)
+    assert topo.update(smap)
+    assert not topo.update(smap)  # nothing changed: no rebuild
+    import cv2
+
+    n, _ = cv2.connectedComponents(topo.nav.astype(np.uint8), connectivity=8)
+    assert topo.components() == n - 1
+    node = topo.nearest_node(world.robots[0].pose.x, world.robots[0].pose.y)
+    assert node is not None and topo.graph.nodes[node]["kind"] in ("end", "junction", "loop")
+
+
+def test_room_ids_stay_stable_as_the_map_grows(world):
+    world.reset(seed=4)
+    tour = record_tour(world, 4)
+    smap, seg = SemanticMap(), RoomSegmenter()
+    half = len(tour.frames) // 2
+    for f in tour.frames[:half]:
+        smap.update(f.depth, *f.pose, f.semantic, f.instance)
+    first = {rid: r.centroid for rid, r in seg.update(smap).items()}
+    for f in tour.frames[half:]:
+        smap.update(f.depth, *f.pose, f.semantic, f.instance)
+    second = seg.update(smap)
+    kept = [rid for rid in first if rid in second and math.dist(first[rid], second[rid].centroid) < 1.0]
+    assert len(kept) >= 0.8 * len(first)
+    for r in second.values():
+        assert r.outline and 0.0 < r.explored <= 1.0 and r.area_m2 > 1.0
+
+
+def test_room_type_guess():
+    assert guess_room_type(["bed", "nightstand"]) == "bedroom"
+    assert guess_room_type(["toilet"]) == "bathroom"
+    assert guess_room_type(["refrigerator", "oven"]) == "kitchen"
+    assert guess_room_type(["dining_table", "chair"]) == "dining_room"
+    assert guess_room_type(["desk", "laptop"]) == "office"
+    assert guess_room_type(["sofa", "tv_monitor"]) == "living_room"
+    assert guess_room_type([], explored=1.0) == "hallway"
+    assert guess_room_type([], explored=0.1) == "unknown"
+
+
+def test_best_views_and_the_semantic_describer(world):
+    world.reset(seed=4)
+    tour = record_tour(world, 4)
+    smap, seg, views = SemanticMap(), RoomSegmenter(), RoomViews()
+    for f in tour.frames:
+        smap.update(f.depth, *f.pose, f.semantic, f.instance)
+    rooms = seg.update(smap)
+    labels = seg.labels(smap)
+    for f in tour.frames:
+        views.add(smap, labels, f.depth, f.pose, f.semantic, f.rgb)
+    assert set(views.best) == set(rooms)
+    room = max(rooms.values(), key=lambda r: len(r.categories))
+    d = semantic_description(views.best[room.id].semantic, room.categories, room.explored)
+    assert d.room_type == room.type and set(room.categories) <= set(d.objects)
+    assert d.description.startswith("A ") and d.description.endswith(".")
+
+
+@pytest.mark.slow
+def test_twenty_seeds_against_the_ground_truth(world):
+    agreements, ok, total, types = [], 0, 0, 0
+    for seed in range(20):
+        s = score_tour(world, record_tour(world, seed))
+        agreements.append(s.obstacle_agreement)
+        ok += s.rooms_iou_ok
+        total += s.rooms_total
+        types += s.types_ok
+        assert s.graph_components == s.free_components, seed
+    assert min(agreements) >= 0.95, agreements
+    assert ok >= 0.9 * total, (ok, total)
+    assert types >= 0.8 * total, (types, total)
+
+
+def test_openai_describer_over_http(world):
+    from camon.chat import ChatClient
+    from tests.helpers.chat_server import ChatServer
+
+    world.reset(seed=4)
+    o = world.observation(0)
+    answer = json.dumps({"room_type": "bedroom", "objects": ["bed", "nightstand"], "description": "A bedroom."})
+    with ChatServer([("content", answer), ("content", "it is a bedroom"),
+                     ("content", json.dumps({"room_type": "garage", "objects": [], "description": ""}))]) as srv:
+        chat = ChatClient(srv.base_url, "vision-model", timeout_s=5, max_retries=0)
+        desc = Describer("openai", chat)
+        d, source = asyncio.run(desc.describe(o.rgb, o.semantic, ["sofa"]))
+        assert source == "openai" and d.room_type == "bedroom" and d.objects == ["bed", "nightstand"]
+        req = srv.requests[0]
+        parts = req["messages"][0]["content"]
+        image = next(p for p in parts if p["type"] == "image_url")["image_url"]["url"]
+        assert image.startswith("data:image/jpeg;base64,") and len(image) > 2000
+        import base64
+
+        import cv2
+
+        jpeg = cv2.imdecode(np.frombuffer(base64.b64decode(image.split(",", 1)[1]), np.uint8), cv2.IMREAD_COLOR)
+        assert jpeg.shape == (240, 320, 3)
+        schema = req["response_format"]["json_schema"]["schema"]
+        assert set(schema["required"]) == {"room_type", "objects", "description"}
+        # A malformed answer and a made-up room type both fall back, counted.
+        d2, s2 = asyncio.run(desc.describe(o.rgb, o.semantic, ["sofa"]))
+        d3, s3 = asyncio.run(desc.describe(o.rgb, o.semantic, ["sofa"]))
+        assert s2 == s3 == "semantic" and "sofa" in d2.objects
+        assert desc.stats.fallbacks == {"not_json": 1, "schema": 1}
+    assert jpeg_data_url(o.rgb).startswith("data:image/jpeg")
+
+
+def test_bench_perception_json():
+    import os
+    import subprocess
+    import sys
+
+    camon = os.path.join(os.path.dirname(sys.executable), "camon")
+    r = subprocess.run([camon, "bench", "perception", "--seeds", "11", "--json"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    figures = {(x["figure"], x["params"]["stat"]) for x in rows}
+    assert figures == {(f, s) for f in ("map_update_ms", "topology_update_ms", "room_segmentation_ms")
+                       for s in ("p50", "p95")}
+    for x in rows:
+        assert x["value"] > 0 and x["limit"] > 0 and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01)
