@@ -26,12 +26,14 @@ from camon.motion import (
     Step,
     StuckDetector,
     build_grid,
+    cost_field,
     distance_field,
     escape_plan,
     frontier_targets,
     midterm_goal,
     nearest_room_point,
     next_action,
+    turn_towards,
 )
 from camon.perception.mapping import CameraModel, SemanticMap
 from camon.perception.rooms import Room, RoomSegmenter
@@ -40,7 +42,7 @@ from camon.planning import Decision, MemberContext, Option, Planner, Progress, P
 
 log = logging.getLogger("camon.agent")
 
-REACH_M = 0.85  # call `found` this near (the simulator allows 1 m)
+REACH_M = 0.95  # call `found` this near to the mapped surface (the simulator allows 1 m to the footprint)
 VISIBLE_PX = 20
 ROOM_DONE = 0.9
 ROOMS_EVERY = 10  # steps between room segmentations
@@ -213,7 +215,7 @@ class Agent:
             self._update_rooms()
         # Turning in place counts as trying to move, except when looking
         # around or claiming a goal on purpose.
-        trying = self.mode not in ("panorama", "found", "face_object", "start")
+        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start")
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
@@ -323,37 +325,53 @@ class Agent:
         res = self.map.res
         wx, wy = (cells[:, 1] + 0.5) * res, (cells[:, 0] + 0.5) * res
         x, y, yaw = self.pose
-        d = float(np.min(np.hypot(wx - x, wy - y)))
+        dists = np.hypot(wx - x, wy - y)
+        d = float(dists.min())
         if d <= REACH_M:
             visible = int((obs.instance == inst_id).sum()) if obs.instance is not None else 0
             if visible >= VISIBLE_PX:
                 self.stats.found_calls += 1
                 return "found", "found"
-            heading = math.atan2(float(np.mean(wy)) - y, float(np.mean(wx)) - x)
-            err = math.atan2(math.sin(heading - yaw), math.cos(heading - yaw))
-            if abs(err) > math.radians(10):
-                return ("left" if err > 0 else "right"), "face_object"
+            near = dists <= d + 0.3
+            heading = math.atan2(float(wy[near].mean()) - y, float(wx[near].mean()) - x)
+            turn = turn_towards(yaw, heading)
+            if turn is not None:
+                return turn, "face_object"
+            # Facing it and still not in view: too near for a level camera
+            # to see a low object, or hidden. Step back and come again, twice.
+            self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
+            if d < 0.75:
+                self.queue = [("left", "back_off")] * 5 + [("forward", "back_off")] * 2
+                return "left", "back_off"
+            return None
         grid = build_grid(self.map, self.collisions)
         goal = np.zeros(grid.traversable.shape, bool)
         rr = np.floor((wy - grid.oy) / grid.res).astype(int)
         cc = np.floor((wx - grid.ox) / grid.res).astype(int)
         ok = (rr >= 0) & (rr < goal.shape[0]) & (cc >= 0) & (cc < goal.shape[1])
         goal[rr[ok], cc[ok]] = True
-        k = int(2 * (REACH_M - 0.1) / grid.res) | 1
-        near = cv2.dilate(goal.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
-        target = near & grid.traversable
+        src = goal.astype(np.uint8)
+
+        def disk(radius_m: float) -> np.ndarray:
+            k = int(2 * radius_m / grid.res) | 1
+            return cv2.dilate(src, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+
+        # A ring 0.6-0.85 m from the object: near enough for `found`, far
+        # enough to have it in view.
+        target = disk(REACH_M - 0.1) & ~disk(0.6) & grid.traversable
+        if not target.any():
+            target = disk(REACH_M - 0.1) & grid.traversable
         if not target.any():
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
             return None
-        step = next_action(grid, distance_field(grid.traversable, target, grid.res), x, y, yaw, tolerance_m=0.05)
+        step = self._follow(next_action(grid, cost_field(grid, target), x, y, yaw, tolerance_m=0.05), "goto_object")
         if step.reached:
-            # At the reach region but not close or visible enough: face it.
-            heading = math.atan2(float(np.mean(wy)) - y, float(np.mean(wx)) - x)
-            err = math.atan2(math.sin(heading - yaw), math.cos(heading - yaw))
-            if abs(err) > math.radians(10):
-                return ("left" if err > 0 else "right"), "face_object"
+            near = dists <= d + 0.3
+            turn = turn_towards(yaw, math.atan2(float(wy[near].mean()) - y, float(wx[near].mean()) - x))
+            if turn is not None:
+                return turn, "face_object"
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
-            return "found", "found"
+            return None
         if not step.reachable:
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
             return None
@@ -437,7 +455,14 @@ class Agent:
                 break
         if not goal.any():
             return Step("noop", reachable=False)
-        return next_action(grid, distance_field(grid.traversable, goal, grid.res), *self.pose, tolerance_m=0.3)
+        return self._follow(next_action(grid, cost_field(grid, goal), *self.pose, tolerance_m=0.3), None)
+
+    def _follow(self, step: Step, mode: str | None) -> Step:
+        """Queue the actions a step commits to (a turn round a corner, then
+        the step forward)."""
+        if step.then:
+            self.queue = [(a, mode or "corner") for a in step.then]
+        return step
 
     def _here(self, grid: PlanGrid) -> np.ndarray:
         """Planning cells to measure distances from: the traversable ones

@@ -39,6 +39,7 @@ class PlanGrid:
     ox: float  # world x of column 0's left edge
     oy: float
     passable: np.ndarray | None = None  # for single steps: the robot's body fits
+    clearance: np.ndarray | None = None  # metres to the nearest obstacle
 
     def can_pass(self, r: int, c: int) -> bool:
         grid = self.passable if self.passable is not None else self.traversable
@@ -83,7 +84,8 @@ def build_grid(smap: SemanticMap, collisions: np.ndarray | None = None, extra: l
     trav = dist > radius + 0.5 * res - 1e-6
     passable = dist > ROBOT_RADIUS + 0.5 * res - 1e-6
     ox, oy = smap.cell_to_world(r0, c0)
-    return PlanGrid(trav, res, float(ox) - 0.5 * smap.res, float(oy) - 0.5 * smap.res, passable | trav)
+    return PlanGrid(trav, res, float(ox) - 0.5 * smap.res, float(oy) - 0.5 * smap.res, passable | trav,
+                    np.minimum(dist, 10.0))
 
 
 def distance_field(traversable: np.ndarray, goal: np.ndarray, res: float) -> np.ndarray:
@@ -99,6 +101,25 @@ def distance_field(traversable: np.ndarray, goal: np.ndarray, res: float) -> np.
         out[goal] = 0.0
         return out
     out = np.asarray(np.ma.filled(d, np.inf), dtype=np.float64) + 0.5 * res
+    out[goal] = 0.0
+    return out
+
+
+def cost_field(grid: PlanGrid, goal: np.ndarray) -> np.ndarray:
+    """Like distance_field, but slower near obstacles (full speed from 0.5 m
+    of clearance), so paths keep to the middle of free space and do not hug
+    corners that a 30-degree turn cannot follow."""
+    if grid.clearance is None or not goal.any():
+        return distance_field(grid.traversable, goal, grid.res)
+    speed = np.clip((grid.clearance - ROBOT_RADIUS) / 0.3, 0.25, 1.0)
+    phi = np.ma.MaskedArray(np.where(goal, -1.0, 1.0), mask=~(grid.traversable | goal))
+    try:
+        t = skfmm.travel_time(phi, speed, dx=grid.res, order=1)
+    except ValueError:
+        out = np.full(goal.shape, np.inf)
+        out[goal] = 0.0
+        return out
+    out = np.asarray(np.ma.filled(t, np.inf), dtype=np.float64) + 0.5 * grid.res
     out[goal] = 0.0
     return out
 
@@ -163,6 +184,7 @@ class Step:
     reachable: bool = True
     distance: float = math.inf
     blocked: bool = False  # the next step is blocked: time for an escape
+    then: list[str] | None = None  # actions committed to after this one
 
 
 def next_action(grid: PlanGrid, dist: np.ndarray, x: float, y: float, yaw: float, tolerance_m: float = 0.2) -> Step:
@@ -196,8 +218,15 @@ def next_action(grid: PlanGrid, dist: np.ndarray, x: float, y: float, yaw: float
     if turn is not None:
         return Step(turn, distance=here)
     if not forward_free(grid, x, y, yaw):
-        # Blocked along a planned path (a fresh obstacle): the caller decides
-        # (replan elsewhere, or escape).
+        # The straight step clips a corner of the path: turn to the nearest
+        # heading that has a free step and is still roughly on the way, and
+        # commit to it (turns then the step), so it cannot see-saw.
+        for k in (1, -1, 2, -2):
+            alt = yaw + k * TURN_RAD
+            if forward_free(grid, x, y, alt) and abs(_angle(heading - alt)) <= math.radians(75):
+                turn = "left" if k > 0 else "right"
+                return Step(turn, distance=here, then=[turn] * (abs(k) - 1) + ["forward"])
+        # Blocked along a planned path (a fresh obstacle): the caller decides.
         return Step("blocked", reachable=True, distance=here, blocked=True)
     return Step("forward", distance=here)
 
