@@ -15,6 +15,7 @@ import asyncio
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -186,6 +187,7 @@ class Agent:
         self._frontier: tuple[float, float] | None = None
         self._midterm: tuple[float, float] | None = None
         self._fails: dict[tuple, int] = {}
+        self._recent: deque = deque(maxlen=40)
         self._bad_frontiers: list[tuple[float, float]] = []
         self._midterm_since = 0
         self._midterm_for: tuple[float, float] | None = None
@@ -222,6 +224,15 @@ class Agent:
             grid = build_grid(self.map, self.collisions)
             self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, obs.x, obs.y, obs.yaw)]
             self._frontier = None
+        if trying:
+            self._recent.append((obs.x, obs.y))
+            if len(self._recent) == self._recent.maxlen:
+                xs, ys = zip(*self._recent, strict=True)
+                if max(xs) - min(xs) < 1.0 and max(ys) - min(ys) < 1.0:
+                    # Busy but going nowhere (a loop between two waypoints,
+                    # a target that cannot be reached): give the target up.
+                    self._give_up(self._target_key(self.mode))
+                    self._recent.clear()
         action, mode = self._decide_action(obs)
         self.mode = mode
         self.last_action = action
