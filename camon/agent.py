@@ -188,6 +188,9 @@ class Agent:
         self._midterm: tuple[float, float] | None = None
         self._fails: dict[tuple, int] = {}
         self._recent: deque = deque(maxlen=40)
+        self._grid_key: tuple | None = None
+        self._grid_cache: PlanGrid | None = None
+        self._coll_marks = 0
         self._bad_frontiers: list[tuple[float, float]] = []
         self._midterm_since = 0
         self._midterm_for: tuple[float, float] | None = None
@@ -221,7 +224,7 @@ class Agent:
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
-            grid = build_grid(self.map, self.collisions)
+            grid = self._grid()
             self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, obs.x, obs.y, obs.yaw)]
             self._frontier = None
         if trying:
@@ -256,7 +259,7 @@ class Agent:
                 if self._fails[key] >= 3:
                     self._give_up(key)
                 self.stats.escapes += 1
-                grid = build_grid(self.map, self.collisions)
+                grid = self._grid()
                 self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, *self.pose)]
                 self._frontier = self._midterm = None
                 return self.queue.pop(0)
@@ -355,7 +358,7 @@ class Agent:
                 self.queue = [("left", "back_off")] * 5 + [("forward", "back_off")] * 2
                 return "left", "back_off"
             return None
-        grid = build_grid(self.map, self.collisions)
+        grid = self._grid()
         goal = np.zeros(grid.traversable.shape, bool)
         rr = np.floor((wy - grid.oy) / grid.res).astype(int)
         cc = np.floor((wx - grid.ox) / grid.res).astype(int)
@@ -438,7 +441,7 @@ class Agent:
                 or self._midterm_for != point):
             mid = midterm_goal(self.topology.graph, x, y, point)
             self._midterm, self._midterm_since, self._midterm_for = mid, self.step, point
-        grid = build_grid(self.map, self.collisions, extra=[point])
+        grid = self._grid([point])
         step = self._go(grid, mid)
         if step.reached and mid != point:
             step = self._go(grid, point)
@@ -468,6 +471,14 @@ class Agent:
             return Step("noop", reachable=False)
         return self._follow(next_action(grid, cost_field(grid, goal), *self.pose, tolerance_m=0.3), None)
 
+    def _grid(self, extra: list[tuple[float, float]] = ()) -> PlanGrid:
+        """The planning grid of this step (built once per step and target)."""
+        key = (self.step, self.map.version, int(self._coll_marks), tuple(extra))
+        if self._grid_key != key:
+            self._grid_cache = build_grid(self.map, self.collisions, extra=list(extra))
+            self._grid_key = key
+        return self._grid_cache
+
     def _follow(self, step: Step, mode: str | None) -> Step:
         """Queue the actions a step commits to (a turn round a corner, then
         the step forward)."""
@@ -493,7 +504,7 @@ class Agent:
     def options(self) -> list[Option]:
         """A_i: the rooms not yet searched, with geodesic distances."""
         x, y, _ = self.pose
-        grid = build_grid(self.map, self.collisions)
+        grid = self._grid()
         dist = distance_field(grid.traversable, self._here(grid), grid.res)
         out = []
         for room in self.rooms.rooms.values():
@@ -552,7 +563,7 @@ class Agent:
 
     def _frontier_action(self, within: int | None = None) -> tuple[str, str]:
         x, y, yaw = self.pose
-        grid = build_grid(self.map, self.collisions)
+        grid = self._grid()
         if self._frontier is not None and within is None and self.step - self._frontier_since < 40:
             step = self._go(grid, self._frontier)
             if step.reachable and not step.reached:
@@ -612,5 +623,6 @@ class Agent:
             if 0 <= r < self.collisions.shape[0] and 0 <= c < self.collisions.shape[1]:
                 self.collisions[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
         self._frontier = None
+        self._coll_marks += 1
 
 

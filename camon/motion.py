@@ -58,11 +58,11 @@ class PlanGrid:
 def build_grid(smap: SemanticMap, collisions: np.ndarray | None = None, extra: list[tuple[float, float]] = (),
                radius: float = ROBOT_RADIUS + CLEARANCE) -> PlanGrid:
     """Obstacles (and collision marks) dilated by the robot's radius; unknown is free."""
-    known = smap.known()
-    rows, cols = np.nonzero(known) if known.any() else (np.array([smap.shape[0] // 2]), np.array([smap.shape[1] // 2]))
+    box = smap.known_bbox() or (smap.shape[0] // 2, smap.shape[0] // 2 + 1, smap.shape[1] // 2,
+                                smap.shape[1] // 2 + 1)
     m = int(MARGIN_M / smap.res)
-    r0, r1 = max(0, rows.min() - m), min(smap.shape[0], rows.max() + m + 1)
-    c0, c1 = max(0, cols.min() - m), min(smap.shape[1], cols.max() + m + 1)
+    r0, r1 = max(0, box[0] - m), min(smap.shape[0], box[1] + m)
+    c0, c1 = max(0, box[2] - m), min(smap.shape[1], box[3] + m)
     # Points that must be on the grid (a goal beyond the known area) widen it.
     for x, y in extra:
         r, c = smap.world_to_cell(x, y)

@@ -96,6 +96,7 @@ class SemanticMap:
         self.instances: dict[int, ObjectInstance] = {}
         self.frames = 0
         self.version = 0  # bumped on every change of the free space
+        self._bbox: tuple[int, int, int, int] | None = None
         self._rays = self._pixel_rays()
 
     # ------------------------------------------------------------- geometry
@@ -230,6 +231,14 @@ class SemanticMap:
 
         hr, hc = self.world_to_cell(px[hit], py[hit])
         self.obstacle[hr, hc] = True
+        # The known area's bounding box, in the fixed world grid.
+        rows = np.concatenate([poly[:, 1], [r_cam]])
+        cols = np.concatenate([poly[:, 0], [c_cam]])
+        box = (int(rows.min()) + self.origin[0], int(rows.max()) + self.origin[0] + 1,
+               int(cols.min()) + self.origin[1], int(cols.max()) + self.origin[1] + 1)
+        b = self._bbox
+        self._bbox = box if b is None else (min(b[0], box[0]), max(b[1], box[1]), min(b[2], box[2]),
+                                            max(b[3], box[3]))
         if semantic is not None:
             sem = semantic[::s, ::s]
             inst = instance[::s, ::s] if instance is not None else None
@@ -273,6 +282,14 @@ class SemanticMap:
     def free(self) -> np.ndarray:
         """Known free floor."""
         return self.explored & ~self.obstacle
+
+    def known_bbox(self) -> tuple[int, int, int, int] | None:
+        """(r0, r1, c0, c1) in the array frame enclosing every known cell."""
+        if self._bbox is None:
+            return None
+        b, o = self._bbox, self.origin
+        h, w = self.shape
+        return (max(0, b[0] - o[0]), min(h, b[1] - o[0]), max(0, b[2] - o[1]), min(w, b[3] - o[1]))
 
     def known(self) -> np.ndarray:
         return self.explored | self.obstacle

@@ -151,13 +151,13 @@ class Topology:
         if not force and (smap.version == self._built_version or
                           abs(free_cells - self._built_free) < self.rebuild_cells):
             return False
-        known = smap.known()
-        if not known.any():
+        box = smap.known_bbox()
+        if box is None:
             return False
-        rows, cols = np.nonzero(known)
         m = int(math.ceil(self.radius / smap.res)) + 2
-        r0, r1 = max(0, rows.min() - m), min(known.shape[0], rows.max() + m + 1)
-        c0, c1 = max(0, cols.min() - m), min(known.shape[1], cols.max() + m + 1)
+        h, w = smap.shape
+        r0, r1 = max(0, box[0] - m), min(h, box[1] + m)
+        c0, c1 = max(0, box[2] - m), min(w, box[3] + m)
         free = smap.free()[r0:r1, c0:c1]
         obstacle = smap.obstacle[r0:r1, c0:c1]
         self.nav = navigable(free, obstacle, smap.res, self.radius)
