@@ -188,6 +188,8 @@ class Agent:
         self._midterm: tuple[float, float] | None = None
         self._fails: dict[tuple, int] = {}
         self._recent: deque = deque(maxlen=40)
+        self._wander: tuple[float, float] | None = None
+        self._wander_since = 0
         self._grid_key: tuple | None = None
         self._grid_cache: PlanGrid | None = None
         self._coll_marks = 0
@@ -294,7 +296,33 @@ class Agent:
             act = self._room_action()
             if act is not None:
                 return act
-        return self._frontier_action()
+        act = self._frontier_action()
+        if act[0] == "noop":
+            return self._wander_action()
+        return act
+
+    def _wander_action(self) -> tuple[str, str]:
+        """Nothing left to search that we know of: forgive the targets given
+        up on, and meanwhile walk to a far part of the known floor, which
+        shows the map from new angles. A robot is never idle."""
+        self._bad_frontiers.clear()
+        self._fails.clear()
+        self.done_rooms = {r.id for r in self.rooms.rooms.values() if r.explored >= ROOM_DONE}
+        grid = self._grid()
+        if self._wander is None or math.dist(self._wander, self.pose[:2]) < 0.5 or self.step - self._wander_since > 60:
+            cells = np.argwhere(grid.traversable)
+            if len(cells) == 0:
+                return "left", "wander"
+            pick = cells[self.rng.integers(len(cells), size=min(len(cells), 50))]
+            far = max(pick, key=lambda rc: math.dist(grid.world(*rc), self.pose[:2]))
+            self._wander, self._wander_since = grid.world(*far), self.step
+        step = self._go(grid, self._wander)
+        if not step.reachable or step.reached or step.action == "noop":
+            # Hemmed in where the planner sees no way: step to the open side.
+            self._wander = None
+            self.queue = [(a, "wander") for a in escape_plan(self.rng, grid, *self.pose)]
+            return self.queue.pop(0)
+        return step.action, "wander"
 
     # ------------------------------------------------------------- goals
 

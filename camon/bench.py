@@ -179,6 +179,35 @@ def print_ms_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, str]
         stat = r["params"].get("stat", "")
         target = (targets or {}).get((r["figure"], stat))
         t = "" if target is None else f"< {target} ms " + ("ok" if r["value"] < target else "ABOVE")
-        print(f"{r['figure']:<24}{stat:<6}{r['value']:>10.2f}{(r['limit'] or 0):>10.2f}{(r['ratio'] or 0):>8.3f}  {t}")
+        print(f"{r['figure']:<24}{stat:<6}{r['value']:>10.2f}{(r['limit'] or 0):>10.2f}{(r['ratio'] or 0):>9.3f}  {t}")
     if rows:
         print(f"limit: {rows[0]['params']['limit_is']}, measured in the same run")
+
+
+def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list[dict]:
+    """Milliseconds per planning step of the robot (goal, room and frontier
+    planning with FMM, not perception) on real in-process episodes. The limit
+    is the simulator's time to serve one robot step (render and physics) in
+    the same episodes: planning under it keeps up with the world."""
+    import numpy as np
+
+    from camon.solo import run_solo
+    from sim_server.world import World, WorldConfig
+
+    motion: list[float] = []
+    step_ms: list[float] = []
+    with World(WorldConfig(num_robots=1, max_steps=max_steps)) as world:
+        for seed in seeds:
+            print(f"bench motion: episode of seed {seed} ...", file=out, flush=True)
+            r = run_solo(seed, max_steps=max_steps, world=world)
+            motion += r.motion_ms
+            world.reset(seed=seed, max_steps=max_steps)
+            t0 = time.perf_counter()
+            for _ in range(20):
+                world.step({0: "left"})
+            step_ms.append((time.perf_counter() - t0) * 1000 / 20)
+    limit = float(np.median(step_ms))
+    params = {"seeds": seeds, "max_steps": max_steps, "samples": len(motion),
+              "limit_is": "simulator time for one robot step"}
+    return [row("motion_step_ms", float(np.percentile(motion, q)), "ms", limit, {**params, "stat": stat})
+            for stat, q in (("p50", 50), ("p95", 95))]

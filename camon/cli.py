@@ -28,6 +28,27 @@ def _int_list0(text: str) -> list[int]:
     return values
 
 
+def _seed_range(text: str) -> list[int]:
+    """0-19, or 1,4,7, or a mix: 0-3,9."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = part.split("-", 1)
+                lo, hi = int(a), int(b)
+                if hi < lo:
+                    raise ValueError
+                out += list(range(lo, hi + 1))
+            elif part:
+                out.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seeds like 0-19 or 1,4,7, got {text!r}") from None
+    if not out or any(v < 0 for v in out):
+        raise argparse.ArgumentTypeError(f"expected non-negative seeds, got {text!r}")
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="camon", description="CAMON runtime: cooperative multi-robot object navigation.")
     p.add_argument("--version", action="version", version=f"camon {__version__}")
@@ -56,9 +77,22 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--width", type=int, default=320)
     sim.add_argument("--height", type=int, default=240)
     sim.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    mot = bsub.add_parser("motion", help="milliseconds per planning step of a robot on real episodes")
+    mot.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="episode seeds (default 0,1,2)")
+    mot.add_argument("--max-steps", type=int, default=400, help="steps per episode (default 400)")
+    mot.add_argument("--json", action="store_true", help="print one JSON list of rows")
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
     perc.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="tour seeds (default 0,1,2)")
     perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    solo = sub.add_parser("solo", help="in-process episodes of one team without communication (independent "
+                                       "robots, or the greedy frontier explorer), as a table")
+    solo.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 or 1,4,7")
+    solo.add_argument("--agents", type=int, default=1, help="robots (default 1)")
+    solo.add_argument("--goals", type=int, default=3, help="goal categories (default 3)")
+    solo.add_argument("--max-steps", type=int, default=1000, help="step budget (default 1000)")
+    solo.add_argument("--explorers", default="camon,greedy",
+                      help="comma-separated: camon (rooms + planner), greedy (nearest frontier)")
+    solo.add_argument("--json", metavar="FILE", help="also write every episode's result as JSON")
     check = sub.add_parser("llm-check", help="send one member and one leader prompt to a model endpoint and "
                                               "say whether its answers are valid and how long they took")
     check.add_argument("--base-url", required=True,
@@ -79,7 +113,52 @@ def main(argv: list[str] | None = None) -> int:
         return _bench(args)
     if args.command == "llm-check":
         return _llm_check(args)
+    if args.command == "solo":
+        return _solo(args)
     return 2
+
+
+def _solo(args) -> int:
+    import json
+
+    import numpy as np
+
+    from camon.solo import run_solo
+    from sim_server.world import World, WorldConfig
+
+    explorers = [e.strip() for e in args.explorers.split(",") if e.strip()]
+    bad = [e for e in explorers if e not in ("camon", "greedy")]
+    if bad or not explorers:
+        print(f"camon solo: unknown explorer(s) {bad or explorers}; use camon, greedy", file=sys.stderr)
+        return 2
+    if not 1 <= args.agents <= 16 or not 1 <= args.goals <= 8 or args.max_steps < 1:
+        print("camon solo: --agents 1..16, --goals 1..8 and a positive --max-steps, please", file=sys.stderr)
+        return 2
+    rows, results = [], []
+    total = len(explorers) * len(args.seeds)
+    done = 0
+    with World(WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps)) as world:
+        for ex in explorers:
+            per = []
+            for seed in args.seeds:
+                r = run_solo(seed, agents=args.agents, goals=args.goals, max_steps=args.max_steps, explorer=ex,
+                             world=world)
+                done += 1
+                print(f"[{done}/{total}] {ex} seed {seed}: progress {r.metrics['progress']:.2f}, "
+                      f"{r.steps} steps, {r.wall_s:.1f} s", file=sys.stderr, flush=True)
+                per.append(r)
+                results.append({"explorer": ex, "seed": seed, "goals": r.goals, "found": r.found,
+                                "metrics": r.metrics, "steps": r.steps})
+            m = {k: float(np.mean([r.metrics[k] for r in per])) for k in ("success", "progress", "spl", "ppl")}
+            rows.append((ex, m, float(np.mean([r.steps for r in per]))))
+    print(f"\n{len(args.seeds)} seeds, {args.agents} robot(s), {args.goals} goals, {args.max_steps} steps")
+    print(f"{'explorer':<10}{'success':>9}{'progress':>10}{'spl':>8}{'ppl':>8}{'steps':>8}")
+    for ex, m, steps in rows:
+        print(f"{ex:<10}{m['success']:>9.3f}{m['progress']:>10.3f}{m['spl']:>8.3f}{m['ppl']:>8.3f}{steps:>8.0f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=1)
+    return 0
 
 
 def _llm_check(args) -> int:
@@ -132,6 +211,10 @@ def _bench(args) -> int:
             return 2
         rows = bench.bench_sim(args.robots, args.seed, args.rounds, args.width, args.height)
         bench.print_rows(rows, args.json, targets={("sim_steps_per_s", 3): 0.8})
+        return 0
+    if args.bench == "motion":
+        rows = bench.bench_motion(args.seeds, args.max_steps)
+        bench.print_ms_rows(rows, args.json, targets={("motion_step_ms", "p50"): 15.0})
         return 0
     if args.bench == "perception":
         rows = bench.bench_perception(args.seeds)

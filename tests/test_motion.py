@@ -1,0 +1,238 @@
+"""Motion on small hand-made grids with known answers, the robot's loop on
+real episodes, and its trajectories."""
+
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from camon.agent import Agent, AgentObservation
+from camon.motion import (
+    PlanGrid,
+    StuckDetector,
+    cost_field,
+    descend,
+    distance_field,
+    escape_plan,
+    midterm_goal,
+    nearest_room_point,
+    next_action,
+)
+from camon.perception.mapping import SemanticMap
+from camon.solo import run_solo
+from sim_server.world import World, WorldConfig
+
+
+def grid_of(rows: list[str], res=0.1) -> PlanGrid:
+    """'#' blocked, '.' free; row 0 at the bottom (y grows upwards)."""
+    a = np.array([[ch != "#" for ch in r] for r in reversed(rows)])
+    return PlanGrid(a, res, 0.0, 0.0, a.copy(), None)
+
+
+def test_distance_field_straight_and_around():
+    g = grid_of(["..........",
+                 "..........",
+                 ".....#....",
+                 ".....#....",
+                 ".....#...."])
+    goal = np.zeros_like(g.traversable)
+    goal[0, 9] = True
+    d = distance_field(g.traversable, goal, g.res)
+    assert d[0, 9] == 0.0
+    assert d[0, 6] == pytest.approx(0.3, abs=0.02)  # straight along the row
+    # Blocked straight on: around the wall top (up 3 rows, over, down).
+    assert d[0, 4] > 0.5 + 0.4
+    assert np.isinf(d[1, 5])
+
+
+def test_next_action_turns_then_goes():
+    g = grid_of(["." * 20] * 20)
+    goal = np.zeros_like(g.traversable)
+    goal[10, 18] = True  # east of the robot
+    d = distance_field(g.traversable, goal, g.res)
+    x, y = g.world(10, 3)
+    assert next_action(g, d, x, y, 0.0).action == "forward"
+    assert next_action(g, d, x, y, math.pi / 2).action == "right"
+    assert next_action(g, d, x, y, -math.pi / 2).action == "left"
+    # Within a little over half a turn (16 degrees) it goes straight: no see-saw.
+    assert next_action(g, d, x, y, math.radians(15)).action == "forward"
+    gx, gy = g.world(10, 18)
+    assert next_action(g, d, gx, gy, 0.0).reached
+
+
+def test_next_action_unreachable():
+    g = grid_of(["....#....", "....#....", "....#...."])
+    goal = np.zeros_like(g.traversable)
+    goal[1, 8] = True
+    d = distance_field(g.traversable, goal, g.res)
+    x, y = g.world(1, 1)
+    assert not next_action(g, d, x, y, 0.0).reachable
+
+
+def test_descend_follows_the_gradient():
+    g = grid_of(["......", "......", "......"])
+    goal = np.zeros_like(g.traversable)
+    goal[1, 5] = True
+    d = distance_field(g.traversable, goal, g.res)
+    path = descend(d, (1, 0), 20)
+    assert path[-1] == (1, 5) and all(d[a] >= d[b] for a, b in zip(path, path[1:], strict=False))
+
+
+def test_cost_field_keeps_off_walls():
+    # A wide corridor: the slow-near-walls cost makes the middle the fastest way.
+    g = grid_of(["#" * 30] + ["." * 30] * 9 + ["#" * 30])
+    import cv2
+
+    from camon.motion import ROBOT_RADIUS
+
+    free = g.traversable.astype(np.uint8)
+    g.clearance = cv2.distanceTransform(free, cv2.DIST_L2, 5) * g.res
+    g.traversable = g.clearance > ROBOT_RADIUS
+    goal = np.zeros_like(g.traversable)
+    goal[:, 28] = g.traversable[:, 28]
+    t = cost_field(g, goal)
+    mid = t[5, 2]
+    edge = t[2, 2]
+    assert np.isfinite(mid) and mid < edge
+
+
+def test_nearest_room_point_and_midterm_goal():
+    smap = SemanticMap()
+    smap.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)
+    labels = np.zeros(smap.shape, np.int32)
+    r, c = smap.world_to_cell(np.array([3.0, 4.0]), np.array([-1.0, 1.0]))
+    labels[r[0]:r[1], c[0]:c[1]] = 8  # room 7 spans x 3..4, y -1..1
+    g = nx.Graph()
+    for n in [(0.0, 0.0), (1.5, 0.0), (3.2, 0.5), (3.8, -0.5), (-2.0, 0.0)]:
+        g.add_node(n, cell=tuple(int(v) for v in smap.world_to_cell(*n)))
+    g.add_edge((0.0, 0.0), (1.5, 0.0), length=1.5)
+    g.add_edge((1.5, 0.0), (3.2, 0.5), length=1.8)
+    g.add_edge((3.2, 0.5), (3.8, -0.5), length=1.2)
+    g.add_edge((0.0, 0.0), (-2.0, 0.0), length=2.0)
+    # Of the two nodes inside the room, the nearer to the robot.
+    assert nearest_room_point(g, labels, 7, smap, 0.0, 0.0) == (3.2, 0.5)
+    # Dijkstra: the first waypoint 0.6 m or more along the way.
+    assert midterm_goal(g, 0.1, 0.0, (3.2, 0.5)) == (1.5, 0.0)
+    assert midterm_goal(g, 1.4, 0.0, (3.2, 0.5)) == (3.2, 0.5)
+    # No graph: the target itself.
+    assert midterm_goal(nx.Graph(), 0.0, 0.0, (3.0, 0.0)) == (3.0, 0.0)
+
+
+def test_stuck_detection_and_escape():
+    s = StuckDetector(window=8, min_move_m=0.3, collisions=3)
+    assert not s.update(0, 0, True, True)
+    assert not s.update(0, 0, True, True)
+    assert s.update(0, 0, True, True)  # three bumps in a row
+    s.reset()
+    for i in range(7):
+        assert not s.update(0.01 * i, 0, False, True)
+    assert s.update(0.08, 0, False, True)  # eight steps, 8 cm: no progress
+    # The way out turns to the open side.
+    g = grid_of(["." * 20] * 10 + ["#" * 20] * 10)  # open to the north (+y), blocked south
+    x, y = g.world(9, 10)
+    plan = escape_plan(np.random.default_rng(0), g, x, y, -math.pi / 2)  # facing the blocked side
+    assert plan[-2:] == ["forward", "forward"] and len(plan) - 2 in (5, 6, 7)
+
+
+@pytest.fixture(scope="module")
+def world():
+    with World(WorldConfig(num_robots=1, num_goals=3, max_steps=1000)) as w:
+        yield w
+
+
+def _goal_pose(world, dist):
+    """A free pose at `dist` from a goal's footprint that sees it."""
+    from tests.test_world import _view_pose
+
+    for obj in world.house.objects_of(world.goals[0]):
+        if obj.support is None and _view_pose(world, obj, dist) is not None:
+            return obj
+    return None
+
+
+@pytest.mark.parametrize("dist,calls", [(0.85, True), (1.3, False)])
+def test_the_robot_calls_found_only_within_reach(world, dist, calls):
+    for seed in range(6):
+        world.reset(seed=seed, num_goals=1)
+        obj = _goal_pose(world, dist)
+        if obj is None:
+            continue
+        agent = Agent(0, world.goals)
+        o = world.observation(0)
+        agent.map.update(o.depth, o.pose.x, o.pose.y, o.pose.yaw, o.semantic, o.instance)
+        agent.step = 20  # past the start panorama
+        obs = AgentObservation.from_world(o)
+        obs.step = 20
+        action = agent.act(obs)
+        assert (action == "found") is calls, (dist, action, agent.mode)
+        if calls:
+            res = world.step({0: action})
+            assert res.observations[0].found.success
+        agent.close()
+        return
+    pytest.fail("no seed with a pose seeing a goal")
+
+
+def _runs(traj, pred):
+    best = cur = 0
+    for t in traj:
+        cur = cur + 1 if pred(t) else 0
+        best = max(best, cur)
+    return best
+
+
+def check_trajectory(traj):
+    """No pushing into a wall or see-sawing for more than 20 steps in a row."""
+    pushing = _runs(traj, lambda t: t.collided)
+    assert pushing <= 20, f"{pushing} collisions in a row"
+    alternating = 0
+    cur = 0
+    for a, b in zip(traj, traj[1:], strict=False):
+        see_saw = {a.action, b.action} == {"left", "right"}
+        cur = cur + 1 if see_saw else 0
+        alternating = max(alternating, cur)
+    assert alternating <= 20, f"{alternating} left/right alternations in a row"
+    # Standing on one spot for more than 20 steps, other than a panorama.
+    still = 0
+    cur = 0
+    for a, b in zip(traj, traj[1:], strict=False):
+        moved = math.hypot(b.x - a.x, b.y - a.y) > 1e-6
+        cur = 0 if moved or b.mode == "panorama" else cur + 1
+        still = max(still, cur)
+    assert still <= 20, f"{still} steps without moving"
+
+
+@pytest.mark.slow
+def test_twenty_seeds_one_robot_trajectories(world):
+    progress = []
+    for seed in range(20):
+        r = run_solo(seed, goals=3, max_steps=1000, world=world)
+        progress.append(r.metrics["progress"])
+        check_trajectory(r.trajectories[0])
+        assert 0.0 <= r.metrics["spl"] <= r.metrics["ppl"] + 1e-9 <= 1.0 + 1e-9
+    assert np.mean(progress) >= 0.8, progress
+
+
+def test_solo_and_bench_motion_commands(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    camon = os.path.join(os.path.dirname(sys.executable), "camon")
+    out = tmp_path / "solo.json"
+    r = subprocess.run([camon, "solo", "--seeds", "5", "--max-steps", "150", "--json", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "camon" in r.stdout and "greedy" in r.stdout and "progress" in r.stdout
+    res = json.loads(out.read_text())
+    assert [x["explorer"] for x in res] == ["camon", "greedy"]
+    r = subprocess.run([camon, "bench", "motion", "--seeds", "5", "--max-steps", "60", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert [x["params"]["stat"] for x in rows] == ["p50", "p95"]
+    assert all(x["figure"] == "motion_step_ms" and x["value"] > 0 and x["limit"] > 0 for x in rows)
+    r = subprocess.run([camon, "solo", "--seeds", "3-1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "seeds" in r.stderr
