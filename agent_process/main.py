@@ -1,9 +1,10 @@
 """`camon-agent --id N`: one robot as one OS process.
 
 It declares its liveliness token, receives its observations on
-agent/<id>/obs, and answers each with an action on agent/<id>/act. The
-policy here is the map-less scripted one of camon.policies; the full CAMON
-robot (map, planner, leader) plugs in through the same loop.
+agent/<id>/obs, and answers each with an action on agent/<id>/act. With
+`--policy camon` (the default) it is the full robot: map, rooms, planner,
+and its team through the leadership runtime; `random-walk` and `scripted`
+are map-less policies for smoke tests and benchmarks.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from camon.zconf import ConfigError, make_config, open_session
 
 log = logging.getLogger("camon.agent")
 POLICIES = {"random-walk": RandomWalk, "scripted": Scripted}
+ORGANIZATIONS = ("camon", "fixed-leader", "broadcast", "independent")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,7 +36,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
     p.add_argument("--mode", default="client", choices=("client", "peer"), help="Zenoh mode (default client)")
     p.add_argument("--config", metavar="FILE", help="Zenoh JSON5 configuration file")
-    p.add_argument("--policy", default="random-walk", choices=sorted(POLICIES))
+    p.add_argument("--policy", default="camon", choices=["camon", *sorted(POLICIES)],
+                   help="camon: the full robot (default); random-walk, scripted: map-less test policies")
+    p.add_argument("--organization", default="camon", choices=ORGANIZATIONS,
+                   help="how the team decides (default camon: the migrating leader)")
+    p.add_argument("--planner", default="commonsense", choices=("commonsense", "openai"),
+                   help="commonsense (embedded, no network) or openai (any OpenAI-compatible endpoint)")
+    p.add_argument("--llm-base-url", help="for --planner openai, e.g. http://127.0.0.1:8000/v1")
+    p.add_argument("--llm-model", help="for --planner openai: the model name")
+    p.add_argument("--conversation", metavar="FILE", help="append this robot's prompts and answers (JSON lines)")
+    p.add_argument("--lease-ms", type=int, help="Zenoh link lease: how soon a hung peer is noticed")
     p.add_argument("--seed", type=int, default=0, help="seed of the policy's random choices")
     p.add_argument("--wait", type=float, default=120.0, help="seconds to wait for the simulator's episode")
     p.add_argument("--stay", action="store_true", help="keep serving after the episode ends (default: exit)")
@@ -50,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         keys = Keys(args.team)
-        conf = make_config(args.mode, args.listen, args.connect, args.config)
+        conf = make_config(args.mode, args.listen, args.connect, args.config, lease_ms=args.lease_ms)
+        if args.planner == "openai" and not (args.llm_base_url and args.llm_model):
+            raise ValueError("--planner openai needs --llm-base-url and --llm-model")
     except (ConfigError, ValueError) as e:
         print(f"camon-agent: {e}", file=sys.stderr)
         return 2
@@ -61,6 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"camon-agent: {e}", file=sys.stderr)
         return 1
     try:
+        if args.policy == "camon":
+            from agent_process.robot import CamonRobot
+
+            return CamonRobot(session, keys, args).run(stop)
         return Robot(session, keys, args.id, POLICIES[args.policy](args.seed + 1000 * args.id),
                      stay=args.stay, wait_s=args.wait).run(stop)
     finally:

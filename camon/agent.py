@@ -587,6 +587,18 @@ class Agent:
         log.debug("robot %d: room %s, locks %s (%s)", self.id, assignment.room, assignment.locks, assignment.source)
         return self.rooms.rooms.get(assignment.room) if assignment.room is not None else None
 
+    def assign(self, room: int | None, point: tuple[float, float] | None, locks: list[str]) -> None:
+        """An interrupt from the leader: a new target (the robot's own room
+        id, or a point it has not mapped as a room yet) and new locks."""
+        if room is None and point is not None:
+            here = self.rooms.room_at(self.map, *point)
+            room = here.id if here is not None else None
+        self.target_room = room
+        self.locks = list(locks)
+        self._midterm = None
+        if room is None and point is not None:
+            self._frontier, self._frontier_since = point, self.step
+
     # ------------------------------------------------------------- frontiers
 
     def _frontier_action(self, within: int | None = None) -> tuple[str, str]:

@@ -61,8 +61,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     run.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
     run.add_argument("--team", default="default", help="team name: keys live under camon/<team>/")
-    run.add_argument("--policy", default="random-walk", choices=("random-walk", "scripted"),
-                     help="robot policy (default random-walk)")
+    run.add_argument("--policy", default="camon", choices=("camon", "random-walk", "scripted"),
+                     help="robot: camon (the full robot, default) or a map-less test policy")
+    run.add_argument("--organization", default="camon",
+                     choices=("camon", "fixed-leader", "broadcast", "independent"),
+                     help="how the team decides (default camon: the migrating leader)")
+    run.add_argument("--planner", default="commonsense", choices=("commonsense", "openai"),
+                     help="commonsense (embedded, no network, default) or openai")
+    run.add_argument("--llm-base-url", help="for --planner openai: the API root, e.g. http://127.0.0.1:8000/v1")
+    run.add_argument("--llm-model", help="for --planner openai: the model name")
+    run.add_argument("--chaos", action="append", default=[], metavar="SPEC",
+                     help="kill-leader@ROUND, stop-leader@ROUND (SIGSTOP), kill-agent:ID@ROUND (repeatable)")
+    run.add_argument("--lease-ms", type=int, help="Zenoh link lease for every process: how soon a hung peer "
+                                                  "is noticed (default Zenoh's 10000)")
     run.add_argument("--out", metavar="FILE", help="write the result as JSON")
     run.add_argument("--log-dir", metavar="DIR", help="where the processes' logs go (default: a new temp dir)")
     run.add_argument("--timeout", type=float, help="give up after this many seconds")
@@ -182,7 +193,9 @@ def _run(args) -> int:
     from camon.proc import stop_on_signals
 
     cfg = RunConfig(agents=args.agents, seed=args.seed, goals=args.goals, max_steps=args.max_steps,
-                    clock=args.clock, team=args.team, policy=args.policy, log_dir=args.log_dir,
+                    clock=args.clock, team=args.team, policy=args.policy, organization=args.organization,
+                    planner=args.planner, chaos=args.chaos, lease_ms=args.lease_ms,
+                    llm_base_url=args.llm_base_url, llm_model=args.llm_model, log_dir=args.log_dir,
                     timeout_s=args.timeout)
     try:
         cfg.validate()

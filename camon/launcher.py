@@ -10,12 +10,14 @@ way out, Ctrl-C included.
 from __future__ import annotations
 
 import json
+import os
 import queue
+import signal
 import sys
 import tempfile
 import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import zenoh
 
@@ -29,6 +31,28 @@ class RunError(RuntimeError):
     """The episode could not be run (a process died, nothing answered)."""
 
 
+CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent")
+
+
+@dataclass(frozen=True)
+class Chaos:
+    """`kill-leader@120`, `stop-leader@100` (SIGSTOP: a hang), `kill-agent:2@80`."""
+
+    action: str
+    at: int  # the simulator round
+    robot: int | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> Chaos:
+        what, sep, at = text.partition("@")
+        name, _, rid = what.partition(":")
+        if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (name.endswith("agent") != bool(rid)) or \
+                (rid and not rid.isdigit()):
+            raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
+                             f"kill-agent:ID@ROUND or stop-agent:ID@ROUND")
+        return cls(name, int(at), int(rid) if rid else None)
+
+
 @dataclass
 class RunConfig:
     agents: int = 3
@@ -37,7 +61,13 @@ class RunConfig:
     max_steps: int = 500
     clock: str = "lockstep"
     team: str = "default"
-    policy: str = "random-walk"
+    policy: str = "camon"
+    organization: str = "camon"
+    planner: str = "commonsense"
+    chaos: list[str] = field(default_factory=list)
+    lease_ms: int | None = None
+    llm_base_url: str | None = None
+    llm_model: str | None = None
     log_dir: str | None = None
     timeout_s: float | None = None
     frame_hz: float = 2.0
@@ -53,6 +83,19 @@ class RunConfig:
             raise ValueError(f"--max-steps must be positive, got {self.max_steps}")
         if self.clock not in ("lockstep", "realtime"):
             raise ValueError(f"--clock must be lockstep or realtime, got {self.clock!r}")
+        if self.organization not in ("camon", "fixed-leader", "broadcast", "independent"):
+            raise ValueError(f"--organization must be camon, fixed-leader, broadcast or independent, "
+                             f"got {self.organization!r}")
+        if self.planner not in ("commonsense", "openai"):
+            raise ValueError(f"--planner must be commonsense or openai, got {self.planner!r}")
+        if self.planner == "openai" and not (self.llm_base_url and self.llm_model):
+            raise ValueError("--planner openai needs --llm-base-url and --llm-model")
+        if self.lease_ms is not None and self.lease_ms < 200:
+            raise ValueError(f"--lease-ms must be at least 200, got {self.lease_ms}")
+        for c in self.chaos:
+            ch = Chaos.parse(c)
+            if ch.robot is not None and ch.robot >= self.agents:
+                raise ValueError(f"--chaos {c!r}: there is no robot {ch.robot}")
         Keys(self.team)
 
 
@@ -89,18 +132,80 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
     log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-run-")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     t0 = time.monotonic()
+    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
     with ProcessGroup(log_dir) as group:
         group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
-                                      "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz)))
+                                      "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease))
         for i in range(cfg.agents):
+            extra = ["--organization", cfg.organization, "--planner", cfg.planner,
+                     "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
+            if cfg.planner == "openai":
+                extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
             group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
-                                                "--team", cfg.team, "--policy", cfg.policy, "--seed", str(cfg.seed)))
+                                                "--team", cfg.team, "--policy", cfg.policy, "--seed", str(cfg.seed),
+                                                *lease, *(extra if cfg.policy == "camon" else [])))
         keys = Keys(cfg.team)
         session = open_session(make_config("client", connect=[endpoint]), wait_s=60.0, stop=stop)
         try:
             return _drive(cfg, group, session, keys, log_dir, t0, progress, stop)
         finally:
             session.close()
+
+
+def wire_kind(key: str) -> str:
+    """The kind of a message from its key (camon/<team>/...)."""
+    parts = key.split("/")[2:]
+    if not parts:
+        return "other"
+    if parts[0] == "agent" and len(parts) >= 3:
+        return parts[2]  # obs, act, interrupt
+    if parts[0] == "leader":
+        return "claim" if parts[-1] == "claim" else "leader"
+    if parts[0] == "sim" and len(parts) >= 2:
+        return parts[1]  # score, frame
+    return parts[0]  # telemetry, alive
+
+
+class _Watch:
+    """Everything the launcher sees on the wire: counts by kind, claims,
+    telemetry."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.messages: dict[str, int] = {}
+        self.bytes: dict[str, int] = {}
+        self.claims: list[tuple[float, object]] = []
+        self.telemetry: dict[int, object] = {}
+        self.asks: dict[int, list] = {}
+        self.malformed = 0
+
+    def on_sample(self, key: str, data: bytes) -> None:
+        from camon.leadership import Claim
+        from camon.runtime import Telemetry, dec
+
+        kind = wire_kind(key)
+        with self.lock:
+            self.messages[kind] = self.messages.get(kind, 0) + 1
+            self.bytes[kind] = self.bytes.get(kind, 0) + len(data)
+        try:
+            if kind == "claim":
+                c = dec(data, Claim)
+                with self.lock:
+                    self.claims.append((time.time(), c))
+            elif kind == "telemetry":
+                t = dec(data, Telemetry)
+                with self.lock:
+                    self.telemetry[t.robot] = t
+                    self.asks.setdefault(t.robot, []).extend(t.asks_new)
+        except Exception:
+            with self.lock:
+                self.malformed += 1
+
+    def holder(self) -> int | None:
+        with self.lock:
+            if not self.claims:
+                return None
+            return max(self.claims, key=lambda tc: (tc[1].epoch, tc[1].holder))[1].holder
 
 
 def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Keys, log_dir: str, t0: float,
@@ -113,14 +218,19 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
         if time.monotonic() > deadline or stop.is_set():
             raise RunError(f"the simulator did not come up within 60 s: see {log_dir}/sim.log")
     scores: queue.SimpleQueue = queue.SimpleQueue()
-    sub = session.declare_subscriber(keys.score, zenoh.handlers.Callback(
-        lambda s: scores.put(s.payload.to_bytes()), None, indirect=False))
+    watch = _Watch()
+    subs = [session.declare_subscriber(keys.score, zenoh.handlers.Callback(
+        lambda s: scores.put(s.payload.to_bytes()), None, indirect=False)),
+        session.declare_subscriber(f"{keys.root}/**", zenoh.handlers.Callback(
+            lambda s: watch.on_sample(str(s.key_expr), s.payload.to_bytes()), None, indirect=False))]
     try:
         info = sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock)
     except SimError as e:
         raise RunError(str(e)) from e
     bar = _Progress(cfg.max_steps) if progress else None
-    limit = cfg.timeout_s or (120.0 + 1.0 * cfg.max_steps * max(1, cfg.agents) / 4)
+    limit = cfg.timeout_s or (180.0 + 1.0 * cfg.max_steps * max(1, cfg.agents) / 3)
+    chaos = sorted((Chaos.parse(c) for c in cfg.chaos), key=lambda c: c.at)
+    done_chaos: list[dict] = []
     last: Score | None = None
     try:
         while not stop.is_set():
@@ -137,29 +247,119 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
             if score.episode != info.episode:
                 continue
             last = score
+            while chaos and score.round >= chaos[0].at:
+                done_chaos.append(_do_chaos(chaos.pop(0), group, watch, score.round))
             if bar:
                 bar.show(score)
             if score.done:
                 break
     finally:
-        sub.undeclare()
         if bar:
             bar.end()
     if last is None or not last.done:
+        for s in subs:
+            s.undeclare()
         raise RunError("interrupted before the episode ended")
     for i in range(cfg.agents):
         group.wait(f"agent{i}", 5.0)
+    time.sleep(0.3)  # the robots' last telemetry
+    for s in subs:
+        s.undeclare()
+    return _result(cfg, info, last, group, watch, done_chaos, log_dir, t0)
+
+
+def _do_chaos(ch: Chaos, group: ProcessGroup, watch: _Watch, rnd: int) -> dict:
+    target = watch.holder() if ch.action.endswith("leader") else ch.robot
+    entry = {"action": ch.action, "at": ch.at, "round": rnd, "target": target, "t": time.time()}
+    proc = group.procs.get(f"agent{target}") if target is not None else None
+    if proc is None or proc.poll() is not None:
+        entry["skipped"] = "no such live robot" if target is not None else "no leader yet"
+        return entry
+    os.kill(proc.pid, signal.SIGKILL if ch.action.startswith("kill") else signal.SIGSTOP)
+    sys.stderr.write(f"\nchaos: {ch.action} robot {target} at round {rnd}\n")
+    return entry
+
+
+def _percentiles(values: list[float]) -> dict:
+    import numpy as np
+
+    if not values:
+        return {"p50": None, "p95": None, "p99": None, "count": 0}
+    a = np.asarray(values)
+    return {"p50": round(float(np.percentile(a, 50)), 3), "p95": round(float(np.percentile(a, 95)), 3),
+            "p99": round(float(np.percentile(a, 99)), 3), "count": int(a.size)}
+
+
+TEAM_KINDS = ("ask", "ask_reply", "leader_ask", "leader_ask_reply", "recover_ask", "recover_ask_reply",
+              "direct_ask", "direct_ask_reply", "broadcast_ask", "broadcast_ask_reply", "claim", "interrupt",
+              "status_get", "status_get_reply", "status", "status_reply")
+
+
+def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: str, t0: float) -> dict:
+    from camon.leadership import lock_violations
+
+    with watch.lock:
+        tel = dict(watch.telemetry)
+        asks = {k: list(v) for k, v in watch.asks.items()}
+        claims = list(watch.claims)
+        wire_msgs, wire_bytes = dict(watch.messages), dict(watch.bytes)
+    all_asks = [a for v in asks.values() for a in v]
+    # Team messages as each robot's bus counted them at its wire boundary
+    # (queries and replies are not seen by a subscriber).
+    sent = {}
+    sent_bytes = {}
+    for t in tel.values():
+        for k, n in t.sent.items():
+            sent[k] = sent.get(k, 0) + n
+        for k, n in t.sent_bytes.items():
+            sent_bytes[k] = sent_bytes.get(k, 0) + n
+    team_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS)
+    consultations = sum(t.asks for t in tel.values())
+    leaders = []
+    seen = set()
+    holders: dict[int, set] = {}
+    double = 0
+    for ts, c in sorted(claims, key=lambda tc: (tc[1].epoch, tc[0])):
+        holders.setdefault(c.epoch, set()).add(c.holder)
+        if c.state is not None:
+            d, f = lock_violations(c.state)
+            double += d + f
+        if (c.epoch, c.holder) not in seen:
+            seen.add((c.epoch, c.holder))
+            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "t": round(ts, 3)})
+    for entry in chaos:
+        after = sorted(a for a in all_asks if a[0] >= entry["t"])
+        entry["next_ask_ms"] = round(after[0][1], 2) if after else None
+        entry["next_ask_outcome"] = after[0][2] if after else None
+    recoveries = sum(1 for a in all_asks if a[2] in ("recovered",))
+    fallbacks: dict[str, int] = {}
+    for t in tel.values():
+        for k, n in t.fallbacks.items():
+            fallbacks[k] = fallbacks.get(k, 0) + n
     return {
         "config": {**asdict(cfg), "log_dir": log_dir},
         "episode": info.episode,
         "goals": list(info.goals),
         "found": list(last.found),
-        "metrics": {
-            **{k: last.metrics[k] for k in ("success", "progress", "spl", "ppl", "steps", "path_length",
-                                            "collisions", "failed_found")},
+        "metrics": {k: last.metrics[k] for k in ("success", "progress", "spl", "ppl", "steps", "path_length",
+                                                 "collisions", "failed_found")},
+        "comm": {
+            "messages": team_msgs, "bytes": sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
+            "consultations": consultations,
+            "messages_per_consultation": round(team_msgs / consultations, 3) if consultations else None,
+            "asks": consultations, "handoffs": max(0, len(leaders) - 1),
+            "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
+            "ask_latency_ms": _percentiles([a[1] for a in all_asks]),
+            "by_kind": sent, "wire": {"messages": wire_msgs, "bytes": wire_bytes},
         },
+        "leaders": leaders,
         "agents": [{"id": r.id, "steps": r.steps, "path_length": r.path_length, "collisions": r.collisions,
-                    "alive": group.alive(f"agent{r.id}") or r.alive} for r in last.robots],
+                    "found": list(tel[r.id].found) if r.id in tel else [],
+                    "alive": bool(group.alive(f"agent{r.id}") or (r.alive and group.returncode(f"agent{r.id}") == 0))}
+                   for r in last.robots],
+        "chaos": chaos,
+        "invariants": {"double_locks": double,
+                       "split_brain_epochs": sum(1 for h in holders.values() if len(h) > 1)},
         "dropped": dict(last.dropped),
         "wall_s": round(time.monotonic() - t0, 3),
     }
@@ -169,7 +369,8 @@ def format_table(result: dict) -> str:
     m = result["metrics"]
     c = result["config"]
     lines = [
-        f"CAMON episode: seed {c['seed']}, {c['agents']} robots, clock {c['clock']}, policy {c['policy']}",
+        f"CAMON episode: seed {c['seed']}, {c['agents']} robots, organization {c['organization']}, "
+        f"planner {c['planner']}, clock {c['clock']}",
         f"goals: {', '.join(result['goals'])}   found: {', '.join(result['found']) or '-'}",
         "",
         f"{'metric':<14}{'value':>10}",
@@ -181,9 +382,25 @@ def format_table(result: dict) -> str:
         lines.append(f"{k:<14}{int(m[k]):>10d}")
     lines.append(f"{'path_length':<14}{m['path_length']:>9.2f}m")
     lines.append(f"{'wall time':<14}{result['wall_s']:>9.1f}s")
-    lines += ["", f"{'robot':<7}{'steps':>7}{'path m':>9}{'collisions':>12}"]
+    comm = result.get("comm")
+    if comm:
+        lat = comm["ask_latency_ms"]
+        lines += ["", f"{'communication':<24}", f"{'-' * 24}",
+                  f"{'messages':<14}{comm['messages']:>10d}", f"{'consultations':<14}{comm['consultations']:>10d}",
+                  f"{'handoffs':<14}{comm['handoffs']:>10d}", f"{'interrupts':<14}{comm['interrupts']:>10d}",
+                  f"{'recoveries':<14}{comm['recoveries']:>10d}"]
+        if lat["count"]:
+            lines.append(f"ask latency ms p50 {lat['p50']}  p95 {lat['p95']}  p99 {lat['p99']}")
+        inv = result["invariants"]
+        lines.append(f"invariants: double locks {inv['double_locks']}, split-brain epochs "
+                     f"{inv['split_brain_epochs']}")
+        for ch in result.get("chaos", []):
+            lines.append(f"chaos: {ch['action']} robot {ch['target']} at round {ch['round']}; next ask "
+                         f"{ch.get('next_ask_ms')} ms ({ch.get('next_ask_outcome')})")
+    lines += ["", f"{'robot':<7}{'steps':>7}{'path m':>9}{'collisions':>12}  found"]
     for a in result["agents"]:
-        lines.append(f"{a['id']:<7}{a['steps']:>7}{a['path_length']:>9.2f}{a['collisions']:>12}")
+        lines.append(f"{a['id']:<7}{a['steps']:>7}{a['path_length']:>9.2f}{a['collisions']:>12}  "
+                     f"{', '.join(a.get('found', [])) or '-'}{'' if a['alive'] else '  (dead)'}")
     return "\n".join(lines)
 
 

@@ -86,12 +86,16 @@ class AskRequest(_M):
 
 
 class AskReply(_M):
-    kind: Literal["grant", "redirect", "error"]
+    """grant: the response and leadership; answer: the response only (the
+    fixed leader); status: a robot's state (broadcast); redirect, error."""
+
+    kind: Literal["grant", "answer", "status", "redirect", "error"]
     epoch: int = 0
     holder: int | None = None
     chain: list[int] = []
     response: Response | None = None
     state: GlobalState | None = None
+    status: Status | None = None
     reason: str = ""
 
 

@@ -55,6 +55,10 @@ class ProcessGroup:
         if p is not None and p.poll() is None:
             p.send_signal(sig)
 
+    def returncode(self, name: str) -> int | None:
+        p = self.procs.get(name)
+        return None if p is None else p.poll()
+
     def wait(self, name: str, timeout: float) -> int | None:
         try:
             return self.procs[name].wait(timeout)

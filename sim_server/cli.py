@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goals", type=int, default=3, help="goal categories (default 3)")
     p.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     p.add_argument("--render-house", metavar="FILE.png", help="draw the house of --seed to a PNG and exit")
+    p.add_argument("--lease-ms", type=int, help="Zenoh link lease: how soon a hung robot is noticed")
     p.add_argument("--log-level", default="info", choices=LOG_LEVELS)
     return p
 
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         keys = Keys(args.team)
         config = WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
                              width=args.width, height=args.height)
-        conf = make_config(args.mode, args.listen, args.connect, args.config)
+        conf = make_config(args.mode, args.listen, args.connect, args.config, lease_ms=args.lease_ms)
     except (ConfigError, ValueError) as e:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 2

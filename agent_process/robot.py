@@ -1,0 +1,112 @@
+"""The full CAMON robot as a process: the robot's loop (camon.agent) over the
+simulator's Zenoh keys, and its team over the bus (camon.runtime)."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import time
+
+import zenoh
+
+from camon.agent import Agent, AgentObservation
+from camon.bus import ZenohBus
+from camon.perception.mapping import CameraModel
+from camon.planning import Planner
+from camon.planning.log import ConversationLog
+from camon.protocol import Action, Keys, MalformedMessage, Observation, decode, encode
+from camon.runtime import TeamRuntime, enc
+from camon.simclient import SimClient, SimError
+
+log = logging.getLogger("camon.agent")
+TELEMETRY_EVERY = 5
+BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exist
+
+
+class CamonRobot:
+    def __init__(self, session: zenoh.Session, keys: Keys, args):
+        self.session = session
+        self.keys = keys
+        self.args = args
+        self.id = args.id
+        self.sim = SimClient(session, keys)
+        self.events: queue.SimpleQueue = queue.SimpleQueue()
+
+    def _planner(self) -> Planner:
+        convo = ConversationLog(self.args.conversation) if self.args.conversation else None
+        if self.args.planner == "openai":
+            from camon.chat import ChatClient
+
+            chat = ChatClient(self.args.llm_base_url, self.args.llm_model)
+            return Planner.from_name("openai", robot=self.id, chat=chat, log=convo)
+        return Planner.from_name("commonsense", robot=self.id, log=convo)
+
+    def run(self, stop) -> int:
+        s = self.session
+        put = self.events.put
+        sub = s.declare_subscriber(self.keys.obs(self.id), zenoh.handlers.Callback(
+            lambda smp: put(smp.payload.to_bytes()), None, indirect=False))
+        act_pub = s.declare_publisher(self.keys.act(self.id), congestion_control=zenoh.CongestionControl.BLOCK)
+        bus = ZenohBus(s, self.keys.root)
+        token = bus.token(f"alive/agent/{self.id}")
+        team = agent = None
+        try:
+            try:
+                info = self.sim.wait_for_episode(self.args.wait, stop)
+            except SimError as e:
+                if stop.is_set():
+                    return 0
+                log.error("%s", e)
+                return 1
+            cam = CameraModel()
+            planner = self._planner()
+            team = TeamRuntime(bus, self.id, info.goals, info.agents, self.args.organization, planner)
+            agent = Agent(self.id, info.goals, planner=planner, team=team, camera=cam, max_steps=info.max_steps,
+                          seed=self.args.seed)
+            team.attach(agent)
+            log.info("episode %d: goals %s, %d robots, organization %s", info.episode, info.goals, info.agents,
+                     self.args.organization)
+            try:
+                first = self.sim.observe(self.id)
+                self.events.put(first)
+            except SimError as e:
+                log.warning("no first observation yet: %s", e)
+            last_step = -1
+            while not stop.is_set():
+                try:
+                    item = self.events.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                try:
+                    obs = item if isinstance(item, Observation) else decode(item, Observation)
+                    aobs = AgentObservation.from_wire(obs)
+                except MalformedMessage as e:
+                    log.warning("dropped a malformed observation: %s", e)
+                    continue
+                if obs.episode != info.episode or obs.robot != self.id or obs.step <= last_step:
+                    continue
+                last_step = obs.step
+                if obs.done:
+                    break
+                team.apply_pending(agent)
+                if obs.step == BOOTSTRAP_STEP:
+                    team.maybe_bootstrap()
+                action = agent.act(aobs)
+                act_pub.put(encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action)))
+                if obs.step % TELEMETRY_EVERY == 0:
+                    bus.publish(f"telemetry/{self.id}", enc(team.telemetry(agent)), "telemetry")
+            if team is not None and agent is not None:
+                bus.publish(f"telemetry/{self.id}", enc(team.telemetry(agent, done=True)), "telemetry")
+                time.sleep(0.2)  # let the last report leave before the session closes
+            log.info("episode over for me at step %d: found %s", agent.step if agent else -1,
+                     sorted(agent.my_found) if agent else [])
+            return 0
+        finally:
+            if team is not None:
+                team.close()
+            if agent is not None:
+                agent.close()
+            bus.undeclare(token)
+            bus.close()
+            sub.undeclare()
+            act_pub.undeclare()

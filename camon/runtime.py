@@ -1,0 +1,511 @@
+"""A robot's team side over the bus: the organizations (camon, fixed-leader,
+broadcast, independent), the leader role and its queryable, interrupts,
+claims and telemetry. The robot's loop (camon.agent) sees only the `Team`
+interface; this module never touches the simulator.
+
+Threads: the robot's loop calls `decide` (which may send requests and wait
+for replies); the bus's server thread answers `leader`, `agent/<id>/ask` and
+`agent/<id>/status` queries; subscriber threads deliver claims and
+interrupts. One lock guards the leadership state machine.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import msgspec
+
+from camon.agent import Agent, Assignment
+from camon.bus import Bus
+from camon.leadership import (
+    AskReply,
+    AskRequest,
+    Claim,
+    GlobalState,
+    Interrupt,
+    Leadership,
+    Status,
+    lock_violations,
+    merge_status,
+)
+from camon.planning import Decision, MemberContext, Planner, Proposal, RobotRecord, RoomRecord
+
+log = logging.getLogger("camon.runtime")
+
+ORGANIZATIONS = ("camon", "fixed-leader", "broadcast", "independent")
+ASK_TIMEOUT_S = 0.5  # one get; a hung peer is given up on this fast
+DECIDE_DEADLINE_S = 4.0  # after this, the robot acts on its own proposal
+
+
+class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
+    v: int = 1
+    robot: int
+    t: float
+    step: int
+    x: float
+    y: float
+    organization: str
+    holder: int | None
+    epoch: int
+    leading: bool
+    locks: list[str]
+    found: list[str]
+    target: int | None
+    asks: int
+    asks_new: list[tuple[float, float, str]] = []  # (start time, ms, outcome) since the last report
+    fallbacks: dict[str, int] = {}
+    sent: dict[str, int] = {}
+    sent_bytes: dict[str, int] = {}
+    received: dict[str, int] = {}
+    received_bytes: dict[str, int] = {}
+    done: bool = False
+
+
+_enc = msgspec.msgpack.Encoder()
+
+
+def enc(obj) -> bytes:
+    return _enc.encode(obj)
+
+
+def dec(data: bytes, kind):
+    return msgspec.msgpack.decode(data, type=kind)
+
+
+@dataclass
+class RuntimeStats:
+    asks: int = 0
+    ask_log: list[tuple[float, float, str]] = field(default_factory=list)
+    fallbacks: Counter = field(default_factory=Counter)
+    malformed: Counter = field(default_factory=Counter)
+    refused: Counter = field(default_factory=Counter)
+    handoffs: int = 0
+    interrupts_sent: int = 0
+    interrupts_applied: int = 0
+    recoveries: int = 0
+    claims: int = 0
+
+
+class TeamRuntime:
+    """The `Team` of one robot process."""
+
+    def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
+                 planner: Planner | None = None):
+        if organization not in ORGANIZATIONS:
+            raise ValueError(f"unknown organization {organization!r}; expected one of {', '.join(ORGANIZATIONS)}")
+        self.bus = bus
+        self.me = robot
+        self.goals = list(goals)
+        self.agents = agents
+        self.org = organization
+        self.planner = planner or Planner(robot=robot)
+        self.lead = Leadership(robot, goals, agents)
+        self.lock = threading.RLock()
+        self.stats = RuntimeStats()
+        self.agent: Agent | None = None
+        self._found: set[str] = set()
+        self._state: GlobalState | None = None  # the last S_g seen (claims, grants)
+        self._alive: set[int] = {robot}
+        self._alive_at = 0.0
+        self._leader_q = None
+        self._loop = asyncio.new_event_loop()  # the server thread's, for the planner
+        self._pending_interrupt: Interrupt | None = None
+        self._reported = 0
+        if organization == "independent":
+            return
+        bus.serve(f"agent/{robot}/status", self._serve_status, "status")
+        bus.serve(f"agent/{robot}/ask", self._serve_direct, "direct_ask")
+        if organization == "camon":
+            bus.subscribe("leader/claim", self._on_claim, "claim")
+            bus.subscribe(f"agent/{robot}/interrupt", self._on_interrupt, "interrupt")
+        if organization == "fixed-leader" and robot == 0:
+            with self.lock:
+                self.lead._lead(1, GlobalState(), [])
+
+    def attach(self, agent: Agent) -> None:
+        self.agent = agent
+
+    # ------------------------------------------------------------- Team
+
+    def found(self) -> set[str]:
+        return self._found
+
+    def others(self) -> list[RobotRecord]:
+        st = self._state
+        if st is None:
+            return []
+        held: dict[int, list[str]] = {}
+        for g, rid in st.locks:
+            held.setdefault(rid, []).append(g)
+        # Only locks and positions: room ids in S_g are the team's, not ours.
+        return [RobotRecord(id=r.id, position=r.position, locks=sorted(held.get(r.id, [])), alive=r.alive)
+                for r in st.robots if r.id != self.me]
+
+    def rooms(self) -> list[RoomRecord]:
+        return []
+
+    def report_found(self, agent: Agent, category: str) -> None:
+        self._found.add(category)
+
+    def status(self) -> Status:
+        a = self.agent
+        if a is None:
+            return Status(robot=self.me, record=RobotRecord(id=self.me), found=sorted(self._found))
+        return Status(robot=self.me, record=a.record(), rooms=a.room_records(), found=sorted(self._found),
+                      steps=a.step, max_steps=a.max_steps)
+
+    # ------------------------------------------------------------- liveness
+
+    def alive(self, fresh: bool = False) -> set[int]:
+        if fresh or time.monotonic() - self._alive_at > 0.3:
+            ids = set()
+            for key in self.bus.alive("alive/agent/*", timeout=0.5):
+                try:
+                    ids.add(int(key.rsplit("/", 1)[1]))
+                except ValueError:
+                    continue
+            self._alive = ids | {self.me}
+            self._alive_at = time.monotonic()
+        return set(self._alive)
+
+    # ------------------------------------------------------------- bootstrap
+
+    def maybe_bootstrap(self) -> None:
+        """The lowest live robot collects everyone's first status and leads."""
+        if self.org != "camon" or self.lead.epoch > 0:
+            return
+        alive = self.alive(fresh=True)
+        if not self.lead.is_bootstrapper(alive):
+            return
+        statuses = [self.status()]
+        for r in self.bus.request("agent/*/status", b"", "status_get", timeout=1.0):
+            if r.ok:
+                try:
+                    st = dec(r.payload, Status)
+                except (msgspec.DecodeError, msgspec.ValidationError):
+                    self.stats.malformed["status"] += 1
+                    continue
+                if st.robot != self.me:
+                    statuses.append(st)
+        with self.lock:
+            claim = self.lead.bootstrap(statuses, alive)
+        if claim is not None:
+            log.info("robot %d leads at epoch 1 (bootstrap from %d statuses)", self.me, len(statuses))
+            self._became_leader(claim)
+
+    # ------------------------------------------------------------- deciding
+
+    def decide(self, agent: Agent, ctx: MemberContext, proposal: Decision) -> Assignment:
+        p: Proposal = proposal.value
+        if self.org == "independent":
+            return Assignment(p.action, list(p.locks), "self", p.thoughts)
+        t0 = time.perf_counter()
+        start = time.time()
+        self.stats.asks += 1
+        try:
+            if self.org == "camon":
+                a, outcome = self._decide_camon(ctx, p)
+            elif self.org == "fixed-leader":
+                a, outcome = self._decide_fixed(ctx, p)
+            else:
+                a, outcome = self._decide_broadcast(ctx, p)
+        except Exception:
+            log.exception("decision failed")
+            a, outcome = None, "error"
+        if a is None:
+            self.stats.fallbacks[outcome] += 1
+            a = Assignment(p.action, [g for g in p.locks if g not in self._found], "fallback", p.thoughts)
+        self.stats.ask_log.append((start, (time.perf_counter() - t0) * 1000, outcome))
+        agent.history.append(_turn(self.me, a))
+        return a
+
+    def _request(self, key: str, req: AskRequest, kind: str) -> list[AskReply]:
+        out = []
+        for r in self.bus.request(key, enc(req), kind, timeout=ASK_TIMEOUT_S):
+            try:
+                out.append(dec(r.payload, AskReply) if r.ok else AskReply(kind="error",
+                                                                         reason=_text(r.payload)))
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                self.stats.malformed["reply"] += 1
+        return out
+
+    def _decide_camon(self, ctx: MemberContext, p: Proposal) -> tuple[Assignment | None, str]:
+        deadline = time.monotonic() + DECIDE_DEADLINE_S
+        status = self.status()
+        outcome = "timeout"
+        while time.monotonic() < deadline:
+            alive = self.alive()
+            with self.lock:
+                target, who = self.lead.next_target(alive)
+                holder = self.lead.holder
+                if self.lead.leading or target == "self":
+                    if not self.lead.leading:
+                        claim = self.lead.take_lead_alone(status)
+                        self.stats.recoveries += 1
+                        log.warning("robot %d leads alone at epoch %d (no earlier leader alive)", self.me,
+                                    claim.epoch)
+                        self._became_leader(claim, lock_held=True)
+                    return self._decide_self(ctx, p, status, alive), "self"
+                req = self.lead.make_ask(p, status, ctx.options, recover_from=holder if target == "agent"
+                                         else None)
+            if target == "leader" and who is None:
+                self.maybe_bootstrap()
+                time.sleep(0.05)  # no leader claimed yet
+                continue
+            key = "leader" if target == "leader" else f"agent/{who}/ask"
+            replies = self._request(key, req, "ask" if target == "leader" else "recover_ask")
+            for reply in replies:
+                if reply.kind == "grant":
+                    with self.lock:
+                        claim = self.lead.on_reply(reply)
+                    if claim is None:
+                        continue
+                    if target == "agent":
+                        self.stats.recoveries += 1
+                    self._became_leader(claim)
+                    return self._assignment(reply.response, reply.state), "leader" if target == "leader" \
+                        else "recovered"
+                if reply.kind == "redirect" and reply.holder is not None:
+                    with self.lock:
+                        if reply.epoch >= self.lead.epoch and reply.holder != self.lead.holder:
+                            self.lead.holder = reply.holder
+                    outcome = "redirected"
+                elif reply.kind == "error":
+                    self.stats.refused[reply.reason[:40]] += 1
+                    return None, "refused"
+            if not replies:
+                # Nobody answered: leadership in transit while the holder's
+                # token is there; otherwise next_target turns to the chain.
+                self.alive(fresh=True)
+                outcome = "no_reply"
+            time.sleep(0.02)
+        return None, outcome
+
+    def _decide_self(self, ctx: MemberContext, p: Proposal, status: Status, alive: set[int]) -> Assignment:
+        """The leader asks itself: it decides and sends interrupts, keeps the lead."""
+        req = self.lead.make_ask(p, status, ctx.options)
+        lctx, state = self.lead.own_context(req, alive)
+        if lctx is None:
+            return Assignment(p.action, list(p.locks), "self", p.thoughts)
+        c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+        response, interrupts = self.lead.decide_as_leader(lctx, state, c)
+        self._state = self.lead.state
+        self._send_interrupts(interrupts)
+        return self._assignment(response, self.lead.state)
+
+    def _decide_fixed(self, ctx: MemberContext, p: Proposal) -> tuple[Assignment | None, str]:
+        status = self.status()
+        with self.lock:
+            if self.me == 0:
+                return self._decide_self(ctx, p, status, self.alive()), "self"
+            req = self.lead.make_ask(p, status, ctx.options)
+        for reply in self._request("agent/0/ask", req, "ask"):
+            if reply.kind == "answer":
+                self._state = reply.state
+                return self._assignment(reply.response, reply.state), "leader"
+            return None, "refused"
+        return None, "no_leader"
+
+    def _decide_broadcast(self, ctx: MemberContext, p: Proposal) -> tuple[Assignment | None, str]:
+        """Everyone is asked, everyone answers with its state; the asker then
+        decides as a leader would, over what it heard."""
+        status = self.status()
+        alive = self.alive()
+        state = merge_status(GlobalState(), status, self.goals)
+        req = self.lead.make_ask(p, status, ctx.options)
+        for rid in sorted(alive - {self.me}):
+            for reply in self._request(f"agent/{rid}/ask", req, "broadcast_ask"):
+                if reply.kind == "status" and reply.status is not None:
+                    state = merge_status(state, reply.status, self.goals)
+        self._found |= set(state.found)
+        scratch = Leadership(self.me, self.goals, self.agents)
+        scratch._lead(1, state, [])
+        lctx, st = scratch.own_context(req, alive)
+        if lctx is None:
+            return None, "no_rooms"
+        c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+        response, _ = scratch.decide_as_leader(lctx, st, c)
+        self._state = scratch.state
+        return self._assignment(response, scratch.state), "broadcast"
+
+    def _assignment(self, response, state: GlobalState | None) -> Assignment:
+        if state is not None:
+            self._state = state
+            self._found |= set(state.found)
+        return Assignment(response.action, [g for g in response.locks if g not in self._found], "leader",
+                          response.thoughts)
+
+    # ------------------------------------------------------------- leading
+
+    def _became_leader(self, claim: Claim, lock_held: bool = False) -> None:
+        self._state = claim.state
+        if claim.state is not None:
+            self._found |= set(claim.state.found)
+        self.stats.claims += 1
+        self.bus.publish("leader/claim", enc(claim), "claim")
+        if self._leader_q is None:
+            self._leader_q = self.bus.serve("leader", self._serve_leader, "leader_ask")
+
+    def _step_down(self) -> None:
+        if self._leader_q is not None:
+            self.bus.undeclare(self._leader_q)
+            self._leader_q = None
+
+    def _serve_leader(self, key: str, payload: bytes) -> tuple[bool, bytes]:
+        return self._serve_ask(payload, recovering=False)
+
+    def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes]:
+        try:
+            req = dec(payload, AskRequest)
+        except (msgspec.DecodeError, msgspec.ValidationError) as e:
+            self.stats.malformed["ask"] += 1
+            return False, enc(AskReply(kind="error", reason=f"malformed request: {e}"))
+        if self.org == "broadcast":
+            if req.asker not in self.alive() or req.asker == self.me:
+                return False, enc(AskReply(kind="error", reason="not a live robot of this team"))
+            if self.agent is not None:
+                self._found |= set(req.status.found)
+            return True, enc(AskReply(kind="status", status=self.status()))
+        if self.org == "fixed-leader":
+            return self._serve_fixed(req)
+        return self._serve_ask(payload, recovering=True)
+
+    def _serve_fixed(self, req: AskRequest) -> tuple[bool, bytes]:
+        alive = self.alive()
+        with self.lock:
+            if not self.lead.leading:
+                return False, enc(AskReply(kind="error", reason="not the fixed leader"))
+            refusal = self.lead.check(req, alive)
+            if refusal is not None:
+                self.stats.refused[refusal.reason[:40]] += 1
+                return False, enc(refusal)
+            lctx, state = self.lead.own_context(req, alive)
+            if lctx is None:
+                return False, enc(AskReply(kind="error", reason="none of the options is a known room"))
+            lctx = msgspec.structs.replace(lctx, asker=req.asker)
+            c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+            from camon.leadership import _to_local_room, apply_coordination
+
+            new_state = apply_coordination(state, lctx, c)
+            self.lead.state = new_state
+            self._state = new_state
+            local = _to_local_room(new_state, req.asker, c.response.action)
+            response = msgspec.structs.replace(c.response, action=local if local is not None else
+                                               c.response.action)
+        return True, enc(AskReply(kind="answer", epoch=self.lead.epoch, holder=self.me, response=response,
+                                  state=new_state))
+
+    def _serve_ask(self, payload: bytes, recovering: bool) -> tuple[bool, bytes]:
+        try:
+            req = dec(payload, AskRequest)
+        except (msgspec.DecodeError, msgspec.ValidationError) as e:
+            self.stats.malformed["ask"] += 1
+            return False, enc(AskReply(kind="error", reason=f"malformed request: {e}"))
+        alive = self.alive(fresh=recovering)
+        with self.lock:
+            lctx, refusal, state = self.lead.serve(req, alive, recovering=recovering)
+            if refusal is not None:
+                self.stats.refused[refusal.reason[:40]] += 1
+                return refusal.kind != "error", enc(refusal)
+            c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+            reply, interrupts = self.lead.grant(req, lctx, state, c, recovering=recovering)
+            self.stats.handoffs += 1
+            self._state = reply.state
+        if recovering:
+            log.warning("robot %d resumed the lead for robot %d after robot %s was lost (epoch %d)", self.me,
+                        req.asker, req.recover_from, reply.epoch)
+        self._step_down()
+        self._send_interrupts(interrupts)
+        return True, enc(reply)
+
+    def _send_interrupts(self, interrupts: list[Interrupt]) -> None:
+        for it in interrupts:
+            self.stats.interrupts_sent += 1
+            self.bus.publish(f"agent/{it.robot}/interrupt", enc(it), "interrupt")
+
+    # ------------------------------------------------------------- listening
+
+    def _serve_status(self, key: str, payload: bytes) -> tuple[bool, bytes]:
+        return True, enc(self.status())
+
+    def _on_claim(self, key: str, payload: bytes) -> None:
+        try:
+            claim = dec(payload, Claim)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            self.stats.malformed["claim"] += 1
+            return
+        if claim.holder == self.me:
+            return
+        with self.lock:
+            stepped_down = self.lead.on_claim(claim)
+            if claim.state is not None and claim.epoch >= self.lead.epoch:
+                self._state = claim.state
+                self._found |= set(claim.state.found)
+        if stepped_down:
+            log.warning("robot %d steps down: robot %d leads at epoch %d", self.me, claim.holder, claim.epoch)
+            self._step_down()
+
+    def _on_interrupt(self, key: str, payload: bytes) -> None:
+        try:
+            it = dec(payload, Interrupt)
+        except (msgspec.DecodeError, msgspec.ValidationError):
+            self.stats.malformed["interrupt"] += 1
+            return
+        with self.lock:
+            ok = self.lead.on_interrupt(it)
+        if ok:
+            self._pending_interrupt = it  # applied by the robot's loop, between steps
+
+    def apply_pending(self, agent: Agent) -> None:
+        it, self._pending_interrupt = self._pending_interrupt, None
+        if it is None:
+            return
+        self.stats.interrupts_applied += 1
+        agent.assign(it.local_room, it.point, [g for g in it.locks if g not in self._found])
+        agent.history.append(_turn_text("leader", f"Robot {self.me}: {it.thoughts or 'new target'}"))
+
+    # ------------------------------------------------------------- telemetry
+
+    def telemetry(self, agent: Agent, done: bool = False) -> Telemetry:
+        st = self.bus.stats
+        new = self.stats.ask_log[self._reported:]
+        self._reported = len(self.stats.ask_log)
+        with self.lock:
+            holder, epoch, leading = self.lead.holder, self.lead.epoch, self.lead.leading
+        return Telemetry(robot=self.me, t=time.time(), step=agent.step, x=agent.pose[0], y=agent.pose[1],
+                         organization=self.org, holder=holder, epoch=epoch, leading=leading,
+                         locks=list(agent.locks), found=sorted(self._found | agent.my_found),
+                         target=agent.target_room, asks=self.stats.asks, asks_new=new,
+                         fallbacks=dict(self.stats.fallbacks), sent=dict(st.sent), sent_bytes=dict(st.sent_bytes),
+                         received=dict(st.received), received_bytes=dict(st.received_bytes), done=done)
+
+    def violations(self) -> tuple[int, int]:
+        return lock_violations(self._state) if self._state is not None else (0, 0)
+
+    def close(self) -> None:
+        self._loop.close()
+
+
+def _text(payload: bytes) -> str:
+    try:
+        return dec(payload, AskReply).reason
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return payload[:200].decode(errors="replace")
+
+
+def _turn(me: int, a: Assignment):
+    from camon.planning import Turn
+
+    return Turn(speaker="leader" if a.source == "leader" else f"robot {me}",
+                text=f"Robot {me} goes to room {a.room}, locks {', '.join(a.locks) or 'nothing'}.")
+
+
+def _turn_text(speaker: str, text: str):
+    from camon.planning import Turn
+
+    return Turn(speaker=speaker, text=text)
