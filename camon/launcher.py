@@ -351,6 +351,7 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
             "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
             "ask_latency_ms": _percentiles([a[1] for a in all_asks]),
             "by_kind": sent, "wire": {"messages": wire_msgs, "bytes": wire_bytes},
+            "ask_log": sorted([round(a[0], 3), round(a[1], 2), a[2], rid] for rid, v in asks.items() for a in v),
         },
         "leaders": leaders,
         "agents": [{"id": r.id, "steps": r.steps, "path_length": r.path_length, "collisions": r.collisions,
