@@ -211,3 +211,92 @@ def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list
               "limit_is": "simulator time for one robot step"}
     return [row("motion_step_ms", float(np.percentile(motion, q)), "ms", limit, {**params, "stat": stat})
             for stat, q in (("p50", 50), ("p95", 95))]
+
+
+def _raw_get_ms(endpoint: str, team: str, n: int) -> list[float]:
+    with open_session(make_config("client", connect=[endpoint]), wait_s=30) as s:
+        deadline = time.monotonic() + 30
+        while not [r for r in s.liveliness().get(f"camon/{team}/alive/bench/raw", timeout=1.0) if r.ok]:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the raw get peer did not come up")
+            time.sleep(0.05)
+        out = []
+        for i in range(n + 20):
+            t0 = time.perf_counter()
+            replies = list(s.get(f"camon/{team}/bench/raw", payload=bytes(2048), timeout=2.0))
+            if i >= 20 and replies:
+                out.append((time.perf_counter() - t0) * 1000)
+        return out
+
+
+def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 150, max_steps: int = 80,
+               out=sys.stderr) -> list[dict]:
+    """The leader ask's round trip next to a raw Zenoh get between two
+    processes, measured in the same run; and messages per consultation from
+    real episodes for each organization and team size."""
+    import numpy as np
+
+    from camon.launcher import RunConfig, run_episode
+
+    rows = []
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    team = "benchcomm"
+    print("bench comm: raw get and leader ask round trips between two processes ...", file=out, flush=True)
+    with ProcessGroup() as group:
+        group.spawn("router", python_cmd("camon.benchpeer", "--router", "--connect", endpoint, "--team", team,
+                                         "--seconds", "600"))
+        group.spawn("raw", python_cmd("camon.benchpeer", "--raw", "--connect", endpoint, "--team", team,
+                                      "--seconds", "600"))
+        raw = _raw_get_ms(endpoint, team, 300)
+        procs = [group.spawn(f"robot{i}", python_cmd("camon.benchpeer", "--robot", str(i), "--connect", endpoint,
+                                                     "--team", team, "--agents", "2", "--asks", str(asks)),
+                             capture=True) for i in range(2)]
+        rtts: list[float] = []
+        for p in procs:
+            stdout, _ = p.communicate(timeout=120)
+            try:
+                rtts += json.loads(stdout.strip().splitlines()[-1])["rtt_ms"]
+            except (IndexError, json.JSONDecodeError, KeyError) as e:
+                raise RuntimeError(f"a bench robot gave no report: {stdout[-500:]!r}") from e
+    if not rtts:
+        raise RuntimeError("no leader ask completed")
+    for stat, q in (("p50", 50), ("p99", 99)):
+        rows.append(row("ask_rtt_ms", float(np.percentile(rtts, q)), "ms", float(np.percentile(raw, q)),
+                        {"stat": stat, "samples": len(rtts), "planner": "commonsense",
+                         "limit_is": "raw Zenoh get of 2 KB between two processes", "target_ratio": 2.0}))
+    per: dict[tuple[str, int], float] = {}
+    for org in organizations:
+        for n in robot_counts:
+            print(f"bench comm: {org}, {n} robots, {max_steps} steps ...", file=out, flush=True)
+            res = run_episode(RunConfig(agents=n, seed=4, goals=5, max_steps=max_steps, organization=org,
+                                        team=f"bc{org[:3]}{n}"), progress=False)
+            c = res["comm"]
+            per[(org, n)] = c["messages_per_consultation"] or 0.0
+            rows.append(row("messages_per_consultation", per[(org, n)], "messages", None,
+                            {"organization": org, "robots": n, "consultations": c["consultations"],
+                             "messages": c["messages"], "max_steps": max_steps}))
+    for r in rows:
+        p = r["params"]
+        if r["figure"] == "messages_per_consultation" and p["organization"] != "broadcast":
+            ref = per.get(("broadcast", p["robots"]))
+            if ref:
+                r["limit"], r["ratio"] = round(ref, 3), round(r["value"] / ref, 3)
+                p["limit_is"] = "broadcast at the same team size"
+    return rows
+
+
+def print_comm_rows(rows: list[dict], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(rows))
+        return
+    for r in rows:
+        p = r["params"]
+        if r["figure"] == "ask_rtt_ms":
+            ok = "ok" if r["ratio"] is not None and r["ratio"] <= 2.0 else "ABOVE the 2x target"
+            print(f"ask_rtt_ms {p['stat']}: {r['value']:.3f} ms, raw get {r['limit']:.3f} ms, ratio {r['ratio']:.2f} "
+                  f"(target <= 2.0: {ok})")
+    print(f"\n{'organization':<14}{'robots':>7}{'msgs/consultation':>19}{'consultations':>15}")
+    for r in rows:
+        p = r["params"]
+        if r["figure"] == "messages_per_consultation":
+            print(f"{p['organization']:<14}{p['robots']:>7}{r['value']:>19.2f}{p['consultations']:>15}")

@@ -92,6 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     mot.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="episode seeds (default 0,1,2)")
     mot.add_argument("--max-steps", type=int, default=400, help="steps per episode (default 400)")
     mot.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    comm = bsub.add_parser("comm", help="leader ask round trip vs a raw Zenoh get; messages per consultation "
+                                        "by organization and team size")
+    comm.add_argument("--robots", type=_int_list, default=[2, 4, 8], help="team sizes (default 2,4,8)")
+    comm.add_argument("--organizations", default="camon,broadcast",
+                      help="comma-separated (default camon,broadcast)")
+    comm.add_argument("--asks", type=int, default=150, help="leader asks per robot for the round trip")
+    comm.add_argument("--max-steps", type=int, default=80, help="steps of each counting episode (default 80)")
+    comm.add_argument("--json", action="store_true", help="print one JSON list of rows")
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
     perc.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="tour seeds (default 0,1,2)")
     perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
@@ -224,6 +232,15 @@ def _bench(args) -> int:
             return 2
         rows = bench.bench_sim(args.robots, args.seed, args.rounds, args.width, args.height)
         bench.print_rows(rows, args.json, targets={("sim_steps_per_s", 3): 0.8})
+        return 0
+    if args.bench == "comm":
+        orgs = [o.strip() for o in args.organizations.split(",") if o.strip()]
+        bad = [o for o in orgs if o not in ("camon", "fixed-leader", "broadcast", "independent")]
+        if bad or not orgs:
+            print(f"camon bench comm: unknown organization(s) {bad or orgs}", file=sys.stderr)
+            return 2
+        rows = bench.bench_comm(args.robots, orgs, args.asks, args.max_steps)
+        bench.print_comm_rows(rows, args.json)
         return 0
     if args.bench == "motion":
         rows = bench.bench_motion(args.seeds, args.max_steps)

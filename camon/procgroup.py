@@ -31,7 +31,9 @@ class ProcessGroup:
         self.log_dir = log_dir
         self._logs: list = []
 
-    def spawn(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None) -> subprocess.Popen:
+    def spawn(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None,
+              capture: bool = False) -> subprocess.Popen:
+        """Start a child; with capture, its stdout is a text pipe (stderr to the log)."""
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f"process {name!r} is already running")
         out = subprocess.DEVNULL
@@ -40,8 +42,9 @@ class ProcessGroup:
             out = open(os.path.join(self.log_dir, f"{name}.log"), "ab")  # noqa: SIM115 - closed in close()
             self._logs.append(out)
         full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
-        proc = subprocess.Popen(list(argv), stdout=out, stderr=subprocess.STDOUT if self.log_dir else out,
-                                stdin=subprocess.DEVNULL, env=full_env,
+        proc = subprocess.Popen(list(argv), stdout=subprocess.PIPE if capture else out,
+                                stderr=out if capture else (subprocess.STDOUT if self.log_dir else out),
+                                stdin=subprocess.DEVNULL, env=full_env, text=capture or None,
                                 preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         self.procs[name] = proc
         return proc

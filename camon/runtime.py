@@ -238,6 +238,7 @@ class TeamRuntime:
         deadline = time.monotonic() + DECIDE_DEADLINE_S
         status = self.status()
         outcome = "timeout"
+        backoff = 0.001
         while time.monotonic() < deadline:
             alive = self.alive()
             with self.lock:
@@ -279,11 +280,13 @@ class TeamRuntime:
                     self.stats.refused[reply.reason[:40]] += 1
                     return None, "refused"
             if not replies:
-                # Nobody answered: leadership in transit while the holder's
-                # token is there; otherwise next_target turns to the chain.
+                # Nobody answered: leadership in transit (the new holder's
+                # queryable is still on its way) while the holder's token is
+                # there; otherwise next_target turns to the chain.
                 self.alive(fresh=True)
                 outcome = "no_reply"
-            time.sleep(0.02)
+            time.sleep(backoff)
+            backoff = min(0.05, backoff * 2)
         return None, outcome
 
     def _decide_self(self, ctx: MemberContext, p: Proposal, status: Status, alive: set[int]) -> Assignment:

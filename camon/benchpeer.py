@@ -1,0 +1,115 @@
+"""Peers for `camon bench comm`, each its own OS process:
+
+- `--raw`: a bare Zenoh queryable that answers every get with 2 KB: the
+  limit a leader ask is compared against.
+- `--robot N`: a robot's team runtime (organization camon) without the
+  simulator or the robot's loop, asking whenever it does not lead, so that
+  two of them pass the leadership back and forth; prints its ask RTTs as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+
+from camon.zconf import make_config, open_session
+
+
+def _router(endpoint: str, seconds: float) -> int:
+    with open_session(make_config("router", listen=[endpoint])):
+        time.sleep(seconds)
+    return 0
+
+
+def _raw(endpoint: str, team: str, seconds: float) -> int:
+    import zenoh
+
+    payload = bytes(2048)
+    with open_session(make_config("client", connect=[endpoint]), wait_s=30) as s:
+        def reply(q):
+            with q:
+                q.reply(q.key_expr, payload)
+
+        qa = s.declare_queryable(f"camon/{team}/bench/raw", zenoh.handlers.Callback(reply, None, indirect=False))
+        tok = s.liveliness().declare_token(f"camon/{team}/alive/bench/raw")
+        time.sleep(seconds)
+        tok.undeclare()
+        qa.undeclare()
+    return 0
+
+
+class _Scratch:
+    """What TeamRuntime needs of a robot: a status, a history."""
+
+    def __init__(self):
+        self.history: list = []
+
+
+def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: float) -> int:
+    from camon.bus import ZenohBus
+    from camon.leadership import Status
+    from camon.planning import MemberContext, Option, Planner, Progress, RobotRecord, RoomRecord
+    from camon.runtime import TeamRuntime
+
+    goals = ["bed", "toilet", "sofa"]
+    rooms = [RoomRecord(id=k, type=t, explored=0.2, centroid=(3.0 * k, 0.0))
+             for k, t in enumerate(["bedroom", "bathroom", "living_room", "kitchen"])]
+    options = [Option(room=r.id, type=r.type, distance=2.0 + r.id) for r in rooms]
+    with open_session(make_config("client", connect=[endpoint]), wait_s=30) as s:
+        bus = ZenohBus(s, f"camon/{team}")
+        bus.token(f"alive/agent/{rid}")
+        planner = Planner(robot=rid)
+        rt = TeamRuntime(bus, rid, goals, agents, "camon", planner)
+        rt.status = lambda: Status(robot=rid, record=RobotRecord(id=rid, position=(1.0 * rid, 0.0)), rooms=rooms,
+                                   steps=1, max_steps=100)
+        deadline = time.monotonic() + 20
+        while len(rt.alive(fresh=True)) < agents and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if rid == 0:
+            rt.maybe_bootstrap()
+        scratch = _Scratch()
+        loop = asyncio.new_event_loop()
+        rtts = []
+        end = time.monotonic() + seconds
+        while len(rtts) < asks and time.monotonic() < end:
+            with rt.lock:
+                leading, holder = rt.lead.leading, rt.lead.holder
+            if leading or holder is None:
+                time.sleep(0.0005)  # wait to be asked (or for the bootstrap claim)
+                continue
+            ctx = MemberContext(agent=rid, goals=goals, progress=Progress(steps=1, max_steps=100), rooms=rooms,
+                                robots=[RobotRecord(id=rid)], options=options)
+            proposal = loop.run_until_complete(planner.propose(ctx))
+            t0 = time.perf_counter()
+            a = rt.decide(scratch, ctx, proposal)
+            if a.source == "leader":
+                rtts.append((time.perf_counter() - t0) * 1000)
+        time.sleep(0.5)  # serve the other's last ask
+        print(json.dumps({"robot": rid, "rtt_ms": rtts, "sent": dict(bus.stats.sent)}), flush=True)
+        bus.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m camon.benchpeer")
+    p.add_argument("--connect", required=True)
+    p.add_argument("--team", required=True)
+    p.add_argument("--raw", action="store_true")
+    p.add_argument("--router", action="store_true", help="just a Zenoh router listening on --connect")
+    p.add_argument("--robot", type=int)
+    p.add_argument("--agents", type=int, default=2)
+    p.add_argument("--asks", type=int, default=200)
+    p.add_argument("--seconds", type=float, default=60.0)
+    args = p.parse_args(argv)
+    if args.router:
+        return _router(args.connect, args.seconds)
+    if args.raw:
+        return _raw(args.connect, args.team, args.seconds)
+    return _robot(args.connect, args.team, args.robot, args.agents, args.asks, args.seconds)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
