@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     comm.add_argument("--organizations", default="camon,broadcast",
                       help="comma-separated (default camon,broadcast)")
     comm.add_argument("--asks", type=int, default=150, help="leader asks per robot for the round trip")
-    comm.add_argument("--max-steps", type=int, default=80, help="steps of each counting episode (default 80)")
+    comm.add_argument("--max-steps", type=int, default=120, help="steps of each counting episode (default 120)")
     comm.add_argument("--json", action="store_true", help="print one JSON list of rows")
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
     perc.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="tour seeds (default 0,1,2)")

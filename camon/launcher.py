@@ -315,6 +315,9 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
             sent_bytes[k] = sent_bytes.get(k, 0) + n
     team_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS)
     consultations = sum(t.asks for t in tel.values())
+    # The bootstrap (everyone's status, the first claim) is paid once, not
+    # per consultation.
+    bootstrap = sum(n for k, n in sent.items() if k.startswith("status")) + (1 if claims else 0)
     leaders = []
     seen = set()
     holders: dict[int, set] = {}
@@ -346,7 +349,9 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
         "comm": {
             "messages": team_msgs, "bytes": sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
             "consultations": consultations,
-            "messages_per_consultation": round(team_msgs / consultations, 3) if consultations else None,
+            "messages_per_consultation": round((team_msgs - bootstrap) / consultations, 3) if consultations
+            else None,
+            "bootstrap_messages": bootstrap,
             "asks": consultations, "handoffs": max(0, len(leaders) - 1),
             "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
             "ask_latency_ms": _percentiles([a[1] for a in all_asks]),

@@ -1,0 +1,34 @@
+"""Messages per leader consultation from the wire: constant in the team size
+for camon, growing with N for broadcast (real episodes, real processes)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+CAMON = os.path.join(os.path.dirname(sys.executable), "camon")
+
+
+@pytest.mark.slow
+def test_messages_per_consultation_by_team_size():
+    r = subprocess.run([CAMON, "bench", "comm", "--robots", "2,4,8", "--max-steps", "120", "--asks", "40", "--json"],
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = json.loads(r.stdout)
+    per = {(x["params"]["organization"], x["params"]["robots"]): x for x in rows
+           if x["figure"] == "messages_per_consultation"}
+    assert set(per) == {(o, n) for o in ("camon", "broadcast") for n in (2, 4, 8)}
+    for x in per.values():
+        assert x["params"]["consultations"] > 0, x
+    camon = [per[("camon", n)]["value"] for n in (2, 4, 8)]
+    bcast = [per[("broadcast", n)]["value"] for n in (2, 4, 8)]
+    # camon: about the same whatever the size; broadcast: 2(N-1), growing.
+    assert max(camon) <= 1.6 * min(camon), camon
+    assert bcast[0] < bcast[1] < bcast[2] and bcast[2] >= 2.5 * bcast[0], bcast
+    assert camon[2] < bcast[2]
+    rtt = {x["params"]["stat"]: x for x in rows if x["figure"] == "ask_rtt_ms"}
+    assert set(rtt) == {"p50", "p99"}
+    for x in rtt.values():
+        assert x["value"] > 0 and x["limit"] > 0 and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01)
