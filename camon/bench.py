@@ -272,9 +272,11 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
                                         team=f"bc{org[:3]}{n}"), progress=False)
             c = res["comm"]
             per[(org, n)] = c["messages_per_consultation"] or 0.0
-            rows.append(row("messages_per_consultation", per[(org, n)], "messages", None,
-                            {"organization": org, "robots": n, "consultations": c["consultations"],
-                             "messages": c["messages"], "max_steps": max_steps}))
+            params = {"organization": org, "robots": n, "consultations": c["consultations"],
+                      "messages": c["messages"], "max_steps": max_steps}
+            rows.append(row("messages_per_consultation", per[(org, n)], "messages", None, params))
+            rows.append(row("interrupts_per_consultation", c["interrupts_per_consultation"] or 0.0, "messages",
+                            None, dict(params)))
     for r in rows:
         p = r["params"]
         if r["figure"] == "messages_per_consultation" and p["organization"] != "broadcast":
@@ -295,8 +297,14 @@ def print_comm_rows(rows: list[dict], as_json: bool) -> None:
             ok = "ok" if r["ratio"] is not None and r["ratio"] <= 2.0 else "ABOVE the 2x target"
             print(f"ask_rtt_ms {p['stat']}: {r['value']:.3f} ms, raw get {r['limit']:.3f} ms, ratio {r['ratio']:.2f} "
                   f"(target <= 2.0: {ok})")
-    print(f"\n{'organization':<14}{'robots':>7}{'msgs/consultation':>19}{'consultations':>15}")
+    intr = {(r["params"]["organization"], r["params"]["robots"]): r["value"] for r in rows
+            if r["figure"] == "interrupts_per_consultation"}
+    print(f"\n{'organization':<14}{'robots':>7}{'msgs/consultation':>19}{'interrupts/cons.':>18}"
+          f"{'consultations':>15}")
     for r in rows:
         p = r["params"]
         if r["figure"] == "messages_per_consultation":
-            print(f"{p['organization']:<14}{p['robots']:>7}{r['value']:>19.2f}{p['consultations']:>15}")
+            print(f"{p['organization']:<14}{p['robots']:>7}{r['value']:>19.2f}"
+                  f"{intr.get((p['organization'], p['robots']), 0):>18.2f}{p['consultations']:>15}")
+    print("a consultation's messages: the request, the replies and the handoff's claim (the one-time bootstrap "
+          "left out); interrupts are the leader's directives to other robots")

@@ -80,6 +80,10 @@ def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: 
             if leading or holder is None:
                 time.sleep(0.0005)  # wait to be asked (or for the bootstrap claim)
                 continue
+            # A robot asks seconds after a handoff, not microseconds: let the
+            # new holder's queryable reach the router first, so the figure is
+            # the ask itself and not the transit retry (measured apart).
+            time.sleep(0.02)
             ctx = MemberContext(agent=rid, goals=goals, progress=Progress(steps=1, max_steps=100), rooms=rooms,
                                 robots=[RobotRecord(id=rid)], options=options)
             proposal = loop.run_until_complete(planner.propose(ctx))
@@ -88,7 +92,8 @@ def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: 
             if a.source == "leader":
                 rtts.append((time.perf_counter() - t0) * 1000)
         time.sleep(0.5)  # serve the other's last ask
-        print(json.dumps({"robot": rid, "rtt_ms": rtts, "sent": dict(bus.stats.sent)}), flush=True)
+        print(json.dumps({"robot": rid, "rtt_ms": rtts, "sent": dict(bus.stats.sent),
+                          "get_ms": bus.stats.request_ms.get("ask", [])}), flush=True)
         bus.close()
     return 0
 

@@ -57,6 +57,7 @@ class Bus:
     def serve(self, key: str, server: Server, kind: str) -> object: ...
     def token(self, key: str) -> object: ...
     def alive(self, pattern: str, timeout: float = 1.0) -> list[str]: ...
+    def watch_alive(self, pattern: str, on_change: Callable[[str, bool], None]) -> object | None: ...
     def undeclare(self, handle: object) -> None: ...
     def close(self) -> None: ...
 
@@ -155,21 +156,38 @@ class ZenohBus(Bus):
                 q, data, server, kind = self._queries.get(timeout=0.2)
             except queue.Empty:
                 continue
-            with q:  # always dropped: the asker never waits for its timeout
-                try:
-                    ok, reply = server(self._rel(str(q.key_expr)), data)
-                except Exception as e:  # a bad request gets an error reply, never a crash
-                    ok, reply = False, f"server error: {e}".encode()
-                if ok:
-                    q.reply(q.key_expr, reply)
-                else:
-                    q.reply_err(reply)
-                self.stats.out(kind + "_reply", len(reply))
+            self._answer(q, data, server, kind)
+
+    def _answer(self, q, data: bytes, server: Server, kind: str) -> None:
+        with q:  # always dropped: the asker never waits for its timeout
+            try:
+                ok, reply = server(self._rel(str(q.key_expr)), data)
+            except Exception as e:  # a bad request gets an error reply, never a crash
+                ok, reply = False, f"server error: {e}".encode()
+            if ok:
+                q.reply(q.key_expr, reply)
+            else:
+                q.reply_err(reply)
+            self.stats.out(kind + "_reply", len(reply))
 
     def token(self, key: str) -> object:
         t = self.session.liveliness().declare_token(self._k(key))
         self._handles.append(t)
         return t
+
+    def watch_alive(self, pattern: str, on_change: Callable[[str, bool], None]) -> object:
+        """on_change(key, present) for every liveliness token matching, the
+        ones already there included. Runs on Zenoh's thread: keep it tiny."""
+        z = self._z
+
+        def cb(s) -> None:
+            on_change(self._rel(str(s.key_expr)), s.kind == z.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(self._k(pattern), z.handlers.Callback(cb, None,
+                                                                                                 indirect=False),
+                                                            history=True)
+        self._handles.append(sub)
+        return sub
 
     def alive(self, pattern: str, timeout: float = 1.0) -> list[str]:
         return [self._rel(str(r.ok.key_expr)) for r in self.session.liveliness().get(self._k(pattern),
@@ -249,6 +267,9 @@ class LocalBus(Bus):
 
     def alive(self, pattern: str, timeout: float = 1.0) -> list[str]:
         return [t for t in self.net.tokens if self._match(pattern, t)]
+
+    def watch_alive(self, pattern: str, on_change: Callable[[str, bool], None]) -> object | None:
+        return None  # alive() is exact here
 
     def undeclare(self, handle: object) -> None:
         kind, entry = handle

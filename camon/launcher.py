@@ -316,8 +316,13 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
     team_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS)
     consultations = sum(t.asks for t in tel.values())
     # The bootstrap (everyone's status, the first claim) is paid once, not
-    # per consultation.
+    # per consultation. A consultation's own messages are the request, the
+    # replies and the handoff's claim; interrupts are the leader's directives
+    # to others and are counted on their own.
     bootstrap = sum(n for k, n in sent.items() if k.startswith("status")) + (1 if claims else 0)
+    consult_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS and k != "interrupt"
+                       and not k.startswith("status")) - (1 if claims else 0)
+    interrupts = sent.get("interrupt", 0)
     leaders = []
     seen = set()
     holders: dict[int, set] = {}
@@ -349,8 +354,8 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
         "comm": {
             "messages": team_msgs, "bytes": sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
             "consultations": consultations,
-            "messages_per_consultation": round((team_msgs - bootstrap) / consultations, 3) if consultations
-            else None,
+            "messages_per_consultation": round(consult_msgs / consultations, 3) if consultations else None,
+            "interrupts_per_consultation": round(interrupts / consultations, 3) if consultations else None,
             "bootstrap_messages": bootstrap,
             "asks": consultations, "handoffs": max(0, len(leaders) - 1),
             "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,

@@ -116,8 +116,11 @@ class TeamRuntime:
         self._loop = asyncio.new_event_loop()  # the server thread's, for the planner
         self._pending_interrupt: Interrupt | None = None
         self._reported = 0
+        self._watched: set[int] = set()
+        self._watch = None
         if organization == "independent":
             return
+        self._watch = bus.watch_alive("alive/agent/*", self._on_alive)
         bus.serve(f"agent/{robot}/status", self._serve_status, "status")
         bus.serve(f"agent/{robot}/ask", self._serve_direct, "direct_ask")
         if organization == "camon":
@@ -161,7 +164,21 @@ class TeamRuntime:
 
     # ------------------------------------------------------------- liveness
 
+    def _on_alive(self, key: str, present: bool) -> None:  # Zenoh's thread
+        try:
+            rid = int(key.rsplit("/", 1)[1])
+        except ValueError:
+            return
+        if present:
+            self._watched.add(rid)
+        else:
+            self._watched.discard(rid)
+
     def alive(self, fresh: bool = False) -> set[int]:
+        """Live robots: as the liveliness subscriber knows them (instantly,
+        no Zenoh call), else by a liveliness query."""
+        if self._watch is not None:
+            return set(self._watched) | {self.me}
         if fresh or time.monotonic() - self._alive_at > 0.3:
             ids = set()
             for key in self.bus.alive("alive/agent/*", timeout=0.5):

@@ -1,0 +1,96 @@
+"""The team runtime over the in-process bus: bootstrap, handoff, claims,
+interrupt plumbing, and queries that must change nothing."""
+
+import asyncio
+
+import msgspec
+
+from camon.bus import LocalBus
+from camon.leadership import AskReply, Status
+from camon.planning import MemberContext, Option, Planner, Progress, Proposal, RobotRecord, RoomRecord
+from camon.runtime import TeamRuntime, dec, enc
+
+GOALS = ["bed", "toilet", "sofa"]
+ROOMS = [RoomRecord(id=k, type=t, explored=0.2, centroid=(3.0 * k, 0.0))
+         for k, t in enumerate(["bedroom", "bathroom", "living_room"])]
+OPTIONS = [Option(room=r.id, type=r.type, distance=2.0 + r.id) for r in ROOMS]
+
+
+class Scratch:
+    def __init__(self):
+        self.history = []
+
+
+def team(n, org="camon"):
+    net = LocalBus.Net()
+    rts = []
+    for i in range(n):
+        bus = LocalBus(net)
+        bus.token(f"alive/agent/{i}")
+        rt = TeamRuntime(bus, i, GOALS, n, org, Planner(robot=i))
+        rt.status = (lambda i=i: Status(robot=i, record=RobotRecord(id=i, position=(float(i), 0.0)), rooms=ROOMS,
+                                        steps=5, max_steps=100))
+        rts.append(rt)
+    return net, rts
+
+
+def decide(rt, locks=("bed",)):
+    ctx = MemberContext(agent=rt.me, goals=GOALS, progress=Progress(steps=5, max_steps=100), rooms=ROOMS,
+                        robots=[RobotRecord(id=rt.me)], options=OPTIONS)
+    proposal = asyncio.run(rt.planner.propose(ctx))
+    return rt.decide(Scratch(), ctx, proposal)
+
+
+def test_bootstrap_and_handoff_over_the_bus():
+    net, (r0, r1, r2) = team(3)
+    r0.maybe_bootstrap()
+    assert r0.lead.leading and r0.lead.epoch == 1
+    assert r1.lead.holder == 0 and r2.lead.holder == 0  # the claim reached them
+    a = decide(r1)
+    assert a.source == "leader" and a.room in {o.room for o in OPTIONS}
+    assert r1.lead.leading and r1.lead.epoch == 2 and not r0.lead.leading
+    assert r2.lead.holder == 1 and r2.lead.epoch == 2
+    # The leader's queryable moved with the role.
+    leaders = [s for s in net.servers if s[0] == "leader"]
+    assert len(leaders) == 1 and leaders[0][3] is r1.bus.stats
+    # Robot 2 asks the new holder; robot 1's lock on bed is kept from robot 2.
+    b = decide(r2, locks=("bed",))
+    assert b.source == "leader" and "bed" not in b.locks
+    assert r2.lead.epoch == 3 and r0.lead.holder == 2
+    assert r1.stats.handoffs == 1 and r0.stats.handoffs == 1
+
+
+def test_queries_that_are_not_from_a_live_robot_change_nothing():
+    net, (r0, r1) = team(2)
+    r0.maybe_bootstrap()
+    stray = LocalBus(net)  # any client, no robot token
+    for payload in (b"", b"\x00garbage", msgspec.msgpack.encode({"asker": 1})):
+        (reply,) = stray.request("leader", payload, "ask")
+        assert not reply.ok and dec(reply.payload, AskReply).kind == "error"
+    # A well-formed request in the name of a robot that is not alive.
+    req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
+    ghost = msgspec.structs.replace(req, asker=7, status=msgspec.structs.replace(req.status, robot=7,
+                                                                               record=RobotRecord(id=7)))
+    (reply,) = stray.request("leader", enc(ghost), "ask")
+    assert not reply.ok and "not a live robot" in dec(reply.payload, AskReply).reason
+    assert r0.lead.leading and r0.lead.epoch == 1 and r0.stats.handoffs == 0
+    assert r0.stats.malformed["ask"] == 3
+
+
+def test_broadcast_asks_everyone_and_fixed_leader_keeps_the_lead():
+    net, rts = team(4, "broadcast")
+    before = sum(rt.bus.stats.sent["broadcast_ask"] for rt in rts)
+    a = decide(rts[2])
+    assert a.source == "leader"
+    assert sum(rt.bus.stats.sent["broadcast_ask"] for rt in rts) - before == 3  # N - 1 asks
+    net, rts = team(3, "fixed-leader")
+    a = decide(rts[1])
+    assert a.source == "leader" and rts[0].lead.leading and not rts[1].lead.leading
+
+
+def test_no_leader_left_falls_back_to_the_proposal():
+    net, (r0, r1) = team(2, "fixed-leader")
+    r0.bus.undeclare(("tok", "alive/agent/0"))
+    net.servers.clear()
+    a = decide(r1)
+    assert a.source == "fallback" and r1.stats.fallbacks["no_leader"] == 1
