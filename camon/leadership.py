@@ -342,10 +342,15 @@ class Leadership:
         if req.epoch_seen > self.epoch:
             return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
                             reason=f"epoch {req.epoch_seen} is newer than mine ({self.epoch})")
-        if recovering:
+        if recovering and not self.leading:
             if req.recover_from is None or req.recover_from in alive:
                 return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
                                 reason="the holder is alive: ask it")
+            if self.holder not in (None, req.recover_from, req.asker, self.me) and self.holder in alive:
+                # Leadership has moved on since the asker's last claim (I
+                # handed it to a live robot, perhaps in a recovery just now).
+                return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
+                                reason=f"robot {self.holder} leads now")
             chain_alive = [r for r in self.chain if r in alive and r != self.me]
             if self.handed is None and not self.leading and (chain_alive or self.me != min(alive)):
                 return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,

@@ -38,8 +38,9 @@ from camon.planning import Decision, MemberContext, Planner, Proposal, RobotReco
 log = logging.getLogger("camon.runtime")
 
 ORGANIZATIONS = ("camon", "fixed-leader", "broadcast", "independent")
-ASK_TIMEOUT_S = 0.5  # one get; a hung peer is given up on this fast
+ASK_TIMEOUT_S = 1.5  # one get; a busy leader on a loaded machine still answers within it
 DECIDE_DEADLINE_S = 4.0  # after this, the robot acts on its own proposal
+TAKEOVER_GRACE_S = 0.3  # how long a robot waits for a claim in flight before recovering
 
 
 class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
@@ -256,12 +257,23 @@ class TeamRuntime:
         status = self.status()
         outcome = "timeout"
         backoff = 0.001
+        orphaned: float | None = None
         while time.monotonic() < deadline:
             alive = self.alive()
             with self.lock:
                 target, who = self.lead.next_target(alive)
                 holder = self.lead.holder
-                if self.lead.leading or target == "self":
+                if target in ("self", "agent") and not self.lead.leading:
+                    # The holder is gone. Wait a moment before any recovery: a
+                    # grant it sent just before it died makes someone else
+                    # leader, and that robot's claim is on its way.
+                    if orphaned is None:
+                        orphaned = time.monotonic()
+                    if time.monotonic() - orphaned < TAKEOVER_GRACE_S:
+                        target = "wait"
+                if target == "wait":
+                    pass
+                elif self.lead.leading or target == "self":
                     if not self.lead.leading:
                         claim = self.lead.take_lead_alone(status)
                         self.stats.recoveries += 1
@@ -271,6 +283,9 @@ class TeamRuntime:
                     return self._decide_self(ctx, p, status, alive), "self"
                 req = self.lead.make_ask(p, status, ctx.options, recover_from=holder if target == "agent"
                                          else None)
+            if target == "wait":
+                time.sleep(0.02)
+                continue
             if target == "leader" and who is None:
                 self.maybe_bootstrap()
                 time.sleep(0.05)  # no leader claimed yet
@@ -303,7 +318,7 @@ class TeamRuntime:
                 self.alive(fresh=True)
                 outcome = "no_reply"
             time.sleep(backoff)
-            backoff = min(0.05, backoff * 2)
+            backoff = min(0.2, backoff * 2)
         return None, outcome
 
     def _decide_self(self, ctx: MemberContext, p: Proposal, status: Status, alive: set[int]) -> Assignment:

@@ -186,7 +186,7 @@ events = st.lists(st.tuples(st.sampled_from(["ask", "deliver", "kill", "find", "
                             st.integers(0, 7), st.integers(0, 2)), min_size=5, max_size=60)
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(2, 5), evs=events)
 def test_invariants_under_random_interleavings(n, evs):
     robots = team(n)
@@ -232,6 +232,22 @@ def test_invariants_under_random_interleavings(n, evs):
             req = m.make_ask(Proposal(locks=[GOALS[b]], action=0), status(me, sorted(found)),
                              [Option(room=0, type="bedroom"), Option(room=1, type="bathroom")],
                              recover_from=m.holder if target == "agent" else None)
+            if target in ("self", "agent") and not m.leading:
+                # The runtime waits a grace period before any recovery: what
+                # was in flight (a grant from the dead holder, its claims) lands.
+                while pending:
+                    what, to, msg = pending.pop(0)
+                    if to not in alive:
+                        continue
+                    if what == "claim":
+                        robots[to].on_claim(msg)
+                    else:
+                        c = robots[to].on_reply(msg)
+                        if c is not None:
+                            send_claim(c)
+                target, who = m.next_target(alive)
+                req = m.make_ask(req.proposal, req.status, req.options,
+                                 recover_from=m.holder if target == "agent" else None)
             if target == "self" or (target == "leader" and who == me):
                 if m.leading:
                     ctx, state = m.own_context(req, alive)
