@@ -19,7 +19,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 Handler = Callable[[str, bytes], None]  # (key, payload)
-Server = Callable[[str, bytes], tuple[bool, bytes]]  # (key, payload) -> (ok, reply)
+# (key, payload) -> (ok, reply) or (ok, reply, then): `then` runs after the reply is sent
+Server = Callable[[str, bytes], tuple]
 
 
 @dataclass
@@ -159,16 +160,20 @@ class ZenohBus(Bus):
             self._answer(q, data, server, kind)
 
     def _answer(self, q, data: bytes, server: Server, kind: str) -> None:
+        after = None
         with q:  # always dropped: the asker never waits for its timeout
             try:
-                ok, reply = server(self._rel(str(q.key_expr)), data)
+                ok, reply, *rest = server(self._rel(str(q.key_expr)), data)
+                after = rest[0] if rest else None
             except Exception as e:  # a bad request gets an error reply, never a crash
                 ok, reply = False, f"server error: {e}".encode()
             if ok:
                 q.reply(q.key_expr, reply)
             else:
                 q.reply_err(reply)
-            self.stats.out(kind + "_reply", len(reply))
+        self.stats.out(kind + "_reply", len(reply))
+        if after is not None:  # the server's follow-up, once the asker has its answer
+            after()
 
     def token(self, key: str) -> object:
         t = self.session.liveliness().declare_token(self._k(key))
@@ -250,9 +255,11 @@ class LocalBus(Bus):
         for pattern, server, k, st in list(self.net.servers):
             if self._match(pattern, key) or self._match(key, pattern):
                 st.inc(k, len(payload))
-                ok, data = server(pattern, payload)
+                ok, data, *rest = server(pattern, payload)
                 out.append(Reply(ok, data, pattern))
                 self.stats.inc(kind + "_reply", len(data))
+                if rest:
+                    rest[0]()
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out
 

@@ -454,9 +454,12 @@ class TeamRuntime:
         if recovering:
             log.warning("robot %d resumed the lead for robot %d after robot %s was lost (epoch %d)", self.me,
                         req.asker, req.recover_from, reply.epoch)
-        self._step_down()
-        self._send_interrupts(interrupts)
-        return True, enc(reply)
+
+        def then() -> None:  # after the reply: the asker is not kept waiting for these
+            self._step_down()
+            self._send_interrupts(interrupts)
+
+        return True, enc(reply), then
 
     def _send_interrupts(self, interrupts: list[Interrupt]) -> None:
         for it in interrupts:
