@@ -408,7 +408,7 @@ def format_table(result: dict) -> str:
         for ch in result.get("chaos", []):
             lines.append(f"chaos: {ch['action']} robot {ch['target']} at round {ch['round']}; next ask "
                          f"{ch.get('next_ask_ms')} ms ({ch.get('next_ask_outcome')})")
-    lines += ["", f"{'robot':<7}{'steps':>7}{'path m':>9}{'collisions':>12}  found"]
+    lines += ["", f"{'robot':<7}{'steps':>7}{'path m':>9}{'collisions':>12}  goals it knows are found"]
     for a in result["agents"]:
         lines.append(f"{a['id']:<7}{a['steps']:>7}{a['path_length']:>9.2f}{a['collisions']:>12}  "
                      f"{', '.join(a.get('found', [])) or '-'}{'' if a['alive'] else '  (dead)'}")
