@@ -58,7 +58,14 @@ class CamonRobot:
                     return 0
                 log.error("%s", e)
                 return 1
-            cam = CameraModel()
+            first = None
+            try:
+                first = self.sim.observe(self.id)
+                self.events.put(first)
+            except SimError as e:
+                log.warning("no first observation yet: %s", e)
+            # The image size follows `camon-sim --width/--height`.
+            cam = CameraModel(width=first.width, height=first.height) if first is not None else CameraModel()
             planner = self._planner()
             team = TeamRuntime(bus, self.id, info.goals, info.agents, self.args.organization, planner)
             agent = Agent(self.id, info.goals, planner=planner, team=team, camera=cam, max_steps=info.max_steps,
@@ -66,11 +73,6 @@ class CamonRobot:
             team.attach(agent)
             log.info("episode %d: goals %s, %d robots, organization %s", info.episode, info.goals, info.agents,
                      self.args.organization)
-            try:
-                first = self.sim.observe(self.id)
-                self.events.put(first)
-            except SimError as e:
-                log.warning("no first observation yet: %s", e)
             last_step = -1
             while not stop.is_set():
                 try:

@@ -18,16 +18,6 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
-def _int_list0(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of integers, got {text!r}") from None
-    if not values or any(v < 0 for v in values):
-        raise argparse.ArgumentTypeError(f"expected non-negative integers, got {text!r}")
-    return values
-
-
 def _seed_range(text: str) -> list[int]:
     """0-19, or 1,4,7, or a mix: 0-3,9."""
     out: list[int] = []
@@ -89,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--height", type=int, default=240)
     sim.add_argument("--json", action="store_true", help="print one JSON list of rows")
     mot = bsub.add_parser("motion", help="milliseconds per planning step of a robot on real episodes")
-    mot.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="episode seeds (default 0,1,2)")
+    mot.add_argument("--seeds", type=_seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
     mot.add_argument("--max-steps", type=int, default=400, help="steps per episode (default 400)")
     mot.add_argument("--json", action="store_true", help="print one JSON list of rows")
     comm = bsub.add_parser("comm", help="leader ask round trip vs a raw Zenoh get; messages per consultation "
@@ -101,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     comm.add_argument("--max-steps", type=int, default=120, help="steps of each counting episode (default 120)")
     comm.add_argument("--json", action="store_true", help="print one JSON list of rows")
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
-    perc.add_argument("--seeds", type=_int_list0, default=[0, 1, 2], help="tour seeds (default 0,1,2)")
+    perc.add_argument("--seeds", type=_seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
     perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
     solo = sub.add_parser("solo", help="in-process episodes of one team without communication (independent "
                                        "robots, or the greedy frontier explorer), as a table")

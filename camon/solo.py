@@ -35,8 +35,7 @@ def run_solo(seed: int, *, agents: int = 1, goals: int = 3, max_steps: int = 100
     try:
         t0 = time.perf_counter()
         obs = world.reset(seed=seed, num_robots=agents, num_goals=goals, max_steps=max_steps)
-        cfg = world.config
-        cam = CameraModel(cfg.width, cfg.height, cfg.hfov_deg, cfg.camera_height, cfg.depth_min, cfg.depth_max)
+        cam = CameraModel.like(world.config)
         team = IndependentTeam()
         robots = {rid: Agent(rid, world.goals, planner=Planner(robot=rid), team=team if explorer == "camon" else None,
                              camera=cam, explorer=explorer, max_steps=max_steps, seed=seed) for rid in obs}

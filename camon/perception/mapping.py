@@ -35,6 +35,11 @@ class CameraModel:
     depth_min: float = 0.5
     depth_max: float = 5.0
 
+    @classmethod
+    def like(cls, cfg) -> CameraModel:
+        """The camera of anything with the same fields (the simulator's WorldConfig)."""
+        return cls(cfg.width, cfg.height, cfg.hfov_deg, cfg.camera_height, cfg.depth_min, cfg.depth_max)
+
     @property
     def fx(self) -> float:
         return (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)

@@ -107,8 +107,7 @@ def score_tour(world, tour: TourResult) -> PerceptionScore:
     room types come from the embedded describer on each room's best view."""
     from camon.describe import semantic_description
 
-    smap = SemanticMap(CameraModel(world.config.width, world.config.height, world.config.hfov_deg,
-                                   world.config.camera_height, world.config.depth_min, world.config.depth_max))
+    smap = SemanticMap(CameraModel.like(world.config))
     map_ms = []
     for f in tour.frames:
         t0 = time.perf_counter()
