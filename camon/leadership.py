@@ -395,10 +395,12 @@ class Leadership:
 
     def decide_as_leader(self, ctx: LeaderContext, state: GlobalState, c: Coordination
                          ) -> tuple[Response, list[Interrupt]]:
-        """The leader asks itself: it keeps the lead, sends only interrupts."""
+        """A decision that keeps the lead: the leader asking itself, or the
+        fixed leader answering a member. The response is in the asker's own
+        room ids; the interrupts are for the others."""
         new_state = apply_coordination(state, ctx, c)
         self.state = new_state
-        local = _to_local_room(new_state, self.me, c.response.action)
+        local = _to_local_room(new_state, ctx.asker, c.response.action)
         response = msgspec.structs.replace(c.response, action=local if local is not None else c.response.action)
         return response, self._interrupts(new_state, c.others, self.epoch)
 

@@ -33,7 +33,7 @@ from camon.leadership import (
     lock_violations,
     merge_status,
 )
-from camon.planning import Decision, MemberContext, Planner, Proposal, RobotRecord, RoomRecord
+from camon.planning import Decision, MemberContext, Planner, Proposal, RobotRecord, RoomRecord, Turn
 
 log = logging.getLogger("camon.runtime")
 
@@ -263,27 +263,24 @@ class TeamRuntime:
             with self.lock:
                 target, who = self.lead.next_target(alive)
                 holder = self.lead.holder
+                in_grace = False
                 if target in ("self", "agent") and not self.lead.leading:
                     # The holder is gone. Wait a moment before any recovery: a
                     # grant it sent just before it died makes someone else
                     # leader, and that robot's claim is on its way.
-                    if orphaned is None:
-                        orphaned = time.monotonic()
-                    if time.monotonic() - orphaned < TAKEOVER_GRACE_S:
-                        target = "wait"
-                if target == "wait":
-                    pass
-                elif self.lead.leading or target == "self":
+                    orphaned = orphaned or time.monotonic()
+                    in_grace = time.monotonic() - orphaned < TAKEOVER_GRACE_S
+                if not in_grace and (self.lead.leading or target == "self"):
                     if not self.lead.leading:
                         claim = self.lead.take_lead_alone(status)
                         self.stats.recoveries += 1
                         log.warning("robot %d leads alone at epoch %d (no earlier leader alive)", self.me,
                                     claim.epoch)
-                        self._became_leader(claim, lock_held=True)
+                        self._became_leader(claim)
                     return self._decide_self(ctx, p, status, alive), "self"
                 req = self.lead.make_ask(p, status, ctx.options, recover_from=holder if target == "agent"
                                          else None)
-            if target == "wait":
+            if in_grace:
                 time.sleep(0.02)
                 continue
             if target == "leader" and who is None:
@@ -377,7 +374,7 @@ class TeamRuntime:
 
     # ------------------------------------------------------------- leading
 
-    def _became_leader(self, claim: Claim, lock_held: bool = False) -> None:
+    def _became_leader(self, claim: Claim) -> None:
         self._state = claim.state
         if claim.state is not None:
             self._found |= set(claim.state.found)
@@ -422,18 +419,12 @@ class TeamRuntime:
             lctx, state = self.lead.own_context(req, alive)
             if lctx is None:
                 return False, enc(AskReply(kind="error", reason="none of the options is a known room"))
-            lctx = msgspec.structs.replace(lctx, asker=req.asker)
             c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
-            from camon.leadership import _to_local_room, apply_coordination
-
-            new_state = apply_coordination(state, lctx, c)
-            self.lead.state = new_state
-            self._state = new_state
-            local = _to_local_room(new_state, req.asker, c.response.action)
-            response = msgspec.structs.replace(c.response, action=local if local is not None else
-                                               c.response.action)
+            # The fixed leader answers the asker only; it sends no interrupts.
+            response, _ = self.lead.decide_as_leader(lctx, state, c)
+            self._state = self.lead.state
         return True, enc(AskReply(kind="answer", epoch=self.lead.epoch, holder=self.me, response=response,
-                                  state=new_state))
+                                  state=self.lead.state))
 
     def _serve_ask(self, payload: bytes, recovering: bool) -> tuple[bool, bytes]:
         try:
@@ -536,14 +527,10 @@ def _text(payload: bytes) -> str:
         return payload[:200].decode(errors="replace")
 
 
-def _turn(me: int, a: Assignment):
-    from camon.planning import Turn
-
+def _turn(me: int, a: Assignment) -> Turn:
     return Turn(speaker="leader" if a.source == "leader" else f"robot {me}",
                 text=f"Robot {me} goes to room {a.room}, locks {', '.join(a.locks) or 'nothing'}.")
 
 
-def _turn_text(speaker: str, text: str):
-    from camon.planning import Turn
-
+def _turn_text(speaker: str, text: str) -> Turn:
     return Turn(speaker=speaker, text=text)
