@@ -39,6 +39,7 @@ def test_map_of_one_panorama_matches_the_truth(world):
     smap = SemanticMap()
     spin(world, smap)
     assert smap.explored.sum() > 2000 and smap.obstacle.sum() > 100 and smap.wall.sum() > 50
+    assert smap.explored_cells == smap.explored.sum()
     # Every obstacle cell is within one cell of a true obstacle.
     spec = world.house.grid_spec()
     occ = spec.rasterize(world.house.floor_obstacles())

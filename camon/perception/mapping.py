@@ -101,6 +101,7 @@ class SemanticMap:
         self.instances: dict[int, ObjectInstance] = {}
         self.frames = 0
         self.version = 0  # bumped on every change of the free space
+        self.explored_cells = 0  # explored.sum(), kept up to date
         self._bbox: tuple[int, int, int, int] | None = None
         self._rays = self._pixel_rays()
 
@@ -227,20 +228,26 @@ class SemanticMap:
         r_cam, c_cam = self.world_to_cell(x, y)
         fr, fc = self.world_to_cell(fan_x, fan_y)
         poly = np.concatenate([[[c_cam, r_cam]], np.stack([fc, fr], axis=1)]).astype(np.int32)
-        free = np.zeros(self.shape, np.uint8)
-        cv2.fillPoly(free, [poly], 1)
-        # The floor under the robot is free: it stands there.
-        cv2.circle(free, (int(c_cam), int(r_cam)), int(ROBOT_RADIUS / self.res), 1, -1)
-        before = int(self.explored.sum())
-        self.explored |= free.astype(bool)
-
         hr, hc = self.world_to_cell(px[hit], py[hit])
+        # Everything this frame touches lies in one window of the map: work
+        # there, not on the whole (growing) map.
+        rad = int(ROBOT_RADIUS / self.res)
+        rows = np.concatenate([poly[:, 1], hr, [r_cam - rad, r_cam + rad]])
+        cols = np.concatenate([poly[:, 0], hc, [c_cam - rad, c_cam + rad]])
+        h, w = self.shape
+        r0, r1 = max(0, int(rows.min())), min(h, int(rows.max()) + 1)
+        c0, c1 = max(0, int(cols.min())), min(w, int(cols.max()) + 1)
+        free = np.zeros((r1 - r0, c1 - c0), np.uint8)
+        cv2.fillPoly(free, [poly - np.array([c0, r0], np.int32)], 1)
+        # The floor under the robot is free: it stands there.
+        cv2.circle(free, (int(c_cam) - c0, int(r_cam) - r0), rad, 1, -1)
+        explored = self.explored[r0:r1, c0:c1]  # a view
+        before = int(explored.sum())
+        explored |= free.astype(bool)
         self.obstacle[hr, hc] = True
         # The known area's bounding box, in the fixed world grid.
-        rows = np.concatenate([poly[:, 1], [r_cam]])
-        cols = np.concatenate([poly[:, 0], [c_cam]])
-        box = (int(rows.min()) + self.origin[0], int(rows.max()) + self.origin[0] + 1,
-               int(cols.min()) + self.origin[1], int(cols.max()) + self.origin[1] + 1)
+        box = (int(poly[:, 1].min()) + self.origin[0], int(poly[:, 1].max()) + self.origin[0] + 1,
+               int(poly[:, 0].min()) + self.origin[1], int(poly[:, 0].max()) + self.origin[1] + 1)
         b = self._bbox
         self._bbox = box if b is None else (min(b[0], box[0]), max(b[1], box[1]), min(b[2], box[2]),
                                             max(b[3], box[3]))
@@ -261,9 +268,11 @@ class SemanticMap:
                 if inst is not None:
                     self._remember(inst[obj], ocat, orow, ocol)
         # Cells seen as obstacles are not free.
-        self.explored &= ~self.obstacle
+        explored &= ~self.obstacle[r0:r1, c0:c1]
+        after = int(explored.sum())
+        self.explored_cells += after - before
         self.frames += 1
-        if int(self.explored.sum()) != before or hit.any():
+        if after != before or hit.any():
             self.version += 1
 
     def _remember(self, inst: np.ndarray, cat: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> None:

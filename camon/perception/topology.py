@@ -147,7 +147,7 @@ class Topology:
 
     def update(self, smap: SemanticMap, force: bool = False) -> bool:
         """Rebuild if the free space changed enough; True when rebuilt."""
-        free_cells = int(smap.explored.sum())
+        free_cells = smap.explored_cells
         if not force and (smap.version == self._built_version or
                           abs(free_cells - self._built_free) < self.rebuild_cells):
             return False
