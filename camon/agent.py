@@ -22,6 +22,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from camon.describe import semantic_description
 from camon.motion import (
     PlanGrid,
     Step,
@@ -363,7 +364,7 @@ class Agent:
         if inst_id is None:
             return None
         inst = self.map.instances[inst_id]
-        cells = np.array(list(inst.cells))
+        cells = inst.cell_array()
         res = self.map.res
         wx, wy = (cells[:, 1] + 0.5) * res, (cells[:, 0] + 0.5) * res
         x, y, yaw = self.pose
@@ -549,8 +550,6 @@ class Agent:
         return sorted(out, key=lambda o: o.distance)
 
     def describe(self, room: Room) -> str:
-        from camon.describe import semantic_description
-
         return semantic_description(None, room.categories, room.explored).description
 
     def room_records(self) -> list[RoomRecord]:

@@ -171,6 +171,11 @@ class _Watch:
     telemetry."""
 
     def __init__(self):
+        # Imported here, once: the launcher itself needs none of the robot's code.
+        from camon.leadership import Claim
+        from camon.runtime import Telemetry, dec
+
+        self._Claim, self._Telemetry, self._dec = Claim, Telemetry, dec
         self.lock = threading.Lock()
         self.messages: dict[str, int] = {}
         self.bytes: dict[str, int] = {}
@@ -179,21 +184,18 @@ class _Watch:
         self.asks: dict[int, list] = {}
         self.malformed = 0
 
-    def on_sample(self, key: str, data: bytes) -> None:
-        from camon.leadership import Claim
-        from camon.runtime import Telemetry, dec
-
+    def on_sample(self, key: str, data: bytes) -> None:  # Zenoh's thread: count, decode, store
         kind = wire_kind(key)
         with self.lock:
             self.messages[kind] = self.messages.get(kind, 0) + 1
             self.bytes[kind] = self.bytes.get(kind, 0) + len(data)
         try:
             if kind == "claim":
-                c = dec(data, Claim)
+                c = self._dec(data, self._Claim)
                 with self.lock:
                     self.claims.append((time.time(), c))
             elif kind == "telemetry":
-                t = dec(data, Telemetry)
+                t = self._dec(data, self._Telemetry)
                 with self.lock:
                     self.telemetry[t.robot] = t
                     self.asks.setdefault(t.robot, []).extend(t.asks_new)

@@ -52,12 +52,19 @@ class ObjectInstance:
     cells: set[tuple[int, int]] = field(default_factory=set)  # in the map's fixed world grid (see cell_key)
     frames: list[int] = field(default_factory=list)  # frame numbers that saw it
     pixels: int = 0
+    _array: np.ndarray | None = field(default=None, repr=False, compare=False)
+
+    def cell_array(self) -> np.ndarray:
+        """Its cells as an (n, 2) array of (row, col), built once per change."""
+        if self._array is None:
+            self._array = np.array(sorted(self.cells), dtype=np.int64).reshape(-1, 2)
+        return self._array
 
     def position(self, res: float = RESOLUTION) -> tuple[float, float]:
         """The mean of its cells, in world metres."""
         if not self.cells:
             return (math.nan, math.nan)
-        a = np.array(list(self.cells), dtype=np.float64)
+        a = self.cell_array()
         return (float((a[:, 1].mean() + 0.5) * res), float((a[:, 0].mean() + 0.5) * res))
 
 
@@ -289,6 +296,7 @@ class SemanticMap:
                 rec.category = OBJECT_CATEGORIES[c]  # a better view wins a confusion
             rec.pixels = max(rec.pixels, int(m.sum()))
             rec.cells.update(zip((rows[m] + o[0]).tolist(), (cols[m] + o[1]).tolist(), strict=True))
+            rec._array = None
             rec.frames.append(self.frames)
 
     # ------------------------------------------------------------- queries

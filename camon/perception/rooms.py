@@ -160,7 +160,7 @@ class RoomSegmenter:
         # neighbourhood: a wall-side object's cells may sit on the wall line.
         near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
         for inst in smap.instances.values():
-            cells = np.array(list(inst.cells))
+            cells = inst.cell_array()
             r = cells[:, 0] - o[0]
             c = cells[:, 1] - o[1]
             ok = (r >= 0) & (r < mask.shape[0]) & (c >= 0) & (c < mask.shape[1])
