@@ -151,7 +151,7 @@ def _goal_pose(world, dist):
     return None
 
 
-@pytest.mark.parametrize("dist,calls", [(0.85, True), (1.3, False)])
+@pytest.mark.parametrize("dist,calls", [(0.85, True), (1.06, False), (1.3, False)])
 def test_the_robot_calls_found_only_within_reach(world, dist, calls):
     for seed in range(6):
         world.reset(seed=seed, num_goals=1)
