@@ -578,7 +578,7 @@ class Agent:
             self.target_room = None
             return None
         ctx = self.member_context(options)
-        proposal = self._loop.run_until_complete(self.planner.propose(ctx))
+        proposal = self.planner.run(self.planner.propose(ctx), self._loop)
         assignment = self.team.decide(self, ctx, proposal)
         self.stats.decisions += 1
         self.target_room = assignment.room

@@ -11,6 +11,7 @@ import time
 
 import zenoh
 
+from camon.benchpeer import ASK_GAP_S
 from camon.procgroup import ProcessGroup, python_cmd
 from camon.protocol import Keys, MalformedMessage, Score, decode
 from camon.simclient import SimClient
@@ -213,7 +214,7 @@ def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list
             for stat, q in (("p50", 50), ("p95", 95))]
 
 
-def _raw_get_ms(endpoint: str, team: str, n: int) -> list[float]:
+def _raw_get_ms(endpoint: str, team: str, n: int, gap_s: float = 0.0) -> list[float]:
     with open_session(make_config("client", connect=[endpoint]), wait_s=30) as s:
         deadline = time.monotonic() + 30
         while not [r for r in s.liveliness().get(f"camon/{team}/alive/bench/raw", timeout=1.0) if r.ok]:
@@ -222,6 +223,8 @@ def _raw_get_ms(endpoint: str, team: str, n: int) -> list[float]:
             time.sleep(0.05)
         out = []
         for i in range(n + 20):
+            if gap_s:
+                time.sleep(gap_s)
             t0 = time.perf_counter()
             replies = list(s.get(f"camon/{team}/bench/raw", payload=bytes(2048), timeout=2.0))
             if i >= 20 and replies:
@@ -247,7 +250,10 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
                                          "--seconds", "600"))
         group.spawn("raw", python_cmd("camon.benchpeer", "--raw", "--connect", endpoint, "--team", team,
                                       "--seconds", "600"))
-        raw = _raw_get_ms(endpoint, team, 300)
+        hot = _raw_get_ms(endpoint, team, 300)
+        # Half the paced raw gets before the asks and half after, so that a
+        # quiet or a busy spell of this shared machine weighs on both sides.
+        raw = _raw_get_ms(endpoint, team, 150, gap_s=ASK_GAP_S)
         procs = [group.spawn(f"robot{i}", python_cmd("camon.benchpeer", "--robot", str(i), "--connect", endpoint,
                                                      "--team", team, "--agents", "2", "--asks", str(asks)),
                              capture=True) for i in range(2)]
@@ -258,12 +264,16 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
                 rtts += json.loads(stdout.strip().splitlines()[-1])["rtt_ms"]
             except (IndexError, json.JSONDecodeError, KeyError) as e:
                 raise RuntimeError(f"a bench robot gave no report: {stdout[-500:]!r}") from e
+        raw += _raw_get_ms(endpoint, team, 150, gap_s=ASK_GAP_S)
     if not rtts:
         raise RuntimeError("no leader ask completed")
     for stat, q in (("p50", 50), ("p99", 99)):
         rows.append(row("ask_rtt_ms", float(np.percentile(rtts, q)), "ms", float(np.percentile(raw, q)),
-                        {"stat": stat, "samples": len(rtts), "planner": "commonsense",
-                         "limit_is": "raw Zenoh get of 2 KB between two processes", "target_ratio": 2.0}))
+                        {"stat": stat, "samples": len(rtts), "planner": "commonsense", "gap_ms": ASK_GAP_S * 1000,
+                         "limit_is": f"raw Zenoh get of 2 KB between two processes, one every {ASK_GAP_S * 1000:g} ms "
+                                     "like the asks", "target_ratio": 2.0}))
+        rows.append(row("raw_get_back_to_back_ms", float(np.percentile(hot, q)), "ms", None,
+                        {"stat": stat, "samples": len(hot), "note": "the same get with no gap, for reference"}))
     per: dict[tuple[str, int], float] = {}
     for org in organizations:
         for n in robot_counts:
@@ -295,8 +305,10 @@ def print_comm_rows(rows: list[dict], as_json: bool) -> None:
         p = r["params"]
         if r["figure"] == "ask_rtt_ms":
             ok = "ok" if r["ratio"] is not None and r["ratio"] <= 2.0 else "ABOVE the 2x target"
-            print(f"ask_rtt_ms {p['stat']}: {r['value']:.3f} ms, raw get {r['limit']:.3f} ms, ratio {r['ratio']:.2f} "
-                  f"(target <= 2.0: {ok})")
+            print(f"ask_rtt_ms {p['stat']}: {r['value']:.3f} ms, raw get at the same pace {r['limit']:.3f} ms, "
+                  f"ratio {r['ratio']:.2f} (target <= 2.0: {ok})")
+        elif r["figure"] == "raw_get_back_to_back_ms":
+            print(f"  (raw get back to back {p['stat']}: {r['value']:.3f} ms)")
     intr = {(r["params"]["organization"], r["params"]["robots"]): r["value"] for r in rows
             if r["figure"] == "interrupts_per_consultation"}
     print(f"\n{'organization':<14}{'robots':>7}{'msgs/consultation':>19}{'interrupts/cons.':>18}"

@@ -17,6 +17,13 @@ import time
 
 from camon.zconf import make_config, open_session
 
+# A robot asks seconds after a handoff, not microseconds. The bench robots
+# wait this long before each ask, and the raw get it is compared against is
+# sent at the same pace: after an idle gap every hop (client, router,
+# queryable) wakes from sleep, which costs a raw get twice its back-to-back
+# time on this machine (measured: 0.56 ms back to back, 1.13 ms after 20 ms).
+ASK_GAP_S = 0.02
+
 
 def _router(endpoint: str, seconds: float) -> int:
     with open_session(make_config("router", listen=[endpoint])):
@@ -80,20 +87,20 @@ def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: 
             if leading or holder is None:
                 time.sleep(0.0005)  # wait to be asked (or for the bootstrap claim)
                 continue
-            # A robot asks seconds after a handoff, not microseconds: let the
-            # new holder's queryable reach the router first, so the figure is
-            # the ask itself and not the transit retry (measured apart).
-            time.sleep(0.02)
+            # Also lets the new holder's queryable reach the router first, so
+            # the figure is the ask itself and not the transit retry.
+            time.sleep(ASK_GAP_S)
             ctx = MemberContext(agent=rid, goals=goals, progress=Progress(steps=1, max_steps=100), rooms=rooms,
                                 robots=[RobotRecord(id=rid)], options=options)
-            proposal = loop.run_until_complete(planner.propose(ctx))
+            proposal = planner.run(planner.propose(ctx), loop)
             t0 = time.perf_counter()
             a = rt.decide(scratch, ctx, proposal)
             if a.source == "leader":
                 rtts.append((time.perf_counter() - t0) * 1000)
         time.sleep(0.5)  # serve the other's last ask
         print(json.dumps({"robot": rid, "rtt_ms": rtts, "sent": dict(bus.stats.sent),
-                          "get_ms": bus.stats.request_ms.get("ask", [])}), flush=True)
+                          "get_ms": bus.stats.request_ms.get("ask", []),
+                          "serve_ms": bus.stats.serve_ms.get("leader_ask", [])}), flush=True)
         bus.close()
     return 0
 

@@ -11,6 +11,7 @@ full timeout.
 
 from __future__ import annotations
 
+import logging
 import queue
 import threading
 import time
@@ -37,6 +38,7 @@ class BusStats:
     received: Counter = field(default_factory=Counter)
     received_bytes: Counter = field(default_factory=Counter)
     request_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    serve_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))  # handler time
 
     def out(self, kind: str, n: int) -> None:
         self.sent[kind] += 1
@@ -56,6 +58,9 @@ class Bus:
     def subscribe(self, key: str, handler: Handler, kind: str) -> object: ...
     def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0) -> list[Reply]: ...
     def serve(self, key: str, server: Server, kind: str) -> object: ...
+    def later(self, fn: Callable[[], None]) -> None:
+        """Run fn soon on the bus's own thread, in the order given, after
+        the requests queued before it."""
     def token(self, key: str) -> object: ...
     def alive(self, pattern: str, timeout: float = 1.0) -> list[str]: ...
     def watch_alive(self, pattern: str, on_change: Callable[[str, bool], None]) -> object | None: ...
@@ -118,8 +123,6 @@ class ZenohBus(Bus):
             try:
                 handler(key, data)
             except Exception:  # a bad message must not stop the robot
-                import logging
-
                 logging.getLogger("camon.bus").exception("handler failed on %s", key)
 
     def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0) -> list[Reply]:
@@ -151,22 +154,33 @@ class ZenohBus(Bus):
         self._handles.append(qa)
         return qa
 
+    def later(self, fn: Callable[[], None]) -> None:
+        self._queries.put((None, b"", fn, "later"))
+
     def _serve_loop(self) -> None:
         while not self._stop.is_set():
             try:
                 q, data, server, kind = self._queries.get(timeout=0.2)
             except queue.Empty:
                 continue
+            if q is None:
+                try:
+                    server()
+                except Exception:
+                    logging.getLogger("camon.bus").exception("deferred call failed")
+                continue
             self._answer(q, data, server, kind)
 
     def _answer(self, q, data: bytes, server: Server, kind: str) -> None:
         after = None
         with q:  # always dropped: the asker never waits for its timeout
+            t0 = time.perf_counter()
             try:
                 ok, reply, *rest = server(self._rel(str(q.key_expr)), data)
                 after = rest[0] if rest else None
             except Exception as e:  # a bad request gets an error reply, never a crash
                 ok, reply = False, f"server error: {e}".encode()
+            self.stats.serve_ms[kind].append((time.perf_counter() - t0) * 1000)
             if ok:
                 q.reply(q.key_expr, reply)
             else:
@@ -267,6 +281,9 @@ class LocalBus(Bus):
         entry = (key, server, kind, self.stats)
         self.net.servers.append(entry)
         return ("srv", entry)
+
+    def later(self, fn: Callable[[], None]) -> None:
+        fn()
 
     def token(self, key: str) -> object:
         self.net.tokens.add(key)
