@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 import zenoh
 
 from camon.procgroup import ProcessGroup, python_cmd
-from camon.protocol import Keys, MalformedMessage, Score, decode
+from camon.protocol import Keys, MalformedMessage, Score, decode, wire_kind
 from camon.simclient import SimClient, SimError
 from camon.zconf import free_port, make_config, open_session
 
@@ -150,20 +150,6 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
             return _drive(cfg, group, session, keys, log_dir, t0, progress, stop)
         finally:
             session.close()
-
-
-def wire_kind(key: str) -> str:
-    """The kind of a message from its key (camon/<team>/...)."""
-    parts = key.split("/")[2:]
-    if not parts:
-        return "other"
-    if parts[0] == "agent" and len(parts) >= 3:
-        return parts[2]  # obs, act, interrupt
-    if parts[0] == "leader":
-        return "claim" if parts[-1] == "claim" else "leader"
-    if parts[0] == "sim" and len(parts) >= 2:
-        return parts[1]  # score, frame
-    return parts[0]  # telemetry, alive
 
 
 class _Watch:

@@ -178,9 +178,34 @@ class Score(_Msg):
 
 
 class Frame(_Msg):
+    """The top-down plan with the robots, for the dashboard. A world point
+    (x, y) is at pixel (margin + (x - x0) * px_per_m, height - margin -
+    (y - y0) * px_per_m), so that a viewer can draw on it."""
+
     episode: int
     round: int
     jpeg: bytes
+    x0: float = 0.0
+    y0: float = 0.0
+    px_per_m: float = 0.0
+    margin: int = 0
+    width: int = 0
+    height: int = 0
+
+
+def wire_kind(key: str) -> str:
+    """The kind of a message from its key (camon/<team>/...)."""
+    parts = key.split("/")[2:]
+    if not parts:
+        return "other"
+    if parts[0] == "agent" and len(parts) >= 3:
+        return parts[2]  # obs, act, interrupt
+    if parts[0] == "leader":
+        return "claim" if parts[-1] == "claim" else "leader"
+    if parts[0] == "sim" and len(parts) >= 2:
+        return parts[1]  # score, frame
+    return parts[0]  # telemetry, alive
+
 
 
 # ------------------------------------------------------------------ codec

@@ -59,6 +59,11 @@ class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     target: int | None
     asks: int
     asks_new: list[tuple[float, float, str]] = []  # (start time, ms, outcome) since the last report
+    llm_ms_new: list[float] = []  # planner call latencies since the last report
+    turns_new: list[tuple[str, str]] = []  # (speaker, text) of the conversation since the last report
+    handoffs: int = 0
+    recoveries: int = 0
+    interrupts_sent: int = 0
     fallbacks: dict[str, int] = {}
     sent: dict[str, int] = {}
     sent_bytes: dict[str, int] = {}
@@ -117,6 +122,8 @@ class TeamRuntime:
         self._loop = asyncio.new_event_loop()  # the server thread's, for the planner
         self._pending_interrupt: Interrupt | None = None
         self._reported = 0
+        self._llm_reported = 0
+        self._turns_reported = 0
         self._watched: set[int] = set()
         self._watch = None
         if organization == "independent":
@@ -324,7 +331,7 @@ class TeamRuntime:
         lctx, state = self.lead.own_context(req, alive)
         if lctx is None:
             return Assignment(p.action, list(p.locks), "self", p.thoughts)
-        c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+        c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
         response, interrupts = self.lead.decide_as_leader(lctx, state, c)
         self._state = self.lead.state
         self._send_interrupts(interrupts)
@@ -360,7 +367,7 @@ class TeamRuntime:
         lctx, st = scratch.own_context(req, alive)
         if lctx is None:
             return None, "no_rooms"
-        c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+        c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
         response, _ = scratch.decide_as_leader(lctx, st, c)
         self._state = scratch.state
         return self._assignment(response, scratch.state), "broadcast"
@@ -379,8 +386,17 @@ class TeamRuntime:
         if claim.state is not None:
             self._found |= set(claim.state.found)
         self.stats.claims += 1
+        # The claim and the `leader` queryable go out from the bus's thread:
+        # the robot has its answer and moves on meanwhile (an ask that comes
+        # in the gap finds no queryable and is retried, as during any
+        # handoff). One thread for declaring and undeclaring keeps them in order.
+        self.bus.later(lambda: self._announce(claim))
+
+    def _announce(self, claim: Claim) -> None:
         self.bus.publish("leader/claim", enc(claim), "claim")
-        if self._leader_q is None:
+        with self.lock:
+            leading = self.lead.leading and self.lead.epoch == claim.epoch
+        if leading and self._leader_q is None:
             self._leader_q = self.bus.serve("leader", self._serve_leader, "leader_ask")
 
     def _step_down(self) -> None:
@@ -419,7 +435,7 @@ class TeamRuntime:
             lctx, state = self.lead.own_context(req, alive)
             if lctx is None:
                 return False, enc(AskReply(kind="error", reason="none of the options is a known room"))
-            c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+            c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
             # The fixed leader answers the asker only; it sends no interrupts.
             response, _ = self.lead.decide_as_leader(lctx, state, c)
             self._state = self.lead.state
@@ -438,7 +454,7 @@ class TeamRuntime:
             if refusal is not None:
                 self.stats.refused[refusal.reason[:40]] += 1
                 return refusal.kind != "error", enc(refusal)
-            c = self._loop.run_until_complete(self.planner.coordinate(lctx)).value
+            c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
             reply, interrupts = self.lead.grant(req, lctx, state, c, recovering=recovering)
             self.stats.handoffs += 1
             self._state = reply.state
@@ -477,7 +493,7 @@ class TeamRuntime:
                 self._found |= set(claim.state.found)
         if stepped_down:
             log.warning("robot %d steps down: robot %d leads at epoch %d", self.me, claim.holder, claim.epoch)
-            self._step_down()
+            self.bus.later(self._step_down)
 
     def _on_interrupt(self, key: str, payload: bytes) -> None:
         try:
@@ -504,6 +520,10 @@ class TeamRuntime:
         st = self.bus.stats
         new = self.stats.ask_log[self._reported:]
         self._reported = len(self.stats.ask_log)
+        llm = self.planner.stats.latencies_ms[self._llm_reported:]
+        self._llm_reported += len(llm)
+        turns = [(t.speaker, t.text) for t in agent.history[self._turns_reported:]]
+        self._turns_reported = len(agent.history)
         with self.lock:
             holder, epoch, leading = self.lead.holder, self.lead.epoch, self.lead.leading
         return Telemetry(robot=self.me, t=time.time(), step=agent.step, x=agent.pose[0], y=agent.pose[1],
@@ -511,7 +531,9 @@ class TeamRuntime:
                          locks=list(agent.locks), found=sorted(self._found | agent.my_found),
                          target=agent.target_room, asks=self.stats.asks, asks_new=new,
                          fallbacks=dict(self.stats.fallbacks), sent=dict(st.sent), sent_bytes=dict(st.sent_bytes),
-                         received=dict(st.received), received_bytes=dict(st.received_bytes), done=done)
+                         received=dict(st.received), received_bytes=dict(st.received_bytes), done=done,
+                         llm_ms_new=[round(x, 3) for x in llm], turns_new=turns, handoffs=self.stats.handoffs,
+                         recoveries=self.stats.recoveries, interrupts_sent=self.stats.interrupts_sent)
 
     def violations(self) -> tuple[int, int]:
         return lock_violations(self._state) if self._state is not None else (0, 0)

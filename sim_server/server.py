@@ -313,4 +313,6 @@ class SimServer:
                                      goals_found=[inst for (_, _, inst) in w.found.values()])
         ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
         if ok:
-            self._frame_pub.put(encode(Frame(episode=self.episode, round=self.round, jpeg=jpeg.tobytes())))
+            p, b = self._plan, w.house.bounds
+            self._frame_pub.put(encode(Frame(episode=self.episode, round=self.round, jpeg=jpeg.tobytes(),
+                                             x0=b.x0, y0=b.y0, px_per_m=p.s, margin=p.m, width=p.w, height=p.h)))
