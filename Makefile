@@ -6,7 +6,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 RUN_ARGS ?=
 
-.PHONY: run test lint venv clean
+.PHONY: run test lint venv clean browser
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -18,10 +18,21 @@ run: venv
 	$(BIN)/python -m pip install --quiet -e .
 	$(BIN)/camon run $(RUN_ARGS)
 
-test: venv
+test: venv browser
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# The dashboard test drives Debian's chromium; install it when missing and we
+# are root (CI is). Otherwise that one test skips and says why.
+browser:
+	@if command -v chromium >/dev/null && command -v chromedriver >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "installing chromium and chromium-driver for the dashboard test"; \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null \
+		|| { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; } \
+		|| echo "could not install chromium: the dashboard browser test will skip"; \
+	else echo "chromium missing and not root: the dashboard browser test will skip"; fi
 
 lint: venv
 	$(BIN)/ruff check .

@@ -68,6 +68,19 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", metavar="DIR", help="where the processes' logs go (default: a new temp dir)")
     run.add_argument("--timeout", type=float, help="give up after this many seconds")
     run.add_argument("--quiet", action="store_true", help="no progress line")
+    run.add_argument("--dashboard", nargs="?", type=int, const=8765, metavar="PORT",
+                     help="serve the live dashboard on http://127.0.0.1:PORT/ while the episode runs (default 8765)")
+    run.add_argument("--dashboard-linger", type=float, default=0.0, metavar="S",
+                     help="keep the dashboard up this many seconds after the episode (default 0)")
+
+    dash = sub.add_parser("dashboard", help="a live web page of a team's messages, latencies, leader and score, "
+                                            "with Prometheus /metrics")
+    dash.add_argument("--team", default="default", help="the team to watch: keys camon/<team>/**")
+    dash.add_argument("--connect", action="append", metavar="ENDPOINT",
+                      help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; default that one)")
+    dash.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
+    dash.add_argument("--host", default="127.0.0.1", help="address the web server listens on (default 127.0.0.1)")
+    dash.add_argument("--port", type=int, default=8765, help="web server port (default 8765)")
 
     bench = sub.add_parser("bench", help="measure figures against their limits, in the same run")
     bsub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -124,7 +137,32 @@ def main(argv: list[str] | None = None) -> int:
         return _llm_check(args)
     if args.command == "solo":
         return _solo(args)
+    if args.command == "dashboard":
+        return _dashboard(args)
     return 2
+
+
+def _dashboard(args) -> int:
+    from camon.dashboard.app import serve
+    from camon.protocol import Keys
+    from camon.zconf import ConfigError, check_endpoint
+
+    try:
+        Keys(args.team)
+        connect = [check_endpoint(e) for e in (args.connect or ["tcp/127.0.0.1:7447"])]
+        if not 1 <= args.port <= 65535:
+            raise ValueError(f"--port must be 1..65535, got {args.port}")
+    except (ValueError, ConfigError) as e:
+        print(f"camon dashboard: {e}", file=sys.stderr)
+        return 2
+    try:
+        return serve(args.team, connect, args.host, args.port, config_file=args.config)
+    except ConfigError as e:
+        print(f"camon dashboard: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"camon dashboard: cannot serve on {args.host}:{args.port}: {e}", file=sys.stderr)
+        return 1
 
 
 def _solo(args) -> int:
@@ -194,7 +232,7 @@ def _run(args) -> int:
                     clock=args.clock, team=args.team, policy=args.policy, organization=args.organization,
                     planner=args.planner, chaos=args.chaos, lease_ms=args.lease_ms,
                     llm_base_url=args.llm_base_url, llm_model=args.llm_model, log_dir=args.log_dir,
-                    timeout_s=args.timeout)
+                    timeout_s=args.timeout, dashboard_port=args.dashboard, dashboard_linger_s=args.dashboard_linger)
     try:
         cfg.validate()
     except ValueError as e:

@@ -71,6 +71,8 @@ class RunConfig:
     log_dir: str | None = None
     timeout_s: float | None = None
     frame_hz: float = 2.0
+    dashboard_port: int | None = None
+    dashboard_linger_s: float = 0.0
 
     def validate(self) -> None:
         if not 1 <= self.agents <= 64:
@@ -96,6 +98,10 @@ class RunConfig:
             ch = Chaos.parse(c)
             if ch.robot is not None and ch.robot >= self.agents:
                 raise ValueError(f"--chaos {c!r}: there is no robot {ch.robot}")
+        if self.dashboard_port is not None and not 1 <= self.dashboard_port <= 65535:
+            raise ValueError(f"--dashboard port must be 1..65535, got {self.dashboard_port}")
+        if self.dashboard_linger_s < 0:
+            raise ValueError(f"--dashboard-linger must be >= 0, got {self.dashboard_linger_s}")
         Keys(self.team)
 
 
@@ -144,12 +150,22 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
             group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
                                                 "--team", cfg.team, "--policy", cfg.policy, "--seed", str(cfg.seed),
                                                 *lease, *(extra if cfg.policy == "camon" else [])))
+        if cfg.dashboard_port is not None:
+            group.spawn("dashboard", python_cmd("camon.dashboard", "--connect", endpoint, "--team", cfg.team,
+                                                "--port", str(cfg.dashboard_port)))
+            print(f"dashboard: http://127.0.0.1:{cfg.dashboard_port}/ (log {log_dir}/dashboard.log)",
+                  file=sys.stderr, flush=True)
         keys = Keys(cfg.team)
         session = open_session(make_config("client", connect=[endpoint]), wait_s=60.0, stop=stop)
         try:
-            return _drive(cfg, group, session, keys, log_dir, t0, progress, stop)
+            result = _drive(cfg, group, session, keys, log_dir, t0, progress, stop)
         finally:
             session.close()
+        if cfg.dashboard_port is not None and cfg.dashboard_linger_s > 0 and not stop.is_set():
+            print(f"dashboard stays up for {cfg.dashboard_linger_s:g} s (Ctrl-C ends it)", file=sys.stderr,
+                  flush=True)
+            stop.wait(cfg.dashboard_linger_s)
+        return result
 
 
 class _Watch:
