@@ -1,9 +1,10 @@
-"""`camon`: the umbrella command (run, bench, llm-check)."""
+"""`camon`: the umbrella command (run, dashboard, eval, bench, solo, llm-check)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from camon import __version__
 
@@ -73,6 +74,20 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--dashboard-linger", type=float, default=0.0, metavar="S",
                      help="keep the dashboard up this many seconds after the episode (default 0)")
 
+    ev = sub.add_parser("eval", help="organizations x team sizes x seeds as real episodes: a table and plots "
+                                     "(resumable)")
+    ev.add_argument("--organizations", default="camon,fixed-leader,broadcast,independent",
+                    help="comma-separated (default all four)")
+    ev.add_argument("--agents", type=_int_list, default=[2, 4, 8], help="team sizes, e.g. 2,4,8 (default)")
+    ev.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 (default)")
+    ev.add_argument("--goals", type=int, default=3, help="goal categories per episode (default 3)")
+    ev.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
+    ev.add_argument("--no-greedy", dest="greedy", action="store_false",
+                    help="leave out the greedy-explorer baseline row")
+    ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
+    ev.add_argument("--out", required=True, metavar="DIR",
+                    help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
+
     dash = sub.add_parser("dashboard", help="a live web page of a team's messages, latencies, leader and score, "
                                             "with Prometheus /metrics")
     dash.add_argument("--team", default="default", help="the team to watch: keys camon/<team>/**")
@@ -139,7 +154,30 @@ def main(argv: list[str] | None = None) -> int:
         return _solo(args)
     if args.command == "dashboard":
         return _dashboard(args)
+    if args.command == "eval":
+        return _eval(args)
     return 2
+
+
+def _eval(args) -> int:
+    from camon.evaluate import EvalConfig, run_eval
+    from camon.proc import stop_on_signals
+
+    cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
+                     agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
+                     greedy=args.greedy, timeout_s=args.timeout)
+    try:
+        cfg.validate()
+    except ValueError as e:
+        print(f"camon eval: {e}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    table = run_eval(cfg, stop=stop)
+    print((Path(args.out) / "table.md").read_text())
+    print(f"wrote {args.out}/table.md, table.json and {', '.join(Path(p).name for p in table['plots'])}")
+    if stop.is_set():
+        return 130
+    return 1 if table["missing"] else 0
 
 
 def _dashboard(args) -> int:
