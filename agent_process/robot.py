@@ -74,6 +74,7 @@ class CamonRobot:
             log.info("episode %d: goals %s, %d robots, organization %s", info.episode, info.goals, info.agents,
                      self.args.organization)
             last_step = -1
+            last_act: bytes | None = None
             while not stop.is_set():
                 try:
                     item = self.events.get(timeout=0.2)
@@ -85,7 +86,16 @@ class CamonRobot:
                 except MalformedMessage as e:
                     log.warning("dropped a malformed observation: %s", e)
                     continue
-                if obs.episode != info.episode or obs.robot != self.id or obs.step <= last_step:
+                if obs.episode != info.episode or obs.robot != self.id or obs.step < last_step:
+                    continue
+                if obs.step == last_step:
+                    # The simulator sends an observation again when this robot
+                    # comes back after losing its link: the action it sent
+                    # meanwhile may be lost, so send it again (a duplicate is
+                    # dropped there, counted, and changes nothing).
+                    if last_act is not None and not obs.done:
+                        act_pub.put(last_act)
+                        log.info("observation %d again: action sent again", obs.step)
                     continue
                 last_step = obs.step
                 if obs.done:
@@ -94,7 +104,8 @@ class CamonRobot:
                 if obs.step == BOOTSTRAP_STEP:
                     team.maybe_bootstrap()
                 action = agent.act(aobs)
-                act_pub.put(encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action)))
+                last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action))
+                act_pub.put(last_act)
                 if obs.step % TELEMETRY_EVERY == 0:
                     bus.publish(f"telemetry/{self.id}", enc(team.telemetry(agent)), "telemetry")
             if team is not None and agent is not None:

@@ -88,6 +88,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
 
+    rt = sub.add_parser("router", help="a Zenoh router for a team's hosts (a Python session in router mode)")
+    rt.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                    help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 or tls/0.0.0.0:7447 (repeatable)")
+    rt.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                    help="another router to connect to (repeatable)")
+    rt.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 configuration file (deploy/router.json5); "
+                                                     "--listen/--connect override its endpoints")
+    rt.add_argument("--lease-ms", type=int, help="Zenoh link lease: how soon a hung or cut-off host is noticed")
+
     dash = sub.add_parser("dashboard", help="a live web page of a team's messages, latencies, leader and score, "
                                             "with Prometheus /metrics")
     dash.add_argument("--team", default="default", help="the team to watch: keys camon/<team>/**")
@@ -156,7 +165,28 @@ def main(argv: list[str] | None = None) -> int:
         return _dashboard(args)
     if args.command == "eval":
         return _eval(args)
+    if args.command == "router":
+        return _router(args)
     return 2
+
+
+def _router(args) -> int:
+    from camon.proc import stop_on_signals
+    from camon.router import run_router
+    from camon.zconf import ConfigError
+
+    if not args.listen and not args.config:
+        print("camon router: give --listen ENDPOINT or a --config file with listen endpoints", file=sys.stderr)
+        return 2
+    if args.lease_ms is not None and args.lease_ms < 200:
+        print(f"camon router: --lease-ms must be at least 200, got {args.lease_ms}", file=sys.stderr)
+        return 2
+    stop = stop_on_signals()
+    try:
+        return run_router(args.listen, args.connect, args.config, args.lease_ms, stop)
+    except ConfigError as e:
+        print(f"camon router: {e}", file=sys.stderr)
+        return 2
 
 
 def _eval(args) -> int:

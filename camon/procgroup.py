@@ -32,7 +32,7 @@ class ProcessGroup:
         self._logs: list = []
 
     def spawn(self, name: str, argv: Sequence[str], env: dict[str, str] | None = None,
-              capture: bool = False) -> subprocess.Popen:
+              capture: bool = False, cwd: str | None = None) -> subprocess.Popen:
         """Start a child; with capture, its stdout is a text pipe (stderr to the log)."""
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f"process {name!r} is already running")
@@ -44,7 +44,7 @@ class ProcessGroup:
         full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
         proc = subprocess.Popen(list(argv), stdout=subprocess.PIPE if capture else out,
                                 stderr=out if capture else (subprocess.STDOUT if self.log_dir else out),
-                                stdin=subprocess.DEVNULL, env=full_env, text=capture or None,
+                                stdin=subprocess.DEVNULL, env=full_env, text=capture or None, cwd=cwd,
                                 preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
         self.procs[name] = proc
         return proc

@@ -50,6 +50,11 @@ def make_config(
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if not config_file and mode != "router":
+        # After its router restarts, a client is back within a second rather
+        # than after Zenoh's default backoff of up to 4 s.
+        conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 1000,
+                                                       "period_increase_factor": 2}))
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")

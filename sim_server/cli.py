@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-hz", type=float, default=2.0, help="rate of the top-down sim/frame stream (0: off)")
     p.add_argument("--join-timeout", type=float, default=60.0,
                    help="seconds after a reset before robots that never joined are retired (default 60)")
+    p.add_argument("--rejoin-grace", type=float, default=20.0, metavar="S",
+                   help="when every robot is gone at once (this server's link, a router restart), wait this long "
+                        "for them to come back before the episode ends (default 20)")
     p.add_argument("--seed", type=int, help="start an episode at once with this seed (else wait for a reset query)")
     p.add_argument("--agents", type=int, default=3, help="robots in the episode started by --seed (default 3)")
     p.add_argument("--goals", type=int, default=3, help="goal categories (default 3)")
@@ -79,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     server = None
     try:
         server = SimServer(session, keys, config, clock=args.clock, frame_hz=args.frame_hz,
-                           join_timeout_s=args.join_timeout)
+                           join_timeout_s=args.join_timeout, rejoin_grace_s=args.rejoin_grace)
         server.start()
         if args.seed is not None:
             server.reset(EpisodeRequest(op="reset", seed=args.seed, agents=args.agents, goals=args.goals,

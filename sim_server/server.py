@@ -56,7 +56,8 @@ def to_wire(episode: int, o: WorldObservation) -> Observation:
 
 class SimServer:
     def __init__(self, session: zenoh.Session, keys: Keys, config: WorldConfig | None = None,
-                 clock: str = "lockstep", frame_hz: float = 2.0, join_timeout_s: float = 60.0):
+                 clock: str = "lockstep", frame_hz: float = 2.0, join_timeout_s: float = 60.0,
+                 rejoin_grace_s: float = 20.0):
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
         self.session = session
@@ -65,6 +66,11 @@ class SimServer:
         self.clock = clock
         self.frame_hz = frame_hz
         self.join_timeout_s = join_timeout_s
+        # Every robot gone at once is more likely this server's own link (a
+        # router restart, a cut cable) than the whole team dying: the episode
+        # only ends that way if none is back within this grace.
+        self.rejoin_grace_s = rejoin_grace_s
+        self._all_gone_at: float | None = None
         self.episode = 0
         self.round = 0
         self.dropped: Counter[str] = Counter()
@@ -147,6 +153,9 @@ class SimServer:
                     self.world.retire(rid)
                     self._publish_score(force=True)
         now = time.monotonic()
+        if self._all_gone_at is not None and not self._final_sent and self._episode_done():
+            log.warning("no robot came back within %.0f s: the episode ends", self.rejoin_grace_s)
+            self._publish_score(force=True)
         if self.frame_hz > 0 and now - self._last_frame >= 1.0 / self.frame_hz:
             self._last_frame = now
             self._publish_frame()
@@ -201,6 +210,7 @@ class SimServer:
         self.seen = {r for r in self.present if r in self.world.robots}
         self._reset_at = time.monotonic()
         self._final_sent = False
+        self._all_gone_at = None
         self._plan = PlanView(self.world.house, px_per_m=30.0)
         log.info("episode %d: seed %d, %d robots, goals %s (%.2f s)", self.episode, req.seed, req.agents,
                  self.world.goals, time.monotonic() - t0)
@@ -219,6 +229,7 @@ class SimServer:
         if present:
             self.present.add(rid)
             self.seen.add(rid)
+            self._all_gone_at = None
             if self.world.house is not None and rid in self.world.robots:
                 log.info("robot %d is alive", rid)
                 self.world.revive(rid)
@@ -229,6 +240,8 @@ class SimServer:
             if self.world.house is not None and rid in self.world.robots:
                 log.warning("robot %d is gone", rid)
                 self.world.retire(rid)
+                if not any(r.alive for r in self.world.robots.values()):
+                    self._all_gone_at = time.monotonic()
                 self._advance()
                 self._publish_score(force=True)
 
@@ -287,9 +300,19 @@ class SimServer:
                 self.keys.obs(o.robot), congestion_control=zenoh.CongestionControl.BLOCK)
         pub.put(encode(to_wire(self.episode, o)))
 
+    def _episode_done(self) -> bool:
+        w = self.world
+        if not w.done:
+            return False
+        if self._all_gone_at is None or all(g in w.found for g in w.goals):
+            return True
+        if all(r.steps >= w.config.max_steps for r in w.robots.values()):
+            return True
+        return time.monotonic() - self._all_gone_at >= self.rejoin_grace_s
+
     def _publish_score(self, force: bool = False) -> None:
         w = self.world
-        done = w.done
+        done = self._episode_done()
         if done and self._final_sent and not force:
             return
         m = w.score()
