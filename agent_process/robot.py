@@ -86,20 +86,22 @@ class CamonRobot:
                 except MalformedMessage as e:
                     log.warning("dropped a malformed observation: %s", e)
                     continue
-                if obs.episode != info.episode or obs.robot != self.id or obs.step < last_step:
+                if obs.episode != info.episode or obs.robot != self.id:
+                    continue
+                if obs.done:  # whatever its step: the last one may repeat the step of a found call
+                    break
+                if obs.step < last_step:
                     continue
                 if obs.step == last_step:
                     # The simulator sends an observation again when this robot
                     # comes back after losing its link: the action it sent
                     # meanwhile may be lost, so send it again (a duplicate is
                     # dropped there, counted, and changes nothing).
-                    if last_act is not None and not obs.done:
+                    if last_act is not None:
                         act_pub.put(last_act)
                         log.info("observation %d again: action sent again", obs.step)
                     continue
                 last_step = obs.step
-                if obs.done:
-                    break
                 team.apply_pending(agent)
                 if obs.step == BOOTSTRAP_STEP:
                     team.maybe_bootstrap()

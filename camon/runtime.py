@@ -178,9 +178,25 @@ class TeamRuntime:
         except ValueError:
             return
         if present:
+            back = rid not in self._watched
             self._watched.add(rid)
+            if back and rid != self.me and self.lead.leading and self.lead.holder == self.me:
+                # A robot (re)joins: it may have missed the claims made while
+                # its link was down, and may still think it leads at an older
+                # epoch. Our claim tells it who leads now; the ballot order
+                # makes whichever of us is behind step down.
+                self.bus.later(self._reclaim)
         else:
             self._watched.discard(rid)
+
+    def _reclaim(self) -> None:
+        with self.lock:
+            if not (self.lead.leading and self.lead.holder == self.me):
+                return
+            claim = Claim(holder=self.me, epoch=self.lead.epoch, chain=list(self.lead.chain),
+                          state=self.lead.state)
+        self.stats.claims += 1
+        self.bus.publish("leader/claim", enc(claim), "claim")
 
     def alive(self, fresh: bool = False) -> set[int]:
         """Live robots: as the liveliness subscriber knows them (instantly,

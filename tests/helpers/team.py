@@ -47,10 +47,10 @@ def start_agent(group: ProcessGroup, rid: int, connect: str, team: str, *, ns: s
 class ScoreWatch:
     """The simulator's score as a client of the router sees it."""
 
-    def __init__(self, connect: Sequence[str], team: str, config: str | None = None):
+    def __init__(self, connect: Sequence[str], team: str, conf: zenoh.Config | None = None):
         self.q: queue.SimpleQueue = queue.SimpleQueue()
-        self.session = open_session(make_config("client", connect=list(connect), config_file=config,
-                                                lease_ms=1000), wait_s=30)
+        conf = conf or make_config("client", connect=list(connect), lease_ms=1000)
+        self.session = open_session(conf, wait_s=30)
         self.sub = self.session.declare_subscriber(Keys(team).score, zenoh.handlers.Callback(
             lambda s: self.q.put(s.payload.to_bytes()), None, indirect=False))
         self.last: Score | None = None
