@@ -42,12 +42,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how the team decides (default camon: the migrating leader)")
     p.add_argument("--planner", default="commonsense", choices=("commonsense", "openai"),
                    help="commonsense (embedded, no network) or openai (any OpenAI-compatible endpoint)")
+    p.add_argument("--describer", default="semantic", choices=("semantic", "openai"),
+                   help="room descriptions: semantic (from the map, default) or openai (a vision model on the last "
+                        "frame of each room's panorama, falling back to semantic; uses --llm-base-url/--llm-model)")
     p.add_argument("--llm-base-url", help="for --planner openai, e.g. http://127.0.0.1:8000/v1")
     p.add_argument("--llm-model", help="for --planner openai: the model name")
     p.add_argument("--conversation", metavar="FILE", help="append this robot's prompts and answers (JSON lines)")
     p.add_argument("--lease-ms", type=int, help="Zenoh link lease: how soon a hung peer is noticed")
     p.add_argument("--seed", type=int, default=0, help="seed of the policy's random choices")
     p.add_argument("--wait", type=float, default=120.0, help="seconds to wait for the simulator's episode")
+    p.add_argument("--obs-timeout", type=float, default=120.0, metavar="S",
+                   help="mid-episode, give up (exit 1) after this many seconds without an observation: the "
+                        "simulator or the router is gone for good (default 120)")
     p.add_argument("--stay", action="store_true", help="keep serving after the episode ends (default: exit)")
     p.add_argument("--log-level", default="info", choices=LOG_LEVELS)
     return p
@@ -62,8 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         keys = Keys(args.team)
         conf = make_config(args.mode, args.listen, args.connect, args.config, lease_ms=args.lease_ms)
-        if args.planner == "openai" and not (args.llm_base_url and args.llm_model):
-            raise ValueError("--planner openai needs --llm-base-url and --llm-model")
+        if "openai" in (args.planner, args.describer) and not (args.llm_base_url and args.llm_model):
+            raise ValueError("--planner openai and --describer openai need --llm-base-url and --llm-model")
+        if args.obs_timeout <= 0:
+            raise ValueError(f"--obs-timeout must be positive, got {args.obs_timeout}")
     except (ConfigError, ValueError) as e:
         print(f"camon-agent: {e}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ import zenoh
 
 from camon.agent import Agent, AgentObservation
 from camon.bus import ZenohBus
+from camon.describe import Describer
 from camon.perception.mapping import CameraModel
 from camon.planning import Planner
 from camon.planning.log import ConversationLog
@@ -41,6 +42,13 @@ class CamonRobot:
             return Planner.from_name("openai", robot=self.id, chat=chat, log=convo)
         return Planner.from_name("commonsense", robot=self.id, log=convo)
 
+    def _describer(self) -> Describer:
+        if self.args.describer == "openai":
+            from camon.chat import ChatClient
+
+            return Describer("openai", ChatClient(self.args.llm_base_url, self.args.llm_model))
+        return Describer("semantic")
+
     def run(self, stop) -> int:
         s = self.session
         put = self.events.put
@@ -69,17 +77,23 @@ class CamonRobot:
             planner = self._planner()
             team = TeamRuntime(bus, self.id, info.goals, info.agents, self.args.organization, planner)
             agent = Agent(self.id, info.goals, planner=planner, team=team, camera=cam, max_steps=info.max_steps,
-                          seed=self.args.seed)
+                          seed=self.args.seed, describer=self._describer())
             team.attach(agent)
             log.info("episode %d: goals %s, %d robots, organization %s", info.episode, info.goals, info.agents,
                      self.args.organization)
             last_step = -1
             last_act: bytes | None = None
+            last_obs_at = time.monotonic()
             while not stop.is_set():
                 try:
                     item = self.events.get(timeout=0.2)
                 except queue.Empty:
+                    if time.monotonic() - last_obs_at > self.args.obs_timeout:
+                        log.error("no observation for %.0f s at step %d: the simulator or the router is gone; "
+                                  "giving up", self.args.obs_timeout, last_step)
+                        return 1
                     continue
+                last_obs_at = time.monotonic()
                 try:
                     obs = item if isinstance(item, Observation) else decode(item, Observation)
                     aobs = AgentObservation.from_wire(obs)

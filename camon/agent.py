@@ -22,7 +22,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from camon.describe import semantic_description
+from camon.describe import Describer, RoomDescription, semantic_description
 from camon.motion import (
     PlanGrid,
     Step,
@@ -155,7 +155,8 @@ class Agent:
     (nearest frontier, no language, no team)."""
 
     def __init__(self, robot_id: int, goals: list[str], *, planner: Planner | None = None, team: Team | None = None,
-                 camera: CameraModel | None = None, explorer: str = "camon", max_steps: int = 1000, seed: int = 0):
+                 camera: CameraModel | None = None, explorer: str = "camon", max_steps: int = 1000, seed: int = 0,
+                 describer: Describer | None = None):
         if explorer not in ("camon", "greedy"):
             raise ValueError(f"explorer must be camon or greedy, got {explorer!r}")
         self.id = robot_id
@@ -175,6 +176,10 @@ class Agent:
         self.target_room: int | None = None
         self.done_rooms: set[int] = set()
         self.panorama_rooms: set[int] = set()
+        # A vision model's description of a room, written from the last frame
+        # of its panorama (`--describer openai`); the semantic one otherwise.
+        self.describer = describer if describer is not None and describer.backend != "semantic" else None
+        self.room_notes: dict[int, RoomDescription] = {}
         self.history: list = []
         self.queue: list[tuple[str, str]] = []  # (action, mode) scripted next actions
         self.stuck = StuckDetector()
@@ -248,6 +253,8 @@ class Agent:
     def _decide_action(self, obs: AgentObservation) -> tuple[str, str]:
         if self.queue:
             return self.queue.pop(0)
+        if self.mode == "panorama" and self.describer is not None:
+            self._describe_here(obs)
         if self.step == 0 or (self.explorer == "camon" and self._new_room_here()):
             self.stats.panoramas += 1
             self.queue = [("left", "panorama")] * (PANORAMA_TURNS - 1)
@@ -427,6 +434,19 @@ class Agent:
         self._labels = self.rooms.labels(self.map)
         self._last_rooms = self.step
 
+    def _describe_here(self, obs: AgentObservation) -> None:
+        room = self._room_here()
+        if room is None or room.id in self.room_notes:
+            return
+        note, source = self._loop.run_until_complete(
+            self.describer.describe(obs.rgb, obs.semantic, list(room.categories), room.explored))
+        if source != "semantic":
+            self.room_notes[room.id] = note
+
+    def _room_type(self, room: Room) -> str:
+        note = self.room_notes.get(room.id)
+        return note.room_type if note is not None and note.room_type != "unknown" else room.type
+
     def _room_here(self) -> Room | None:
         return self.rooms.room_at(self.map, self.pose[0], self.pose[1])
 
@@ -546,14 +566,18 @@ class Agent:
             d = float(dist[pr, pc]) if grid.inside(pr, pc) else math.inf
             if not math.isfinite(d):
                 d = 2.0 * math.dist(point, (x, y))  # through unknown space, roughly
-            out.append(Option(room=room.id, type=room.type, description=self.describe(room), distance=round(d, 2)))
+            out.append(Option(room=room.id, type=self._room_type(room), description=self.describe(room),
+                              distance=round(d, 2)))
         return sorted(out, key=lambda o: o.distance)
 
     def describe(self, room: Room) -> str:
+        note = self.room_notes.get(room.id)
+        if note is not None and note.description:
+            return note.description
         return semantic_description(None, room.categories, room.explored).description
 
     def room_records(self) -> list[RoomRecord]:
-        return [RoomRecord(id=r.id, type=r.type, description=self.describe(r), explored=r.explored,
+        return [RoomRecord(id=r.id, type=self._room_type(r), description=self.describe(r), explored=r.explored,
                            objects=list(r.categories), centroid=r.centroid,
                            explored_by=[self.id] if r.id in self.panorama_rooms else [])
                 for r in self.rooms.rooms.values()]

@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="how the team decides (default camon: the migrating leader)")
     run.add_argument("--planner", default="commonsense", choices=("commonsense", "openai"),
                      help="commonsense (embedded, no network, default) or openai")
+    run.add_argument("--describer", default="semantic", choices=("semantic", "openai"),
+                     help="room descriptions: semantic (from the map, default) or openai (a vision model)")
     run.add_argument("--llm-base-url", help="for --planner openai: the API root, e.g. http://127.0.0.1:8000/v1")
     run.add_argument("--llm-model", help="for --planner openai: the model name")
     run.add_argument("--chaos", action="append", default=[], metavar="SPEC",
@@ -298,7 +300,7 @@ def _run(args) -> int:
 
     cfg = RunConfig(agents=args.agents, seed=args.seed, goals=args.goals, max_steps=args.max_steps,
                     clock=args.clock, team=args.team, policy=args.policy, organization=args.organization,
-                    planner=args.planner, chaos=args.chaos, lease_ms=args.lease_ms,
+                    planner=args.planner, describer=args.describer, chaos=args.chaos, lease_ms=args.lease_ms,
                     llm_base_url=args.llm_base_url, llm_model=args.llm_model, log_dir=args.log_dir,
                     timeout_s=args.timeout, dashboard_port=args.dashboard, dashboard_linger_s=args.dashboard_linger)
     try:

@@ -64,6 +64,7 @@ class RunConfig:
     policy: str = "camon"
     organization: str = "camon"
     planner: str = "commonsense"
+    describer: str = "semantic"
     chaos: list[str] = field(default_factory=list)
     lease_ms: int | None = None
     llm_base_url: str | None = None
@@ -90,8 +91,10 @@ class RunConfig:
                              f"got {self.organization!r}")
         if self.planner not in ("commonsense", "openai"):
             raise ValueError(f"--planner must be commonsense or openai, got {self.planner!r}")
-        if self.planner == "openai" and not (self.llm_base_url and self.llm_model):
-            raise ValueError("--planner openai needs --llm-base-url and --llm-model")
+        if self.describer not in ("semantic", "openai"):
+            raise ValueError(f"--describer must be semantic or openai, got {self.describer!r}")
+        if "openai" in (self.planner, self.describer) and not (self.llm_base_url and self.llm_model):
+            raise ValueError("--planner openai and --describer openai need --llm-base-url and --llm-model")
         if self.lease_ms is not None and self.lease_ms < 200:
             raise ValueError(f"--lease-ms must be at least 200, got {self.lease_ms}")
         for c in self.chaos:
@@ -143,9 +146,9 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
         group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
                                       "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease))
         for i in range(cfg.agents):
-            extra = ["--organization", cfg.organization, "--planner", cfg.planner,
+            extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
                      "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
-            if cfg.planner == "openai":
+            if "openai" in (cfg.planner, cfg.describer):
                 extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
             group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
                                                 "--team", cfg.team, "--policy", cfg.policy, "--seed", str(cfg.seed),

@@ -149,3 +149,23 @@ def test_secure_episode_over_tls_with_users_and_team_access_control(procs, secur
                  _client(secure, "alpha", f"tcp/127.0.0.1:{port}")):
         with pytest.raises(ConfigError, match="cannot open a Zenoh session"):
             open_session(conf).close()
+
+
+@pytest.mark.slow
+def test_a_robot_gives_up_with_a_clear_error_when_the_simulator_is_gone_for_good(procs, endpoint, tmp_path):
+    team = "orphan"
+    start_router(procs, endpoint)
+    watch = ScoreWatch([endpoint], team)
+    try:
+        start_sim(procs, endpoint, team, agents=1, max_steps=300)
+        start_agent(procs, 0, endpoint, team, args=["--obs-timeout", "3"])
+        watch.until(lambda s: s.round >= 10, timeout=120, group=procs)
+    finally:
+        watch.close()
+    procs.signal("sim", signal.SIGKILL)
+    t0 = time.monotonic()
+    rc = procs.wait("agent0", 60)
+    waited = time.monotonic() - t0
+    assert rc == 1 and 2.5 < waited < 30, (rc, waited)
+    log = (tmp_path / "logs" / "agent0.log").read_text()
+    assert "no observation for 3 s" in log and "giving up" in log

@@ -96,3 +96,30 @@ def test_agent_bad_arguments():
         r = subprocess.run([agent, *argv], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (argv, r.stderr)
         assert "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_robots_describe_rooms_with_a_vision_model_over_http(tmp_path):
+    """`--describer openai`: each robot sends the last frame of a room's
+    panorama to a real chat-completions server on 127.0.0.1, and what the
+    model wrote is what the planners read."""
+    from tests.helpers.chat_server import ChatServer
+
+    note = "A tiled room seen by the vision model."
+    with ChatServer(text=note) as server:
+        r = subprocess.run([CAMON, "run", "--agents", "2", "--seed", "1", "--max-steps", "60", "--team",
+                            f"desc{os.getpid()}", "--describer", "openai", "--llm-base-url", server.base_url,
+                            "--llm-model", "vision-test", "--quiet", "--log-dir", str(tmp_path / "logs")],
+                           capture_output=True, text=True, timeout=300)
+        requests = list(server.requests)
+    assert r.returncode == 0, r.stderr[-3000:]
+    described = [q for q in requests if q.get("response_format", {}).get("json_schema", {}).get("name")
+                 == "room_description"]
+    assert described, f"no description request among {len(requests)}"
+    for q in described:
+        assert q["model"] == "vision-test"
+        parts = q["messages"][0]["content"]
+        assert any(p.get("type") == "image_url" and p["image_url"]["url"].startswith("data:image/jpeg;base64,")
+                   for p in parts)
+    logs = "".join((tmp_path / "logs" / f"conversation-{i}.jsonl").read_text() for i in range(2))
+    assert note in logs  # the model's description reached the prompts

@@ -18,19 +18,19 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 
-def from_schema(schema: dict):
-    """The simplest value that satisfies a strict JSON schema."""
+def from_schema(schema: dict, text: str = "ok"):
+    """The simplest value that satisfies a strict JSON schema (strings: text)."""
     if "anyOf" in schema:
-        return from_schema(schema["anyOf"][0])
+        return from_schema(schema["anyOf"][0], text)
     if "enum" in schema:
         return schema["enum"][0]
     t = schema.get("type")
     if t == "object":
-        return {k: from_schema(v) for k, v in schema.get("properties", {}).items()}
+        return {k: from_schema(v, text) for k, v in schema.get("properties", {}).items()}
     if t == "array":
         return []
     if t == "string":
-        return "ok"
+        return text
     if t == "integer":
         return 0
     if t == "boolean":
@@ -39,8 +39,9 @@ def from_schema(schema: dict):
 
 
 class ChatServer:
-    def __init__(self, script: list[tuple] | None = None):
+    def __init__(self, script: list[tuple] | None = None, text: str = "ok"):
         self.script = list(script or [])
+        self.text = text
         self.requests: list[dict] = []
         self.headers: list[dict] = []
         server = self
@@ -69,7 +70,7 @@ class ChatServer:
                 if kind == "content":
                     return self._completion(body, step[1])
                 schema = body.get("response_format", {}).get("json_schema", {}).get("schema", {})
-                return self._completion(body, json.dumps(from_schema(schema)))
+                return self._completion(body, json.dumps(from_schema(schema, server.text)))
 
             def _completion(self, body, content):
                 try:
