@@ -71,7 +71,11 @@ def open_session(conf: zenoh.Config, wait_s: float = 0.0, stop: threading.Event 
         except Exception as e:  # zenoh.ZError: no finer types are exposed
             retry = "Unable to connect" in str(e) and time.monotonic() < deadline
             if not retry or (stop is not None and stop.is_set()):
-                raise ConfigError(f"cannot open a Zenoh session: {e}") from e
+                hint = ""
+                if "Unable to connect" in str(e):
+                    hint = (" (is a router listening there? over TLS, is its certificate signed by the given CA "
+                            "and named for that address? with user/password, are the credentials right?)")
+                raise ConfigError(f"cannot open a Zenoh session: {e}{hint}") from e
             time.sleep(0.2)
 
 
