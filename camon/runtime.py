@@ -245,6 +245,9 @@ class TeamRuntime:
         p: Proposal = proposal.value
         if self.org == "independent":
             return Assignment(p.action, list(p.locks), "self", p.thoughts)
+        # The proposal is part of the conversation H_i, as the leader's answer is.
+        agent.history.append(_turn_text(f"robot {self.me}", f"I propose room {p.action}, locking "
+                                        f"{', '.join(p.locks) or 'nothing'}. {p.thoughts}".strip()))
         t0 = time.perf_counter()
         start = time.time()
         self.stats.asks += 1
