@@ -104,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     dash.add_argument("--team", default="default", help="the team to watch: keys camon/<team>/**")
     dash.add_argument("--connect", action="append", metavar="ENDPOINT",
                       help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable; default that one)")
+    dash.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                      help="Zenoh endpoint to listen on, with --mode peer (repeatable)")
+    dash.add_argument("--mode", default="client", choices=("client", "peer"), help="Zenoh mode (default client)")
     dash.add_argument("--config", metavar="FILE", help="a Zenoh JSON5 configuration file")
     dash.add_argument("--host", default="127.0.0.1", help="address the web server listens on (default 127.0.0.1)")
     dash.add_argument("--port", type=int, default=8765, help="web server port (default 8765)")
@@ -219,14 +222,16 @@ def _dashboard(args) -> int:
 
     try:
         Keys(args.team)
-        connect = [check_endpoint(e) for e in (args.connect or ["tcp/127.0.0.1:7447"])]
+        connect = [check_endpoint(e) for e in (args.connect or ([] if args.config else ["tcp/127.0.0.1:7447"]))]
+        listen = [check_endpoint(e) for e in args.listen]
         if not 1 <= args.port <= 65535:
             raise ValueError(f"--port must be 1..65535, got {args.port}")
     except (ValueError, ConfigError) as e:
         print(f"camon dashboard: {e}", file=sys.stderr)
         return 2
     try:
-        return serve(args.team, connect, args.host, args.port, config_file=args.config)
+        return serve(args.team, connect, args.host, args.port, config_file=args.config, listen=listen,
+                     mode=args.mode)
     except ConfigError as e:
         print(f"camon dashboard: {e}", file=sys.stderr)
         return 2

@@ -79,14 +79,16 @@ def attach(session, view: TeamView) -> list:
                                                     history=True)]
 
 
-def serve(team: str, connect: list[str], host: str, port: int, config_file: str | None = None) -> int:
+def serve(team: str, connect: list[str], host: str, port: int, config_file: str | None = None,
+          listen: list[str] | None = None, mode: str = "client") -> int:
     """Run the dashboard until SIGINT/SIGTERM (uvicorn handles both)."""
     import uvicorn
 
     from camon.zconf import make_config, open_session
 
     view = TeamView(team)
-    with open_session(make_config("client", connect=connect, config_file=config_file), wait_s=30) as session:
+    conf = make_config(mode, connect=connect, listen=listen or [], config_file=config_file)
+    with open_session(conf, wait_s=30) as session:
         handles = attach(session, view)
         print(f"camon dashboard: team {team!r} on http://{host}:{port}/ (metrics at /metrics)", flush=True)
         try:
