@@ -287,6 +287,8 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
             rows.append(row("messages_per_consultation", per[(org, n)], "messages", None, params))
             rows.append(row("interrupts_per_consultation", c["interrupts_per_consultation"] or 0.0, "messages",
                             None, dict(params)))
+            rows.append(row("messages_per_remote_consultation", c["messages_per_remote_consultation"] or 0.0,
+                            "messages", None, {**params, "remote_consultations": c["remote_consultations"]}))
     for r in rows:
         p = r["params"]
         if r["figure"] == "messages_per_consultation" and p["organization"] != "broadcast":
@@ -311,12 +313,17 @@ def print_comm_rows(rows: list[dict], as_json: bool) -> None:
             print(f"  (raw get back to back {p['stat']}: {r['value']:.3f} ms)")
     intr = {(r["params"]["organization"], r["params"]["robots"]): r["value"] for r in rows
             if r["figure"] == "interrupts_per_consultation"}
+    rem = {(r["params"]["organization"], r["params"]["robots"]): r for r in rows
+           if r["figure"] == "messages_per_remote_consultation"}
     print(f"\n{'organization':<14}{'robots':>7}{'msgs/consultation':>19}{'interrupts/cons.':>18}"
-          f"{'consultations':>15}")
+          f"{'consultations':>15}{'msgs/remote cons.':>19}{'remote':>8}")
     for r in rows:
         p = r["params"]
         if r["figure"] == "messages_per_consultation":
+            rr = rem.get((p["organization"], p["robots"]))
             print(f"{p['organization']:<14}{p['robots']:>7}{r['value']:>19.2f}"
-                  f"{intr.get((p['organization'], p['robots']), 0):>18.2f}{p['consultations']:>15}")
+                  f"{intr.get((p['organization'], p['robots']), 0):>18.2f}{p['consultations']:>15}"
+                  f"{(rr['value'] if rr else 0):>19.2f}{(rr['params']['remote_consultations'] if rr else 0):>8}")
     print("a consultation's messages: the request, the replies and the handoff's claim (the one-time bootstrap "
-          "left out); interrupts are the leader's directives to other robots")
+          "left out); interrupts are the leader's directives to other robots; a remote consultation is one that "
+          "went to another robot (a leader deciding for itself sends nothing)")

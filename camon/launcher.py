@@ -330,6 +330,10 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
     consult_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS and k != "interrupt"
                        and not k.startswith("status")) - (1 if claims else 0)
     interrupts = sent.get("interrupt", 0)
+    # A leader deciding for itself sends nothing: that is the point of the
+    # migrating lead, but it is also shown apart, per decision that did go
+    # to another robot, so that nothing hides behind free decisions.
+    remote = sum(1 for a in all_asks if a[2] != "self")
     leaders = []
     seen = set()
     holders: dict[int, set] = {}
@@ -363,6 +367,8 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
             "consultations": consultations,
             "messages_per_consultation": round(consult_msgs / consultations, 3) if consultations else None,
             "interrupts_per_consultation": round(interrupts / consultations, 3) if consultations else None,
+            "remote_consultations": remote,
+            "messages_per_remote_consultation": round(consult_msgs / remote, 3) if remote else None,
             "bootstrap_messages": bootstrap,
             "asks": consultations, "handoffs": max(0, len(leaders) - 1),
             "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
@@ -405,6 +411,7 @@ def format_table(result: dict) -> str:
         lat = comm["ask_latency_ms"]
         lines += ["", f"{'communication':<24}", f"{'-' * 24}",
                   f"{'messages':<14}{comm['messages']:>10d}", f"{'consultations':<14}{comm['consultations']:>10d}",
+                  f"{'  of them remote':<14}{comm.get('remote_consultations', 0):>8d}",
                   f"{'handoffs':<14}{comm['handoffs']:>10d}", f"{'interrupts':<14}{comm['interrupts']:>10d}",
                   f"{'recoveries':<14}{comm['recoveries']:>10d}"]
         if lat["count"]:
