@@ -48,6 +48,7 @@ REACH_M = 0.95  # call `found` this near to the mapped surface (the simulator al
 VISIBLE_PX = 20
 ROOM_DONE = 0.9
 ROOMS_EVERY = 10  # steps between room segmentations
+DECISION_BACKOFF_STEPS = 8  # after a decision with nothing to go for, explore this long before the next
 PANORAMA_TURNS = 12
 
 
@@ -147,6 +148,7 @@ class AgentStats:
     escapes: int = 0
     found_calls: int = 0
     failed_found: int = 0
+    unusable_assignments: int = 0  # a team answer naming a room this robot had not offered
     motion_ms: list[float] = field(default_factory=list)
 
 
@@ -205,6 +207,7 @@ class Agent:
         self._frontier_since = 0
         self._labels = np.zeros((0, 0), np.int32)
         self._last_rooms = -ROOMS_EVERY
+        self._no_decision_until = 0
         self._last_obs: AgentObservation | None = None
         self._loop = asyncio.new_event_loop()
 
@@ -467,8 +470,12 @@ class Agent:
         if target is None or self._room_done(target):
             if target is not None:
                 self.done_rooms.add(target.id)
+            if self.step < self._no_decision_until:
+                return None  # explore the frontiers for a while before asking again
             target = self._decide_room()
             if target is None:
+                # Nothing to go for: asking again at once would ask every step.
+                self._no_decision_until = self.step + DECISION_BACKOFF_STEPS
                 return None
         here = self._room_here()
         x, y, yaw = self.pose
@@ -605,10 +612,19 @@ class Agent:
         proposal = self.planner.run(self.planner.propose(ctx), self._loop)
         assignment = self.team.decide(self, ctx, proposal)
         self.stats.decisions += 1
-        self.target_room = assignment.room
+        room = assignment.room
+        offered = {o.room for o in options}
+        if room not in offered:
+            # A room this robot has searched, cannot reach, or does not know
+            # (a team id without a local alias): it would drop it at once and
+            # ask again. It follows its own proposal instead, and counts it.
+            self.stats.unusable_assignments += 1
+            own = proposal.value.action
+            room = own if own in offered else None
+        self.target_room = room
         self.locks = list(assignment.locks)
         log.debug("robot %d: room %s, locks %s (%s)", self.id, assignment.room, assignment.locks, assignment.source)
-        return self.rooms.rooms.get(assignment.room) if assignment.room is not None else None
+        return self.rooms.rooms.get(room) if room is not None else None
 
     def assign(self, room: int | None, point: tuple[float, float] | None, locks: list[str]) -> None:
         """An interrupt from the leader: a new target (the robot's own room

@@ -7,7 +7,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from camon.agent import Agent, AgentObservation
+from camon.agent import Agent, AgentObservation, Assignment, IndependentTeam
 from camon.motion import (
     PlanGrid,
     StuckDetector,
@@ -20,6 +20,7 @@ from camon.motion import (
     next_action,
 )
 from camon.perception.mapping import SemanticMap
+from camon.planning import Option
 from camon.solo import run_solo
 from sim_server.world import World, WorldConfig
 
@@ -236,3 +237,45 @@ def test_solo_and_bench_motion_commands(tmp_path):
     assert all(x["figure"] == "motion_step_ms" and x["value"] > 0 and x["limit"] > 0 for x in rows)
     r = subprocess.run([camon, "solo", "--seeds", "3-1"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "seeds" in r.stderr
+
+
+class _Answers(IndependentTeam):
+    """A team that answers every decision with a fixed room (or none)."""
+
+    def __init__(self, room):
+        super().__init__()
+        self.room, self.asked = room, 0
+
+    def decide(self, agent, ctx, proposal):
+        self.asked += 1
+        return Assignment(self.room, [], "leader", "")
+
+
+def _agent_with_options(team, rooms=(3, 5)):
+    a = Agent(0, ["bed"], team=team)
+    a.options = lambda: [Option(room=r, type="bedroom", distance=1.0 + r) for r in rooms]
+    return a
+
+
+def test_an_answer_naming_a_room_not_offered_is_replaced_by_the_own_proposal():
+    team = _Answers(room=9)  # 9: not among the rooms this robot offered
+    a = _agent_with_options(team)
+    a._decide_room()
+    assert team.asked == 1
+    assert a.target_room in (3, 5)  # its own proposal, one of the offered rooms
+    assert a.stats.unusable_assignments == 1
+    ok = _Answers(room=5)
+    b = _agent_with_options(ok)
+    b._decide_room()
+    assert b.target_room == 5 and b.stats.unusable_assignments == 0
+
+
+def test_a_decision_with_nothing_to_go_for_is_not_asked_again_every_step():
+    team = _Answers(room=None)
+    a = _agent_with_options(team, rooms=())  # no rooms offered: the proposal has none either
+    a.options = lambda: [Option(room=7, type="kitchen", distance=2.0)]
+    a.rooms.rooms.clear()  # room 7 is offered but not (any longer) in the map
+    for step in range(20):
+        a.step = step
+        a._room_action()
+    assert team.asked == 3  # steps 0, 8 and 16, not 20 times
