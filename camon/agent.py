@@ -149,6 +149,7 @@ class AgentStats:
     found_calls: int = 0
     failed_found: int = 0
     unusable_assignments: int = 0  # a team answer naming a room this robot had not offered
+    ignored_interrupts: int = 0  # an interrupt sending it to a room it has searched
     motion_ms: list[float] = field(default_factory=list)
 
 
@@ -632,6 +633,13 @@ class Agent:
         if room is None and point is not None:
             here = self.rooms.room_at(self.map, *point)
             room = here.id if here is not None else None
+        known = self.rooms.rooms.get(room) if room is not None else None
+        if known is not None and self._room_done(known):
+            # Searched already, by this robot's own map: following it would
+            # drop it at once and ask again, and the leader would answer with
+            # more interrupts. Kept to its target; counted.
+            self.stats.ignored_interrupts += 1
+            return
         self.target_room = room
         self.locks = list(locks)
         self._midterm = None

@@ -279,3 +279,20 @@ def test_a_decision_with_nothing_to_go_for_is_not_asked_again_every_step():
         a.step = step
         a._room_action()
     assert team.asked == 3  # steps 0, 8 and 16, not 20 times
+
+
+def test_an_interrupt_to_a_room_already_searched_is_ignored_and_counted():
+    import numpy as np
+
+    from camon.perception.rooms import Room
+
+    a = Agent(0, ["bed"])
+    a.rooms.rooms[4] = Room(id=4, mask=np.zeros((1, 1), bool), explored=0.95)  # searched
+    a.rooms.rooms[6] = Room(id=6, mask=np.zeros((1, 1), bool), explored=0.2)
+    a.target_room = 6
+    a.assign(4, None, ["bed"])
+    assert a.target_room == 6 and a.stats.ignored_interrupts == 1
+    a.done_rooms.add(6)
+    a.rooms.rooms[5] = Room(id=5, mask=np.zeros((1, 1), bool), explored=0.1)
+    a.assign(5, None, ["bed"])
+    assert a.target_room == 5 and a.locks == ["bed"] and a.stats.ignored_interrupts == 1
