@@ -77,7 +77,7 @@ class ZenohBus(Bus):
         self.root = root.rstrip("/")
         self.stats = BusStats()
         self._pubs: dict[str, object] = {}
-        self._queries: queue.SimpleQueue = queue.SimpleQueue()
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
         self._servers: dict[object, Server] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._serve_loop, name="bus-server", daemon=True)
@@ -142,12 +142,12 @@ class ZenohBus(Bus):
 
     def serve(self, key: str, server: Server, kind: str) -> object:
         stats = self.stats
-        queries = self._queries
+        jobs = self._jobs
 
         def on_query(q) -> None:  # Zenoh's thread
             data = q.payload.to_bytes() if q.payload is not None else b""
             stats.inc(kind, len(data))
-            queries.put((q, data, server, kind))
+            jobs.put(lambda: self._answer(q, data, server, kind))
 
         qa = self.session.declare_queryable(self._k(key), self._z.handlers.Callback(on_query, None,
                                                                                    indirect=False))
@@ -155,21 +155,20 @@ class ZenohBus(Bus):
         return qa
 
     def later(self, fn: Callable[[], None]) -> None:
-        self._queries.put((None, b"", fn, "later"))
+        self._jobs.put(fn)
 
     def _serve_loop(self) -> None:
+        # One thread runs the answers to queries and the deferred calls, in
+        # the order they came: declaring and undeclaring stay in order.
         while not self._stop.is_set():
             try:
-                q, data, server, kind = self._queries.get(timeout=0.2)
+                job = self._jobs.get(timeout=0.2)
             except queue.Empty:
                 continue
-            if q is None:
-                try:
-                    server()
-                except Exception:
-                    logging.getLogger("camon.bus").exception("deferred call failed")
-                continue
-            self._answer(q, data, server, kind)
+            try:
+                job()
+            except Exception:
+                logging.getLogger("camon.bus").exception("a call on the bus thread failed")
 
     def _answer(self, q, data: bytes, server: Server, kind: str) -> None:
         after = None

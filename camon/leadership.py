@@ -263,9 +263,16 @@ class Leadership:
         self.chain = list(chain)[-CHAIN_MAX:]
         self.leading = True
         self.state = state
-        return Claim(holder=self.me, epoch=epoch, chain=self.chain, state=state)
+        return self.current_claim()
 
     # ------------------------------------------------------------- claims
+
+    def current_claim(self) -> Claim | None:
+        """This robot's claim as it stands, while it leads (else None): sent
+        again when a robot rejoins that may have missed the newer claims."""
+        if not (self.leading and self.holder == self.me):
+            return None
+        return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state)
 
     def on_claim(self, claim: Claim) -> bool:
         """A claim at a higher epoch wins; a leader at a lower one steps down

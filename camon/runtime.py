@@ -180,7 +180,7 @@ class TeamRuntime:
         if present:
             back = rid not in self._watched
             self._watched.add(rid)
-            if back and rid != self.me and self.lead.leading and self.lead.holder == self.me:
+            if back and rid != self.me and self.lead.leading:
                 # A robot (re)joins: it may have missed the claims made while
                 # its link was down, and may still think it leads at an older
                 # epoch. Our claim tells it who leads now; the ballot order
@@ -191,10 +191,9 @@ class TeamRuntime:
 
     def _reclaim(self) -> None:
         with self.lock:
-            if not (self.lead.leading and self.lead.holder == self.me):
-                return
-            claim = Claim(holder=self.me, epoch=self.lead.epoch, chain=list(self.lead.chain),
-                          state=self.lead.state)
+            claim = self.lead.current_claim()
+        if claim is None:
+            return
         self.stats.claims += 1
         self.bus.publish("leader/claim", enc(claim), "claim")
 

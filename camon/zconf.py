@@ -69,10 +69,10 @@ def open_session(conf: zenoh.Config, wait_s: float = 0.0, stop: threading.Event 
         try:
             return zenoh.open(conf)
         except Exception as e:  # zenoh.ZError: no finer types are exposed
-            retry = "Unable to connect" in str(e) and time.monotonic() < deadline
-            if not retry or (stop is not None and stop.is_set()):
+            unreachable = "Unable to connect" in str(e)
+            if not (unreachable and time.monotonic() < deadline) or (stop is not None and stop.is_set()):
                 hint = ""
-                if "Unable to connect" in str(e):
+                if unreachable:
                     hint = (" (is a router listening there? over TLS, is its certificate signed by the given CA "
                             "and named for that address? with user/password, are the credentials right?)")
                 raise ConfigError(f"cannot open a Zenoh session: {e}{hint}") from e

@@ -121,6 +121,15 @@ def test_an_old_leader_steps_down_on_a_newer_claim():
     # An older claim is ignored.
     assert not robots[0].on_claim(Claim(holder=0, epoch=3))
     assert robots[0].holder == 1 and robots[0].epoch == 5
+    # Only a leader has a claim to send again (to a robot that rejoins).
+    assert robots[0].current_claim() is None and robots[1].current_claim() is None
+
+
+def test_the_current_claim_is_the_one_made_on_taking_the_lead():
+    robots = team(2)
+    claim = boot(robots, {0, 1})
+    assert robots[0].current_claim() == claim
+    assert robots[1].current_claim() is None
 
 
 def test_stale_interrupts_are_ignored():
