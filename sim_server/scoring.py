@@ -1,22 +1,24 @@
-"""Episode metrics (MultiON definitions, team level), each a small class with
-reset/update registered by name, and the oracle that gives the shortest team
-plan L* from geodesic distances on the ground-truth grid.
+"""Episode metrics, each a small class with reset/update registered by name
+(as habitat-lab's measures), over the events of the robots' actions. The
+formulas, and how they relate to habitat-lab's and MultiON's, are in
+docs/metrics.md.
 
 - success: 1 if every goal was found.
-- progress: goals found / m.
-- spl: success * L* / max(L*, L), L the sum of the robots' travelled paths.
-- ppl: progress * L*_found / max(L*_found, L), L*_found the same oracle
-  restricted to the goals that were found.
+- progress: goals found / m (MultiON's Progress).
+- spl: success * L* / max(L*, L); L the sum of the robots' travelled paths.
+- ppl: progress * L*_found / max(L*_found, L) with L to the episode's end.
+- ppl_multion: the same with L the team's path up to the round in which the
+  last found goal was found, as MultiON publishes PPL.
+- makespan: the round in which the last goal was found (the episode's length
+  when not every goal was found); time_spl: success * T* / max(T*, makespan).
+- l_star (metres) and t_star (steps): the oracle's figures, so a result can be
+  checked by hand.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Protocol
-
-import numpy as np
-import skfmm
 
 
 @dataclass
@@ -34,6 +36,8 @@ class StepEvent:
 
 class PlanOracle(Protocol):
     def shortest(self, goals: frozenset[str]) -> float: ...
+
+    def makespan_bound(self, goals: frozenset[str]) -> float: ...
 
 
 @dataclass
@@ -75,11 +79,13 @@ class Found(Metric):
     def reset(self, ctx: EpisodeContext) -> None:
         super().reset(ctx)
         self.categories: list[str] = []
+        self.last_step = 0  # the robot step (the round, in lockstep) of the latest find
 
     def update(self, event: StepEvent) -> None:
         c = event.found_category
         if c is not None and c in self.ctx.goals and c not in self.categories:
             self.categories.append(c)
+            self.last_step = max(self.last_step, event.step)
 
     def value(self, others: dict[str, Metric]) -> float:
         return float(len(self.categories))
@@ -108,12 +114,23 @@ class PathLength(Metric):
     def reset(self, ctx: EpisodeContext) -> None:
         super().reset(ctx)
         self.total = 0.0
+        self.by_step: dict[int, float] = {}  # team path travelled in each step index
 
     def update(self, event: StepEvent) -> None:
         self.total += event.distance
+        if event.distance:
+            self.by_step[event.step] = self.by_step.get(event.step, 0.0) + event.distance
 
     def value(self, others: dict[str, Metric]) -> float:
         return self.total
+
+    def up_to(self, step: int) -> float:
+        """The team's path over steps 1..step (every robot's)."""
+        return sum(d for s, d in self.by_step.items() if s <= step)
+
+
+def _efficiency(best: float, travelled: float) -> float:
+    return best / max(best, travelled) if max(best, travelled) > 0 else 1.0
 
 
 @register_metric
@@ -124,22 +141,83 @@ class SPL(Metric):
         if others["success"].value(others) == 0.0:
             return 0.0
         best = self.ctx.oracle.shortest(frozenset(self.ctx.goals))
-        travelled = others["path_length"].value(others)
-        return best / max(best, travelled) if max(best, travelled) > 0 else 1.0
+        return _efficiency(best, others["path_length"].value(others))
 
 
 @register_metric
 class PPL(Metric):
+    """Progress weighted by path length, L the team's whole path to the
+    episode's end (the definition of the first rounds)."""
+
     name = "ppl"
+
+    def travelled(self, others: dict[str, Metric]) -> float:
+        return others["path_length"].value(others)
 
     def value(self, others: dict[str, Metric]) -> float:
         found = others["found"].categories
         if not found:
             return 0.0
         best = self.ctx.oracle.shortest(frozenset(found))
-        travelled = others["path_length"].value(others)
-        ratio = best / max(best, travelled) if max(best, travelled) > 0 else 1.0
-        return others["progress"].value(others) * ratio
+        return others["progress"].value(others) * _efficiency(best, self.travelled(others))
+
+
+@register_metric
+class MultiONPPL(PPL):
+    """PPL as MultiON publishes it: L is the path up to the last goal found;
+    what the team walks after its last find does not count."""
+
+    name = "ppl_multion"
+
+    def travelled(self, others: dict[str, Metric]) -> float:
+        return others["path_length"].up_to(others["found"].last_step)
+
+
+@register_metric
+class Makespan(Metric):
+    """Rounds until the last goal was found; the episode's length in rounds
+    when the team did not find every goal."""
+
+    name = "makespan"
+
+    def value(self, others: dict[str, Metric]) -> float:
+        if others["success"].value(others) == 1.0:
+            return float(others["found"].last_step)
+        return others["steps"].value(others)
+
+
+@register_metric
+class TimeSPL(Metric):
+    """success * T* / max(T*, makespan): SPL's form with time in steps in place
+    of path length, T* a lower bound on the makespan."""
+
+    name = "time_spl"
+
+    def value(self, others: dict[str, Metric]) -> float:
+        if others["success"].value(others) == 0.0:
+            return 0.0
+        return _efficiency(self.ctx.oracle.makespan_bound(frozenset(self.ctx.goals)),
+                           others["makespan"].value(others))
+
+
+@register_metric
+class LStar(Metric):
+    """The oracle's L* in metres (the shortest team plan for every goal)."""
+
+    name = "l_star"
+
+    def value(self, others: dict[str, Metric]) -> float:
+        return self.ctx.oracle.shortest(frozenset(self.ctx.goals))
+
+
+@register_metric
+class TStar(Metric):
+    """The oracle's T* in steps (the makespan bound for every goal)."""
+
+    name = "t_star"
+
+    def value(self, others: dict[str, Metric]) -> float:
+        return self.ctx.oracle.makespan_bound(frozenset(self.ctx.goals))
 
 
 class _Counter(Metric):
@@ -190,7 +268,7 @@ class EpisodeScorer:
     def __init__(self, goals: list[str], oracle: PlanOracle, num_robots: int, names: list[str] | None = None):
         self.ctx = EpisodeContext(list(goals), oracle, num_robots)
         wanted = names or list(METRICS)
-        for dep in ("found", "success", "progress", "path_length"):
+        for dep in ("found", "success", "progress", "path_length", "steps", "makespan"):
             if dep not in wanted:
                 wanted.append(dep)
         self.metrics: dict[str, Metric] = {n: METRICS[n]() for n in wanted}
@@ -208,110 +286,3 @@ class EpisodeScorer:
         out = {n: self.value(n) for n in self.metrics if n != "found"}
         out["found"] = list(self.metrics["found"].categories)
         return out
-
-
-# ------------------------------------------------------------------ oracle
-
-
-def geodesic_from(traversable: np.ndarray, source: np.ndarray, res: float) -> np.ndarray:
-    """Geodesic distance (metres) from a set of cells over traversable cells,
-    by the Fast Marching Method; inf where unreachable."""
-    if not source.any():
-        return np.full(traversable.shape, np.inf)
-    phi = np.where(source, -1.0, 1.0)
-    phi = np.ma.MaskedArray(phi, mask=~(traversable | source))
-    d = skfmm.distance(phi, dx=res)
-    # skfmm puts the zero level set half a cell from the source cells' centres;
-    # add it back so distances run centre to centre.
-    out = np.asarray(d.filled(np.inf), dtype=np.float64) + 0.5 * res
-    out[source] = 0.0
-    out[out < 0] = 0.0
-    return out
-
-
-def best_team_plan(start_dist: np.ndarray, inst_dist: np.ndarray, inst_cat: list[int], goals: list[int]) -> float:
-    """Shortest sum of robot paths that together visit one instance of every
-    goal: an exact dynamic programme over goal subsets.
-
-    start_dist[r, i]: robot r's start to instance i; inst_dist[i, j]: instance
-    i to instance j; inst_cat[i]: the goal index of instance i.
-    """
-    m = len(goals)
-    if m == 0:
-        return 0.0
-    n_robots, n_inst = start_dist.shape
-    full = (1 << m) - 1
-    bit = {g: 1 << k for k, g in enumerate(goals)}
-    inst_bits = [bit.get(c, 0) for c in inst_cat]
-    # cost[r][S]: one robot alone visiting the goal subset S (any order).
-    cost = np.full((n_robots, full + 1), np.inf)
-    cost[:, 0] = 0.0
-    for r in range(n_robots):
-        dp = np.full((full + 1, n_inst), np.inf)
-        for i in range(n_inst):
-            if inst_bits[i]:
-                dp[inst_bits[i], i] = start_dist[r, i]
-        for s in range(1, full + 1):
-            for i in range(n_inst):
-                v = dp[s, i]
-                if not math.isfinite(v):
-                    continue
-                for j in range(n_inst):
-                    b = inst_bits[j]
-                    if b and not s & b:
-                        nv = v + inst_dist[i, j]
-                        if nv < dp[s | b, j]:
-                            dp[s | b, j] = nv
-            cost[r, s] = dp[s].min()
-    # Split the goals among robots: team[S] over robots added one by one.
-    team = cost[0].copy()
-    for r in range(1, n_robots):
-        new = team.copy()
-        for s in range(1, full + 1):
-            sub = s
-            while sub:
-                v = team[s ^ sub] + cost[r, sub]
-                if v < new[s]:
-                    new[s] = v
-                sub = (sub - 1) & s
-        team = new
-    return float(team[full])
-
-
-class Oracle:
-    """L* for an episode: geodesics on the house's ground-truth grid from each
-    robot's start to the reach region (within 1 m) of each goal instance."""
-
-    def __init__(self, house, starts: list[tuple[float, float]], goals: list[str]):
-        self.house = house
-        self.starts = starts
-        self.goals = list(goals)
-        self._cache: dict[frozenset[str], float] = {}
-        self._tables: tuple[np.ndarray, np.ndarray, list[int]] | None = None
-
-    def _build(self) -> tuple[np.ndarray, np.ndarray, list[int]]:
-        house = self.house
-        spec = house.grid_spec()
-        free = house.reachable()
-        instances = [(gi, o) for gi, g in enumerate(self.goals) for o in house.objects_of(g) if house.is_reachable(o)]
-        regions = [house.reach_region(o) for _, o in instances]
-        fields = [geodesic_from(free, reg, spec.res) for reg in regions]
-        start_dist = np.zeros((len(self.starts), len(instances)))
-        for r, (x, y) in enumerate(self.starts):
-            row, col = spec.to_cell(x, y)
-            for i, f in enumerate(fields):
-                start_dist[r, i] = f[row, col]
-        inst_dist = np.zeros((len(instances), len(instances)))
-        for i, f in enumerate(fields):
-            for j, reg in enumerate(regions):
-                inst_dist[i, j] = 0.0 if i == j else float(f[reg].min())
-        return start_dist, inst_dist, [gi for gi, _ in instances]
-
-    def shortest(self, goals: frozenset[str]) -> float:
-        if goals not in self._cache:
-            if self._tables is None:
-                self._tables = self._build()
-            start_dist, inst_dist, inst_cat = self._tables
-            idx = [self.goals.index(g) for g in goals]
-            self._cache[goals] = best_team_plan(start_dist, inst_dist, inst_cat, idx)
-        return self._cache[goals]

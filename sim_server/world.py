@@ -19,8 +19,9 @@ import numpy as np
 from camon.categories import CATEGORY_ID, FLOOR, HM3D_CATEGORIES, ROBOT, VOID, WALL
 from sim_server.geometry import points_to_rects_distance
 from sim_server.houses import ROBOT_RADIUS, WALL_HEIGHT, House, HouseObject, generate_house
+from sim_server.oracle import Oracle
 from sim_server.render import CameraRenderer
-from sim_server.scoring import EpisodeScorer, Oracle, StepEvent
+from sim_server.scoring import EpisodeScorer, StepEvent
 
 ACTIONS: tuple[str, ...] = ("forward", "left", "right", "found", "noop")
 FORWARD_STEP = 0.25

@@ -1,26 +1,26 @@
-"""Metrics against episodes computed by hand, and the oracle L* against brute force."""
+"""Metrics against episodes computed by hand."""
 
-import itertools
-import math
-
-import numpy as np
 import pytest
 
-from sim_server.scoring import METRICS, EpisodeScorer, StepEvent, best_team_plan, geodesic_from
+from sim_server.scoring import METRICS, EpisodeScorer, StepEvent
 
 
 class TableOracle:
     """L* given by hand for each goal subset."""
 
-    def __init__(self, table):
+    def __init__(self, table, t_table=None):
         self.table = {frozenset(k): v for k, v in table.items()}
+        self.t_table = {frozenset(k): v for k, v in (t_table or {}).items()}
 
     def shortest(self, goals):
         return self.table[frozenset(goals)]
 
+    def makespan_bound(self, goals):
+        return self.t_table.get(frozenset(goals), 1.0)
 
-def scorer(table, goals=("bed", "sofa"), robots=2):
-    return EpisodeScorer(list(goals), TableOracle(table), robots)
+
+def scorer(table, goals=("bed", "sofa"), robots=2, t_table=None):
+    return EpisodeScorer(list(goals), TableOracle(table, t_table), robots)
 
 
 def fwd(robot, step, collided=False):
@@ -28,8 +28,8 @@ def fwd(robot, step, collided=False):
 
 
 def test_all_metrics_registered():
-    assert {"found", "success", "progress", "path_length", "spl", "ppl", "collisions", "failed_found",
-            "steps"} <= set(METRICS)
+    assert {"found", "success", "progress", "path_length", "spl", "ppl", "ppl_multion", "makespan", "time_spl",
+            "l_star", "t_star", "collisions", "failed_found", "steps"} <= set(METRICS)
 
 
 def test_success_episode():
@@ -88,58 +88,49 @@ def test_finding_twice_counts_once():
     assert s.value("progress") == 0.5
 
 
-def brute_force(start, inst, cat, goals):
-    """Every assignment of one instance per goal, every split among robots, every order."""
-    n_robots = start.shape[0]
-    choices = [[i for i, c in enumerate(cat) if c == g] for g in goals]
-    best = math.inf
-    for pick in itertools.product(*choices):
-        for owner in itertools.product(range(n_robots), repeat=len(goals)):
-            total = 0.0
-            for r in range(n_robots):
-                mine = [pick[k] for k in range(len(goals)) if owner[k] == r]
-                if not mine:
-                    continue
-                total += min(
-                    start[r, order[0]] + sum(inst[a, b] for a, b in itertools.pairwise(order))
-                    for order in itertools.permutations(mine)
-                )
-            best = min(best, total)
-    return best
 
 
-@pytest.mark.parametrize("seed", range(25))
-def test_best_team_plan_matches_brute_force(seed):
-    rng = np.random.default_rng(seed)
-    n_robots, n_inst, m = int(rng.integers(1, 4)), int(rng.integers(3, 7)), int(rng.integers(1, 4))
-    pts = rng.uniform(0, 10, (n_inst, 2))
-    starts = rng.uniform(0, 10, (n_robots, 2))
-    inst = np.linalg.norm(pts[:, None] - pts[None], axis=2)
-    start = np.linalg.norm(starts[:, None] - pts[None], axis=2)
-    cat = [int(rng.integers(0, m)) for _ in range(n_inst)]
-    goals = sorted(set(cat))
-    assert best_team_plan(start, inst, cat, goals) == pytest.approx(brute_force(start, inst, cat, goals))
+def test_time_measures_and_multion_ppl_by_hand():
+    # Two robots in lockstep. Round 1-4: both walk (1 m each); round 5 robot 0
+    # finds bed; rounds 6-8 robot 1 walks 0.75 m more; round 9 it finds sofa;
+    # rounds 10-12 robot 0 walks 0.75 m after the last find (realtime leftovers).
+    # L* = 2.5 m, T* = 6 steps.
+    s = scorer({("bed", "sofa"): 2.5, ("bed",): 1.0, ("sofa",): 1.5}, t_table={("bed", "sofa"): 6.0})
+    for rnd in range(1, 5):
+        s.update(fwd(0, rnd))
+        s.update(fwd(1, rnd))
+    s.update(StepEvent(0, "found", 5, found_category="bed"))
+    s.update(StepEvent(1, "noop", 5))
+    for rnd in range(6, 9):
+        s.update(fwd(1, rnd))
+    s.update(StepEvent(1, "found", 9, found_category="sofa"))
+    for rnd in range(10, 13):
+        s.update(fwd(0, rnd))
+    m = s.summary()
+    assert m["path_length"] == pytest.approx(3.5)
+    assert m["makespan"] == 9.0
+    assert m["time_spl"] == pytest.approx(6.0 / 9.0)
+    assert m["spl"] == pytest.approx(2.5 / 3.5)
+    assert m["ppl"] == pytest.approx(2.5 / 3.5)
+    # MultiON's PPL stops the path at round 9: 2.75 m.
+    assert m["ppl_multion"] == pytest.approx(2.5 / 2.75)
+    assert m["l_star"] == 2.5 and m["t_star"] == 6.0
 
 
-def test_best_team_plan_by_hand():
-    # Two robots at 0 and 10 on a line, goals at 1 and 9: each takes the near one, L* = 2.
-    start = np.array([[1.0, 9.0], [9.0, 1.0]])
-    inst = np.array([[0.0, 8.0], [8.0, 0.0]])
-    assert best_team_plan(start, inst, [0, 1], [0, 1]) == pytest.approx(2.0)
-    # One robot must do both: 1 + 8 = 9.
-    assert best_team_plan(start[:1], inst, [0, 1], [0, 1]) == pytest.approx(9.0)
+def test_makespan_of_a_failed_episode_is_its_length_and_time_spl_zero():
+    s = scorer({("bed", "sofa"): 2.5, ("bed",): 1.0}, t_table={("bed", "sofa"): 6.0})
+    for rnd in range(1, 8):
+        s.update(fwd(0, rnd))
+    s.update(StepEvent(0, "found", 8, found_category="bed"))
+    s.update(StepEvent(1, "noop", 20))
+    m = s.summary()
+    assert m["makespan"] == 20.0 and m["time_spl"] == 0.0
+    # PPL to the last find: 1.75 m walked before round 8, L*({bed}) = 1 m.
+    assert m["ppl_multion"] == pytest.approx(0.5 * 1.0 / 1.75)
 
 
-def test_geodesic_goes_around_a_wall():
-    # A 1 m x 1 m room at 5 cm with a wall from the top down to 0.8 m in the
-    # middle: from the left to the right of the wall the path bends under it.
-    free = np.ones((20, 20), bool)
-    free[0:16, 10] = False
-    src = np.zeros_like(free)
-    src[2, 5] = True
-    d = geodesic_from(free, src, 0.05)
-    straight = 0.05 * 10
-    assert d[2, 15] > straight + 0.5  # must go around (down to row 16 and back)
-    assert d[2, 5] == 0.0
-    assert d[2, 8] == pytest.approx(0.15, abs=0.01)
-    assert np.isinf(d[5, 10])  # inside the wall
+def test_faster_than_the_bound_is_capped_at_one():
+    s = scorer({("bed",): 0.0}, goals=("bed",), robots=1, t_table={("bed",): 3.0})
+    s.update(StepEvent(0, "found", 1, found_category="bed"))
+    m = s.summary()
+    assert m["time_spl"] == 1.0 and m["makespan"] == 1.0 and m["spl"] == 1.0
