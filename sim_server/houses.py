@@ -12,7 +12,9 @@ Every object is a few axis-aligned boxes or cylinders, so the 2D geometry
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -152,13 +154,28 @@ class House:
         return sorted({o.category for o in self.objects})
 
     def reach_region(self, obj: HouseObject, radius: float = REACH_RADIUS) -> np.ndarray:
-        """Reachable cells from which the object is within `radius`."""
+        """Reachable cells from which the object is within `radius` with no
+        wall between (a `found` needs the object in view: through a wall it
+        is near but never found)."""
+        key = ("reach", obj.instance, radius)
+        if key in self._cache:
+            return self._cache[key]
         spec = self.grid_spec()
         sl = spec.rect_slice(obj.footprint.inflate(radius + spec.res))
         xs, ys = spec.cell_centres()
-        d = points_to_rects_distance(xs[sl], ys[sl], rects_array([obj.footprint]))
+        px, py = xs[sl], ys[sl]
+        fp = obj.footprint
+        d = points_to_rects_distance(px, py, rects_array([fp]))
+        near = (d <= radius) & self.reachable()[sl]
+        # The segment from each cell to the footprint's nearest point must miss every wall.
+        qx, qy = np.clip(px, fp.x0, fp.x1), np.clip(py, fp.y0, fp.y1)
+        walls = rects_array(self.walls)
+        clear = np.ones_like(near)
+        for t in np.linspace(0.0, 1.0, 12):
+            clear &= points_to_rects_distance(px + t * (qx - px), py + t * (qy - py), walls) > 0.0
         region = np.zeros(spec.shape, dtype=bool)
-        region[sl] = (d <= radius) & self.reachable()[sl]
+        region[sl] = near & clear
+        self._cache[key] = region
         return region
 
     def is_reachable(self, obj: HouseObject) -> bool:
@@ -441,10 +458,12 @@ def _shared_edges(rects: list[Rect], min_overlap: float) -> list[tuple[int, int,
     return out
 
 
-def _assign_types(rng: np.random.Generator, rects: list[Rect]) -> list[str]:
+# Room types beyond the first ten, for houses along corridors.
+_MORE_ROOMS = ["bedroom", "office", "bathroom", "bedroom", "living_room", "dining_room", "kitchen"]
+
+
+def _assign_types(rng: np.random.Generator, rects: list[Rect], hallways: set[int] | None = None) -> list[str]:
     n = len(rects)
-    wanted = ["living_room", "kitchen", "bedroom", "bathroom", "dining_room", "bedroom", "office", "hallway",
-              "bathroom", "bedroom"][:n]
     types: list[str | None] = [None] * n
     free = set(range(n))
 
@@ -452,13 +471,23 @@ def _assign_types(rng: np.random.Generator, rects: list[Rect]) -> list[str]:
         types[idx] = t
         free.discard(idx)
 
+    if hallways:
+        for i in sorted(hallways):
+            take(i, "hallway")
+        base = ["living_room", "kitchen", "bedroom", "bathroom", "dining_room", "bedroom", "office", "bathroom",
+                "bedroom"]
+        wanted = (base + _MORE_ROOMS * 4)[: len(free)]
+    else:
+        wanted = ["living_room", "kitchen", "bedroom", "bathroom", "dining_room", "bedroom", "office", "hallway",
+                  "bathroom", "bedroom"][:n]
     by_area = sorted(range(n), key=lambda i: rects[i].area)
     for _ in range(wanted.count("bathroom")):
         take(next(i for i in by_area if i in free), "bathroom")
     if "hallway" in wanted:
         take(max(free, key=lambda i: max(rects[i].w, rects[i].h) / min(rects[i].w, rects[i].h)), "hallway")
     take(max(free, key=lambda i: rects[i].area), "living_room")
-    rest = [t for t in wanted if t not in ("bathroom", "hallway", "living_room")]
+    rest = [t for t in wanted if t not in ("bathroom", "hallway")]
+    rest.remove("living_room")
     order = sorted(free)
     rng.shuffle(order)
     for i, t in zip(order, rest, strict=False):
@@ -661,18 +690,9 @@ def _room_ok(bounds: Rect, doors: list[Door], walls: list[Rect], objects: list[H
     return True
 
 
-def _try_generate(rng: np.random.Generator, seed: int) -> House | None:
-    n = int(rng.integers(4, 11))
-    area = n * float(rng.uniform(12.0, 17.0))
-    aspect = float(rng.uniform(1.0, 1.6))
-    width = round(math.sqrt(area * aspect), 1)
-    height = round(area / width, 1)
-    rects = _split(rng, n, width, height)
-    if rects is None:
-        return None
-    t = round(float(rng.uniform(0.10, 0.20)), 2)
-    edges = _shared_edges(rects, min_overlap=DOOR_MAX + 0.8)
-    # A random spanning tree (Kruskal over shuffled edges) plus a few extras.
+def _spanning_doors(rng: np.random.Generator, n: int, edges: list) -> list | None:
+    """A random spanning tree of the room adjacency (Kruskal over shuffled
+    edges) plus a few extra doors; None when the rooms are not connected."""
     parent = list(range(n))
 
     def find(i: int) -> int:
@@ -692,13 +712,123 @@ def _try_generate(rng: np.random.Generator, seed: int) -> House | None:
             chosen.append(e)
     if len({find(i) for i in range(n)}) != 1:
         return None
+    return chosen
+
+
+def _layout_small(rng: np.random.Generator) -> tuple | None:
+    """4-10 rooms by binary space partition of one rectangle."""
+    n = int(rng.integers(4, 11))
+    area = n * float(rng.uniform(12.0, 17.0))
+    aspect = float(rng.uniform(1.0, 1.6))
+    width = round(math.sqrt(area * aspect), 1)
+    height = round(area / width, 1)
+    rects = _split(rng, n, width, height)
+    if rects is None:
+        return None
+    t = round(float(rng.uniform(0.10, 0.20)), 2)
+    chosen = _spanning_doors(rng, n, _shared_edges(rects, min_overlap=DOOR_MAX + 0.8))
+    if chosen is None:
+        return None
+    return rects, chosen, t, width, height, set()
+
+
+def _row(rng: np.random.Generator, k: int, x0: float, x1: float, y0: float, y1: float) -> list[Rect]:
+    """k rooms side by side across [x0, x1], each at least MIN_ROOM_SIDE wide."""
+    spare = (x1 - x0) - k * MIN_ROOM_SIDE
+    cuts = np.cumsum(MIN_ROOM_SIDE + spare * rng.dirichlet(np.full(k, 4.0)))[:-1]
+    xs = [x0] + [round(x0 + float(c), 2) for c in cuts] + [x1]
+    return [Rect(a, y0, b, y1) for a, b in itertools.pairwise(xs)]
+
+
+# Rows of rooms along corridors: (room rows, corridors) from the bottom up.
+_CORRIDOR_PLANS = {
+    "medium": (10, 16, ["rooms", "corridor", "rooms"]),
+    "large": (16, 24, ["rooms", "corridor", "rooms", "corridor", "rooms"]),
+}
+
+
+def _layout_corridors(rng: np.random.Generator, size: str) -> tuple | None:
+    """Rows of rooms along straight corridors that run the house's length.
+    Every room that touches a corridor opens onto it; a few more doors join
+    neighbours. In `large`, one room of the middle row is a cross passage
+    with doors to both corridors, so the corridors meet without a detour."""
+    lo_n, hi_n, plan = _CORRIDOR_PLANS[size]
+    n = int(rng.integers(lo_n, hi_n + 1))
+    n_corr = plan.count("corridor")
+    n_rows = plan.count("rooms")
+    k_rooms = n - n_corr
+    per_row = [k_rooms // n_rows + (1 if i < k_rooms % n_rows else 0) for i in range(n_rows)]
+    length = round(max(per_row) * float(rng.uniform(3.2, 4.0)), 1)
+    rects: list[Rect] = []
+    corridors: set[int] = set()
+    y = 0.0
+    row_i = 0
+    passage: int | None = None
+    for part in plan:
+        if part == "corridor":
+            depth = round(float(rng.uniform(1.5, 1.9)), 2)
+            corridors.add(len(rects))
+            rects.append(Rect(0.0, y, length, round(y + depth, 2)))
+        else:
+            depth = round(float(rng.uniform(3.4, 5.0)), 2)
+            row = _row(rng, per_row[row_i], 0.0, length, y, round(y + depth, 2))
+            if 0 < row_i < n_rows - 1 and passage is None:
+                passage = len(rects) + int(rng.integers(len(row)))
+            rects += row
+            row_i += 1
+        y = round(y + depth, 2)
+    height = y
+    t = round(float(rng.uniform(0.10, 0.20)), 2)
+    edges = _shared_edges(rects, min_overlap=DOOR_MAX + 0.8)
+    first_corridor: dict[int, int] = {}
+    for i, j, *_ in edges:
+        for room, corr in ((i, j), (j, i)):
+            if corr in corridors and room not in corridors:
+                first_corridor[room] = min(corr, first_corridor.get(room, corr))
+    chosen = []
+    for e in edges:
+        i, j = e[0], e[1]
+        if (i in corridors) != (j in corridors):
+            room, corr = (j, i) if i in corridors else (i, j)
+            if room == passage or corr == first_corridor[room]:
+                chosen.append(e)
+        elif rng.random() < 0.15:
+            chosen.append(e)
+    if not _connected(len(rects), chosen):
+        return None
+    hallways = set(corridors) | ({passage} if passage is not None else set())
+    return rects, chosen, t, length, height, hallways
+
+
+def _connected(n: int, edges: list) -> bool:
+    seen, todo = {0}, [0]
+    adj: dict[int, list[int]] = {}
+    for e in edges:
+        adj.setdefault(e[0], []).append(e[1])
+        adj.setdefault(e[1], []).append(e[0])
+    while todo:
+        for j in adj.get(todo.pop(), []):
+            if j not in seen:
+                seen.add(j)
+                todo.append(j)
+    return len(seen) == n
+
+
+HOUSE_SIZES: tuple[str, ...] = ("small", "medium", "large")
+
+
+def _try_generate(rng: np.random.Generator, seed: int, size: str = "small") -> House | None:
+    layout = _layout_small(rng) if size == "small" else _layout_corridors(rng, size)
+    if layout is None:
+        return None
+    rects, chosen, t, width, height, hallways = layout
     doors = []
     for i, j, vertical, c, lo, hi in sorted(chosen, key=lambda e: (e[0], e[1], e[3])):
         width_d = round(float(rng.uniform(DOOR_MIN, DOOR_MAX)), 2)
         pos = round(float(rng.uniform(lo + 0.4 + width_d / 2, hi - 0.4 - width_d / 2)), 2)
         x, y = (c, pos) if vertical else (pos, c)
         doors.append(Door(len(doors), x, y, width_d, vertical, (i, j)))
-    types = _assign_types(rng, rects)
+    types = _assign_types(rng, rects, hallways)
     rooms = [Room(i, types[i], r, r.inflate(-t / 2)) for i, r in enumerate(rects)]
     walls = _walls(rects, doors, t)
     bounds = Rect(0.0, 0.0, width, height).inflate(t / 2)
@@ -746,13 +876,19 @@ def _try_generate(rng: np.random.Generator, seed: int) -> House | None:
     return House(seed, bounds, t, rooms, doors, walls, objects)
 
 
-def generate_house(seed: int) -> House:
-    """The house for a seed: the same seed gives the same house everywhere."""
+def generate_house(seed: int, size: str = "small", accept: Callable[[House], bool] | None = None) -> House:
+    """The house for a seed and size: the same seed gives the same house
+    everywhere. small: 4-10 rooms; medium: 10-16 rooms along a corridor;
+    large: 16-24 rooms along two corridors. With `accept`, the first house of
+    the seed's stream that it accepts (an episode the first cannot host)."""
     if not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    rng = np.random.default_rng(seed)
+    if size not in HOUSE_SIZES:
+        raise ValueError(f"house size must be one of {', '.join(HOUSE_SIZES)}, got {size!r}")
+    # small keeps the stream of the first rounds (the same houses); larger sizes draw their own.
+    rng = np.random.default_rng(seed if size == "small" else [seed, HOUSE_SIZES.index(size)])
     for _ in range(100):
-        house = _try_generate(rng, seed)
-        if house is not None:
+        house = _try_generate(rng, seed, size)
+        if house is not None and (accept is None or accept(house)):
             return house
-    raise HouseGenerationError(f"no valid house for seed {seed}")
+    raise HouseGenerationError(f"no valid {size} house for seed {seed}")

@@ -16,9 +16,18 @@ from xml.sax.saxutils import quoteattr
 import mujoco
 import numpy as np
 
-from camon.categories import CATEGORY_ID, FLOOR, HM3D_CATEGORIES, ROBOT, VOID, WALL
+from camon.categories import CATEGORY_ID, FLOOR, ROBOT, VOID, WALL
+from sim_server.episodes import EpisodePlan, EpisodeSamplingError, sample_episode
 from sim_server.geometry import points_to_rects_distance
-from sim_server.houses import ROBOT_RADIUS, WALL_HEIGHT, House, HouseObject, generate_house
+from sim_server.houses import (
+    HOUSE_SIZES,
+    ROBOT_RADIUS,
+    WALL_HEIGHT,
+    House,
+    HouseGenerationError,
+    HouseObject,
+    generate_house,
+)
 from sim_server.oracle import Oracle
 from sim_server.render import CameraRenderer
 from sim_server.scoring import EpisodeScorer, StepEvent
@@ -46,8 +55,11 @@ class WorldConfig:
     camera_height: float = 0.88
     depth_min: float = 0.5
     depth_max: float = 5.0
+    house: str = "small"
 
     def __post_init__(self) -> None:
+        if self.house not in HOUSE_SIZES:
+            raise ValueError(f"house must be one of {', '.join(HOUSE_SIZES)}, got {self.house!r}")
         if not 1 <= self.num_robots <= 64:
             raise ValueError(f"num_robots must be 1..64, got {self.num_robots}")
         if not 1 <= self.num_goals <= 8:
@@ -194,6 +206,8 @@ class World:
         self.found: dict[str, tuple[int, int, int]] = {}  # category -> (robot, step, instance)
         self.scorer: EpisodeScorer | None = None
         self.oracle: Oracle | None = None
+        self.plan: EpisodePlan | None = None
+        self._house_key: tuple | None = None
         self.seed: int | None = None
         self._model: mujoco.MjModel | None = None
         self._data: mujoco.MjData | None = None
@@ -203,17 +217,38 @@ class World:
     # ------------------------------------------------------------- episode
 
     def reset(self, seed: int, *, num_robots: int | None = None, num_goals: int | None = None,
-              max_steps: int | None = None, goals: list[str] | None = None) -> dict[int, Observation]:
-        """Start an episode: the house, goals and start poses all follow from seed."""
+              max_steps: int | None = None, goals: list[str] | None = None,
+              house: str | None = None) -> dict[int, Observation]:
+        """Start an episode: the house, goals and start poses all follow from
+        seed (and the house size); sim_server.episodes says how."""
         cfg = self.config
         overrides = {k: v for k, v in (("num_robots", num_robots), ("num_goals", num_goals),
-                                        ("max_steps", max_steps)) if v is not None}
+                                        ("max_steps", max_steps), ("house", house)) if v is not None}
         if overrides:
             cfg = WorldConfig(**{**cfg.__dict__, **overrides})
-        house = generate_house(seed)
-        rng = np.random.default_rng([seed, 7919])
-        self.goals = self._sample_goals(house, cfg.num_goals, rng) if goals is None else self._check_goals(house, goals)
-        rebuild = self._model is None or self.house is None or self.house.seed != seed or \
+        n_goals = cfg.num_goals if goals is None else len(goals)
+        plans: list[EpisodePlan] = []
+
+        def hosts(h: House) -> bool:
+            # The same draws for every house tried: the plan follows from (seed, house).
+            try:
+                plans.append(sample_episode(h, cfg.num_robots, n_goals, np.random.default_rng([seed, 7919])))
+            except EpisodeSamplingError:
+                return False
+            return True
+
+        # The house depends on the team it hosts: reuse it only for the same key.
+        key = (seed, cfg.house, cfg.num_robots, n_goals)
+        same_house = self.house is not None and self._house_key == key and hosts(self.house)
+        self._house_key = key
+        try:
+            house = self.house if same_house else generate_house(seed, cfg.house, accept=hosts)
+        except HouseGenerationError as e:
+            raise EpisodeSamplingError(f"no {cfg.house} house for seed {seed} hosts {cfg.num_robots} robots with "
+                                       f"{n_goals} goals out of their sight; try fewer robots or goals") from e
+        self.plan = plans[-1]
+        self.goals = list(self.plan.goals) if goals is None else self._check_goals(house, goals)
+        rebuild = self._model is None or not same_house or \
             cfg.num_robots != self.config.num_robots or cfg.width != self.config.width or \
             cfg.height != self.config.height
         self.config = cfg
@@ -222,7 +257,7 @@ class World:
         if rebuild:
             self._build()
         self.found = {}
-        starts = self._sample_starts(house, cfg.num_robots, rng)
+        starts = [Pose(x, y, _norm_angle(k * TURN_ANGLE)) for x, y, k in self.plan.starts]
         self.robots = {i: RobotState(i, p, p) for i, p in enumerate(starts)}
         for r in self.robots.values():
             self._place(r)
@@ -250,39 +285,6 @@ class World:
         if len(set(goals)) != len(goals):
             raise ValueError(f"goals repeat a category: {goals}")
         return list(goals)
-
-    @staticmethod
-    def _sample_goals(house: House, m: int, rng: np.random.Generator) -> list[str]:
-        reachable = sorted({o.category for o in house.objects if house.is_reachable(o)})
-        # HM3D categories first, as in the benchmark; others fill up.
-        primary = [c for c in reachable if c in HM3D_CATEGORIES]
-        other = [c for c in reachable if c not in HM3D_CATEGORIES]
-        pick = list(rng.permutation(primary))[:m] if primary else []
-        if len(pick) < m:
-            pick += list(rng.permutation(other))[: m - len(pick)]
-        if len(pick) < m:
-            raise ValueError(f"house {house.seed} has only {len(pick)} reachable categories, {m} goals asked")
-        return [str(c) for c in pick]
-
-    def _sample_starts(self, house: House, n: int, rng: np.random.Generator) -> list[Pose]:
-        spec = house.grid_spec()
-        free = house.reachable()
-        # Keep starts clear of furniture by more than the robot radius, so the
-        # first turn is never a wall-hugging one.
-        cells = np.argwhere(free)
-        starts: list[Pose] = []
-        for idx in rng.permutation(len(cells)):
-            r, c = cells[int(idx)]
-            x, y = spec.to_world(int(r), int(c))
-            if self._blocked_static(x, y, margin=0.05):
-                continue
-            if any(math.hypot(x - p.x, y - p.y) < 1.0 for p in starts):
-                continue
-            yaw = _norm_angle(int(rng.integers(12)) * TURN_ANGLE)
-            starts.append(Pose(round(x, 3), round(y, 3), yaw))
-            if len(starts) == n:
-                return starts
-        raise ValueError(f"house {house.seed} has room for only {len(starts)} robots, {n} asked")
 
     # ------------------------------------------------------------- physics
 

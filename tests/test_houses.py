@@ -5,19 +5,20 @@ import numpy as np
 import pytest
 
 from camon.categories import HM3D_CATEGORIES, OBJECT_CATEGORIES
-from sim_server.houses import ROBOT_RADIUS, generate_house
-from sim_server.world import World, WorldConfig
+from sim_server.episodes import sample_episode
+from sim_server.houses import HOUSE_SIZES, ROBOT_RADIUS, generate_house
 
 SEEDS = range(50)
 ROOM_TYPES = {"living_room", "kitchen", "dining_room", "bedroom", "bathroom", "office", "hallway"}
+ROOMS = {"small": (4, 10), "medium": (10, 16), "large": (16, 24)}
 
 
-@pytest.fixture(scope="module")
-def houses():
+@pytest.fixture(scope="module", params=HOUSE_SIZES)
+def houses(request):
     out = {}
     for s in SEEDS:
         t0 = time.perf_counter()
-        out[s] = (generate_house(s), time.perf_counter() - t0)
+        out[s] = (generate_house(s, request.param), time.perf_counter() - t0)
     return out
 
 
@@ -27,9 +28,10 @@ def test_generation_is_fast(houses):
     assert worst < 1.0, f"slowest house took {worst:.3f} s"
 
 
-def test_rooms_are_real_and_do_not_overlap(houses):
+def test_rooms_are_real_and_do_not_overlap(houses, request):
+    lo, hi = ROOMS[request.node.callspec.params["houses"]]
     for s, (h, _) in houses.items():
-        assert 4 <= len(h.rooms) <= 10, s
+        assert lo <= len(h.rooms) <= hi, s
         assert {r.type for r in h.rooms} <= ROOM_TYPES
         for a in h.rooms:
             for b in h.rooms:
@@ -67,16 +69,31 @@ def test_objects_are_clear_of_walls_and_doors(houses):
                 assert not o.footprint.overlaps(d.gap), (s, o.category, d.id)
 
 
+def test_corridors_in_the_larger_houses(houses, request):
+    size = request.node.callspec.params["houses"]
+    if size == "small":
+        pytest.skip("small houses have no corridor, as in the first rounds")
+    for s, (h, _) in houses.items():
+        corridors = [r for r in h.rooms
+                     if r.type == "hallway" and max(r.rect.w, r.rect.h) >= 4 * min(r.rect.w, r.rect.h)]
+        assert len(corridors) == (1 if size == "medium" else 2), s
+        # Every room but the corridors opens onto a corridor or a neighbour.
+        doors_of = {r.id: 0 for r in h.rooms}
+        for d in h.doors:
+            for r in d.rooms:
+                doors_of[r] += 1
+        assert min(doors_of.values()) >= 1, s
+
+
 def test_categories_and_goals(houses):
     seen = set()
-    with World(WorldConfig(num_robots=1, width=32, height=24)) as world:
-        for s, (h, _) in houses.items():
-            seen |= set(h.categories())
-            # Every category sampled as a goal has a reachable instance.
-            goals = world._sample_goals(h, 3, np.random.default_rng([s, 7919]))
-            assert len(goals) == 3 and len(set(goals)) == 3
-            for g in goals:
-                assert any(h.is_reachable(o) for o in h.objects_of(g)), (s, g)
+    for s, (h, _) in houses.items():
+        seen |= set(h.categories())
+        # Every category sampled as a goal has a reachable instance.
+        goals = sample_episode(h, 1, 3, np.random.default_rng([s, 7919])).goals
+        assert len(goals) == 3 and len(set(goals)) == 3
+        for g in goals:
+            assert any(h.is_reachable(o) for o in h.objects_of(g)), (s, g)
     assert len(seen) >= 18, sorted(seen)
     assert set(HM3D_CATEGORIES) <= seen
     assert seen <= set(OBJECT_CATEGORIES)
@@ -85,10 +102,14 @@ def test_categories_and_goals(houses):
 def test_same_seed_same_house():
     a, b = generate_house(17), generate_house(17)
     assert a.summary() == b.summary()
+    assert generate_house(17, "medium").summary() == generate_house(17, "medium").summary()
+    assert generate_house(17, "medium").summary() != generate_house(17, "large").summary()
     assert [o.parts for o in a.objects] == [o.parts for o in b.objects]
     assert generate_house(18).summary() != a.summary()
 
 
-def test_bad_seed_is_rejected():
+def test_bad_seed_or_size_is_rejected():
     with pytest.raises(ValueError):
         generate_house(-1)
+    with pytest.raises(ValueError, match="small, medium, large"):
+        generate_house(1, "huge")

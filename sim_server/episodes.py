@@ -1,0 +1,175 @@
+"""Where an episode starts and what it looks for: start poses and goals that
+make the team search.
+
+The robots start together in one room (spilling into its neighbours when it is
+too small for the team). A goal category is eligible only when none of its
+instances is in sight of any start: a segment from the start to its edge
+that no wall blocks (furniture is taken as see-through, so this errs
+towards "in sight"),
+exact on the walls' rectangles, which covers the 12-frame panorama a robot
+turns on the spot. At least half of
+the goals should also lie two or more rooms (doors) away from every start.
+Start rooms are tried in a seeded order until one allows all of that; where
+none does (a 4-room house), the first room with enough goals out of sight is
+taken, and the plan records how far each goal is.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camon.categories import HM3D_CATEGORIES
+from sim_server.geometry import Rect, points_to_rects_distance, rects_array
+from sim_server.houses import ROBOT_RADIUS, House
+
+START_SPACING = 1.0  # metres between two robots' starts
+
+
+class EpisodeSamplingError(ValueError):
+    """The house cannot host the episode asked for (too many robots or goals)."""
+
+
+@dataclass(frozen=True)
+class EpisodePlan:
+    starts: list[tuple[float, float, int]]  # x, y, heading in 30-degree turns
+    goals: list[str]
+    start_rooms: list[int]
+    # Per goal: door hops from the nearest start room to the nearest instance's room.
+    goal_rooms_away: dict[str, int]
+
+
+def _boundary_points(fp: Rect, step: float = 0.01) -> np.ndarray:
+    """Points every `step` metres round a footprint's edge."""
+    n_x = max(2, int(math.ceil(fp.w / step)) + 1)
+    n_y = max(2, int(math.ceil(fp.h / step)) + 1)
+    xs, ys = np.linspace(fp.x0, fp.x1, n_x), np.linspace(fp.y0, fp.y1, n_y)
+    return np.concatenate([
+        np.stack([xs, np.full(n_x, fp.y0)], 1), np.stack([xs, np.full(n_x, fp.y1)], 1),
+        np.stack([np.full(n_y, fp.x0), ys], 1), np.stack([np.full(n_y, fp.x1), ys], 1),
+    ])
+
+
+def in_sight(house: House, x: float, y: float) -> set[int]:
+    """Instances a camera at (x, y) could see by turning on the spot: those
+    with a point of their footprint's edge joined to (x, y) by a segment that
+    passes through no wall. Furniture does not block (the camera may see over
+    it) and a segment that only grazes a wall's edge passes, so this errs
+    towards "in sight"."""
+    walls = rects_array(house.walls)
+    out = set()
+    for o in house.objects:
+        pts = _boundary_points(o.footprint)
+        dx, dy = pts[:, 0:1] - x, pts[:, 1:2] - y
+        # Slab test of each segment against each wall: the parameter interval
+        # inside the rectangle, open at both ends.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx1, tx2 = (walls[None, :, 0] - x) / dx, (walls[None, :, 2] - x) / dx
+            ty1, ty2 = (walls[None, :, 1] - y) / dy, (walls[None, :, 3] - y) / dy
+        in_x = (walls[None, :, 0] < x) & (x < walls[None, :, 2])
+        in_y = (walls[None, :, 1] < y) & (y < walls[None, :, 3])
+        lo_x = np.where(dx == 0, np.where(in_x, -np.inf, np.inf), np.minimum(tx1, tx2))
+        hi_x = np.where(dx == 0, np.where(in_x, np.inf, -np.inf), np.maximum(tx1, tx2))
+        lo_y = np.where(dy == 0, np.where(in_y, -np.inf, np.inf), np.minimum(ty1, ty2))
+        hi_y = np.where(dy == 0, np.where(in_y, np.inf, -np.inf), np.maximum(ty1, ty2))
+        lo = np.maximum(np.maximum(lo_x, lo_y), 0.0)
+        hi = np.minimum(np.minimum(hi_x, hi_y), 1.0)
+        blocked = (lo < hi).any(axis=1)
+        if not blocked.all():
+            out.add(o.instance)
+    return out
+
+
+def room_hops(house: House) -> dict[int, dict[int, int]]:
+    """Door hops between every pair of rooms."""
+    adj: dict[int, set[int]] = {r.id: set() for r in house.rooms}
+    for d in house.doors:
+        a, b = d.rooms
+        adj[a].add(b)
+        adj[b].add(a)
+    out = {}
+    for src in adj:
+        dist, frontier = {src: 0}, [src]
+        while frontier:
+            nxt = []
+            for a in frontier:
+                for b in adj[a]:
+                    if b not in dist:
+                        dist[b] = dist[a] + 1
+                        nxt.append(b)
+            frontier = nxt
+        out[src] = dist
+    return out
+
+
+def _room_cells(house: House, room_ids: list[int]) -> np.ndarray:
+    spec = house.grid_spec()
+    mask = np.zeros(spec.shape, dtype=bool)
+    for rid in room_ids:
+        mask[spec.rect_slice(house.rooms[rid].interior)] = True
+    return np.argwhere(mask & house.reachable())
+
+
+def _place_starts(house: House, room: int, hops: dict[int, dict[int, int]], n: int,
+                  rng: np.random.Generator) -> list[tuple[float, float, int]] | None:
+    spec = house.grid_spec()
+    obstacles = house.obstacle_array()
+    # The start room first, then its neighbours, for a team too big for it.
+    rings = sorted({h for h in hops[room].values()})
+    starts: list[tuple[float, float, int]] = []
+    for ring in rings[:2]:
+        cells = _room_cells(house, [r for r, h in hops[room].items() if h == ring])
+        for idx in rng.permutation(len(cells)):
+            x, y = spec.to_world(*map(int, cells[int(idx)]))
+            # Clear of furniture by more than the robot radius: the first turn never hugs a wall.
+            if float(points_to_rects_distance(np.array([x]), np.array([y]), obstacles)[0]) < ROBOT_RADIUS + 0.05:
+                continue
+            if any(math.hypot(x - sx, y - sy) < START_SPACING for sx, sy, _ in starts):
+                continue
+            starts.append((round(x, 3), round(y, 3), int(rng.integers(12))))
+            if len(starts) == n:
+                return starts
+    return None
+
+
+def _ranked(pool: list[str], rng: np.random.Generator) -> list[str]:
+    """A seeded shuffle with HM3D's categories first, as in the benchmark."""
+    order = [pool[int(i)] for i in rng.permutation(len(pool))]
+    return [c for c in order if c in HM3D_CATEGORIES] + [c for c in order if c not in HM3D_CATEGORIES]
+
+
+def sample_episode(house: House, n_robots: int, n_goals: int, rng: np.random.Generator) -> EpisodePlan:
+    """Start poses and goals for an episode in `house` (see the module text)."""
+    hops = room_hops(house)
+    reachable = [o for o in house.objects if house.is_reachable(o)]
+    categories = sorted({o.category for o in reachable})
+    need_far = (n_goals + 1) // 2
+    best: EpisodePlan | None = None
+    for room in (int(r) for r in rng.permutation(len(house.rooms))):
+        starts = _place_starts(house, room, hops, n_robots, rng)
+        if starts is None:
+            continue
+        start_rooms = sorted({house.room_at(x, y).id for x, y, _ in starts if house.room_at(x, y) is not None})
+        seen = set().union(*(in_sight(house, x, y) for x, y, _ in starts))
+        seen_cats = {o.category for o in house.objects if o.instance in seen}
+        eligible = [c for c in categories if c not in seen_cats]
+        away = {c: min(hops[s].get(o.room, 99) for s in start_rooms for o in reachable if o.category == c)
+                for c in eligible}
+        far = [c for c in eligible if away[c] >= 2]
+        if len(eligible) < n_goals:
+            continue
+        goals = _ranked(far, rng)[:need_far]
+        goals += [c for c in _ranked(eligible, rng) if c not in goals][: n_goals - len(goals)]
+        plan = EpisodePlan(starts, goals, start_rooms, {c: away[c] for c in goals})
+        if len(far) >= need_far:
+            return plan
+        # Out of sight but too near: keep the first such plan in case no room does better.
+        best = best or plan
+    if best is not None:
+        return best
+    raise EpisodeSamplingError(
+        f"house {house.seed} ({len(house.rooms)} rooms) has no start room that fits {n_robots} robots with "
+        f"{n_goals} goals out of sight ({need_far} of them two or more rooms away); try fewer robots or goals, "
+        "a larger --house, or another seed")
