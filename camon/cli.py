@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from camon import __version__
+from camon.protocol import HOUSE_SIZES
 
 
 def _int_list(text: str) -> list[int]:
@@ -40,6 +41,9 @@ def _seed_range(text: str) -> list[int]:
     return out
 
 
+SOLO_COLUMNS = ("success", "progress", "spl", "ppl", "ppl_multion", "time_spl", "makespan")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="camon", description="CAMON runtime: cooperative multi-robot object navigation.")
     p.add_argument("--version", action="version", version=f"camon {__version__}")
@@ -48,7 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one episode: the simulator and one process per robot on this machine")
     run.add_argument("--agents", type=int, default=3, help="number of robots (default 3)")
     run.add_argument("--seed", type=int, default=1, help="episode seed: house, goals, start poses (default 1)")
-    run.add_argument("--goals", type=int, default=3, help="number of goal categories (default 3)")
+    run.add_argument("--goals", type=int, default=4, help="number of goal categories (default 4)")
+    run.add_argument("--house", default="medium", choices=HOUSE_SIZES,
+                     help="house size: small (4-10 rooms), medium (10-16 rooms along a corridor, default), "
+                          "large (16-24 rooms, two corridors)")
     run.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     run.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
     run.add_argument("--team", default="default", help="team name: keys live under camon/<team>/")
@@ -82,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated (default all four)")
     ev.add_argument("--agents", type=_int_list, default=[2, 4, 8], help="team sizes, e.g. 2,4,8 (default)")
     ev.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 (default)")
-    ev.add_argument("--goals", type=int, default=3, help="goal categories per episode (default 3)")
+    ev.add_argument("--goals", type=int, default=4, help="goal categories per episode (default 4)")
+    ev.add_argument("--house", default="medium", choices=HOUSE_SIZES, help="house size (default medium)")
     ev.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     ev.add_argument("--no-greedy", dest="greedy", action="store_false",
                     help="leave out the greedy-explorer baseline row")
@@ -139,7 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
                                        "robots, or the greedy frontier explorer), as a table")
     solo.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 or 1,4,7")
     solo.add_argument("--agents", type=int, default=1, help="robots (default 1)")
-    solo.add_argument("--goals", type=int, default=3, help="goal categories (default 3)")
+    solo.add_argument("--goals", type=int, default=4, help="goal categories (default 4)")
+    solo.add_argument("--house", default="medium", choices=HOUSE_SIZES, help="house size (default medium)")
     solo.add_argument("--max-steps", type=int, default=1000, help="step budget (default 1000)")
     solo.add_argument("--explorers", default="camon,greedy",
                       help="comma-separated: camon (rooms + planner), greedy (nearest frontier)")
@@ -200,6 +209,7 @@ def _eval(args) -> int:
 
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
+                     house=args.house,
                      greedy=args.greedy, timeout_s=args.timeout)
     try:
         cfg.validate()
@@ -259,24 +269,27 @@ def _solo(args) -> int:
     rows, results = [], []
     total = len(explorers) * len(args.seeds)
     done = 0
-    with World(WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps)) as world:
+    with World(WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
+                           house=args.house)) as world:
         for ex in explorers:
             per = []
             for seed in args.seeds:
                 r = run_solo(seed, agents=args.agents, goals=args.goals, max_steps=args.max_steps, explorer=ex,
-                             world=world)
+                             world=world, house=args.house)
                 done += 1
                 print(f"[{done}/{total}] {ex} seed {seed}: progress {r.metrics['progress']:.2f}, "
                       f"{r.steps} steps, {r.wall_s:.1f} s", file=sys.stderr, flush=True)
                 per.append(r)
                 results.append({"explorer": ex, "seed": seed, "goals": r.goals, "found": r.found,
                                 "metrics": r.metrics, "steps": r.steps})
-            m = {k: float(np.mean([r.metrics[k] for r in per])) for k in ("success", "progress", "spl", "ppl")}
+            m = {k: float(np.mean([r.metrics[k] for r in per])) for k in SOLO_COLUMNS}
             rows.append((ex, m, float(np.mean([r.steps for r in per]))))
-    print(f"\n{len(args.seeds)} seeds, {args.agents} robot(s), {args.goals} goals, {args.max_steps} steps")
-    print(f"{'explorer':<10}{'success':>9}{'progress':>10}{'spl':>8}{'ppl':>8}{'steps':>8}")
+    print(f"\n{len(args.seeds)} seeds, {args.house} house, {args.agents} robot(s), {args.goals} goals, "
+          f"{args.max_steps} steps")
+    print(f"{'explorer':<10}" + "".join(f"{k:>13}" for k in SOLO_COLUMNS) + f"{'steps':>8}")
     for ex, m, steps in rows:
-        print(f"{ex:<10}{m['success']:>9.3f}{m['progress']:>10.3f}{m['spl']:>8.3f}{m['ppl']:>8.3f}{steps:>8.0f}")
+        print(f"{ex:<10}" + "".join(f"{m[k]:>13.3f}" if k != "makespan" else f"{m[k]:>13.1f}"
+                                    for k in SOLO_COLUMNS) + f"{steps:>8.0f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=1)
@@ -303,7 +316,7 @@ def _run(args) -> int:
     from camon.launcher import RunConfig, RunError, format_table, run_episode, write_json
     from camon.proc import stop_on_signals
 
-    cfg = RunConfig(agents=args.agents, seed=args.seed, goals=args.goals, max_steps=args.max_steps,
+    cfg = RunConfig(agents=args.agents, seed=args.seed, goals=args.goals, max_steps=args.max_steps, house=args.house,
                     clock=args.clock, team=args.team, policy=args.policy, organization=args.organization,
                     planner=args.planner, describer=args.describer, chaos=args.chaos, lease_ms=args.lease_ms,
                     llm_base_url=args.llm_base_url, llm_model=args.llm_model, log_dir=args.log_dir,

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-METRICS = ("success", "progress", "spl", "ppl")
+METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl")
 GREEDY = "greedy"  # the row of the greedy explorer: each robot on its own, nothing on the wire
 
 
@@ -30,8 +30,9 @@ class EvalConfig:
     agents: list[int]
     seeds: list[int]
     out: str
-    goals: int = 3
+    goals: int = 4
     max_steps: int = 500
+    house: str = "medium"
     greedy: bool = True
     planner: str = "commonsense"
     timeout_s: float | None = None
@@ -49,6 +50,8 @@ class EvalConfig:
             raise ValueError("--seeds: no seeds given")
         if not 1 <= self.goals <= 8 or self.max_steps < 1:
             raise ValueError("--goals must be 1..8 and --max-steps positive")
+        if self.house not in ("small", "medium", "large"):
+            raise ValueError(f"--house must be small, medium or large, got {self.house!r}")
 
     def episodes(self) -> list[tuple[str, int, int]]:
         rows = [(o, n, s) for o in self.organizations for n in self.agents for s in self.seeds]
@@ -79,15 +82,15 @@ def _run_one(cfg: EvalConfig, org: str, n: int, seed: int, stop: threading.Event
     if org == GREEDY:
         from camon.solo import run_solo
 
-        r = run_solo(seed, agents=n, goals=cfg.goals, max_steps=cfg.max_steps, explorer="greedy")
-        return {"config": {"organization": GREEDY, "agents": n, "seed": seed, "goals": cfg.goals,
+        r = run_solo(seed, agents=n, goals=cfg.goals, max_steps=cfg.max_steps, explorer="greedy", house=cfg.house)
+        return {"config": {"organization": GREEDY, "agents": n, "seed": seed, "goals": cfg.goals, "house": cfg.house,
                            "max_steps": cfg.max_steps, "explorer": "greedy", "in_process": True},
                 "goals": r.goals, "found": r.found, "metrics": {**r.metrics, "steps": r.steps},
                 "comm": {"messages": 0, "bytes": 0, "consultations": 0, "messages_per_consultation": None},
                 "wall_s": round(r.wall_s, 2)}
     from camon.launcher import RunConfig, run_episode
 
-    rc = RunConfig(agents=n, seed=seed, goals=cfg.goals, max_steps=cfg.max_steps, organization=org,
+    rc = RunConfig(agents=n, seed=seed, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house, organization=org,
                    planner=cfg.planner, team=f"eval{os.getpid()}{org[:3]}{n}s{seed}", timeout_s=cfg.timeout_s,
                    **cfg.extra)
     return run_episode(rc, progress=False, stop=stop)
@@ -168,7 +171,8 @@ def aggregate(cfg: EvalConfig) -> list[dict]:
             results = [(s, _load(eps / f"{episode_name(org, n, s)}.json")) for s in cfg.seeds]
             got = [(s, r) for s, r in results if r is not None]
             row = {"organization": org, "agents": n, "episodes": len(got), "seeds": [s for s, _ in got]}
-            series = {k: [float(r["metrics"][k]) for _, r in got] for k in (*METRICS, "steps")}
+            # A metric an older result file lacks is absent from its series, never a zero.
+            series = {k: [float(r["metrics"][k]) for _, r in got if k in r["metrics"]] for k in (*METRICS, "steps")}
             series["messages"] = [float(r["comm"].get("messages", 0)) for _, r in got]
             series["messages_per_consultation"] = [float(r["comm"]["messages_per_consultation"]) for _, r in got
                                                    if r["comm"].get("messages_per_consultation") is not None]
@@ -198,18 +202,20 @@ def _cell(row: dict, k: str, digits: int) -> str:
 
 
 def markdown(rows: list[dict], cfg: EvalConfig) -> str:
-    lines = [f"# camon eval: {len(cfg.seeds)} seeds, {cfg.goals} goals, {cfg.max_steps} steps, "
+    lines = [f"# camon eval: {len(cfg.seeds)} seeds, {cfg.house} houses, {cfg.goals} goals, {cfg.max_steps} steps, "
              f"planner {cfg.planner}", "",
              "Mean ± standard deviation over seeds. `greedy`: the greedy frontier explorer, each robot on its "
              "own with nothing on the wire (in process).", "",
-             "| organization | robots | episodes | success | progress | SPL | PPL | steps | messages | "
-             "msgs/consultation |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "Metrics as defined in docs/metrics.md: PPL counts the whole path, PPL (MultiON) the path up to "
+             "the last find; makespan is in rounds, time SPL = success * T* / max(T*, makespan).", "",
+             "| organization | robots | episodes | success | progress | SPL | PPL | PPL (MultiON) | makespan | "
+             "time SPL | messages | msgs/consultation |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['organization']} | {r['agents']} | {r['episodes']} | {_cell(r, 'success', 3)} | "
                      f"{_cell(r, 'progress', 3)} | {_cell(r, 'spl', 3)} | {_cell(r, 'ppl', 3)} | "
-                     f"{_cell(r, 'steps', 1)} | {_cell(r, 'messages', 1)} | "
-                     f"{_cell(r, 'messages_per_consultation', 2)} |")
+                     f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
+                     f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -220,7 +226,8 @@ def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
     paths = []
-    for key, label in (("progress", "Progress"), ("ppl", "PPL"), ("messages", "Messages per episode")):
+    for key, label in (("progress", "Progress"), ("ppl", "PPL"), ("makespan", "Makespan (rounds)"),
+                       ("messages", "Messages per episode")):
         fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
         orgs = list(dict.fromkeys(r["organization"] for r in rows))
         sizes = sorted(set(cfg.agents))

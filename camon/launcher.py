@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 import zenoh
 
 from camon.procgroup import ProcessGroup, python_cmd
-from camon.protocol import Keys, MalformedMessage, Score, decode, wire_kind
+from camon.protocol import HOUSE_SIZES, Keys, MalformedMessage, Score, decode, wire_kind
 from camon.simclient import SimClient, SimError
 from camon.zconf import free_port, make_config, open_session
 
@@ -53,12 +53,18 @@ class Chaos:
         return cls(name, int(at), int(rid) if rid else None)
 
 
+# What the result JSON carries from the simulator's score (docs/metrics.md).
+RESULT_METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "l_star", "t_star",
+                  "steps", "path_length", "collisions", "failed_found")
+
+
 @dataclass
 class RunConfig:
     agents: int = 3
     seed: int = 1
-    goals: int = 3
+    goals: int = 4
     max_steps: int = 500
+    house: str = "medium"
     clock: str = "lockstep"
     team: str = "default"
     policy: str = "camon"
@@ -84,6 +90,8 @@ class RunConfig:
             raise ValueError(f"--goals must be 1..8, got {self.goals}")
         if self.max_steps < 1:
             raise ValueError(f"--max-steps must be positive, got {self.max_steps}")
+        if self.house not in HOUSE_SIZES:
+            raise ValueError(f"--house must be one of {', '.join(HOUSE_SIZES)}, got {self.house!r}")
         if self.clock not in ("lockstep", "realtime"):
             raise ValueError(f"--clock must be lockstep or realtime, got {self.clock!r}")
         if self.organization not in ("camon", "fixed-leader", "broadcast", "independent"):
@@ -231,7 +239,7 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
         session.declare_subscriber(f"{keys.root}/**", zenoh.handlers.Callback(
             lambda s: watch.on_sample(str(s.key_expr), s.payload.to_bytes()), None, indirect=False))]
     try:
-        info = sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock)
+        info = sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock, house=cfg.house)
     except SimError as e:
         raise RunError(str(e)) from e
     bar = _Progress(cfg.max_steps) if progress else None
@@ -360,8 +368,7 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
         "episode": info.episode,
         "goals": list(info.goals),
         "found": list(last.found),
-        "metrics": {k: last.metrics[k] for k in ("success", "progress", "spl", "ppl", "steps", "path_length",
-                                                 "collisions", "failed_found")},
+        "metrics": {k: last.metrics[k] for k in RESULT_METRICS if k in last.metrics},
         "comm": {
             "messages": team_msgs, "bytes": sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
             "consultations": consultations,
@@ -393,18 +400,23 @@ def format_table(result: dict) -> str:
     m = result["metrics"]
     c = result["config"]
     lines = [
-        f"CAMON episode: seed {c['seed']}, {c['agents']} robots, organization {c['organization']}, "
+        f"CAMON episode: seed {c['seed']}, {c.get('house', 'small')} house, {c['agents']} robots, "
+        f"organization {c['organization']}, "
         f"planner {c['planner']}, clock {c['clock']}",
         f"goals: {', '.join(result['goals'])}   found: {', '.join(result['found']) or '-'}",
         "",
         f"{'metric':<14}{'value':>10}",
         f"{'-' * 24}",
     ]
-    for k in ("success", "progress", "spl", "ppl"):
-        lines.append(f"{k:<14}{m[k]:>10.3f}")
-    for k in ("steps", "collisions", "failed_found"):
-        lines.append(f"{k:<14}{int(m[k]):>10d}")
+    for k in ("success", "progress", "spl", "ppl", "ppl_multion", "time_spl"):
+        if k in m:
+            lines.append(f"{k:<14}{m[k]:>10.3f}")
+    for k in ("steps", "makespan", "t_star", "collisions", "failed_found"):
+        if k in m:
+            lines.append(f"{k:<14}{int(m[k]):>10d}")
     lines.append(f"{'path_length':<14}{m['path_length']:>9.2f}m")
+    if "l_star" in m:
+        lines.append(f"{'l_star':<14}{m['l_star']:>9.2f}m")
     lines.append(f"{'wall time':<14}{result['wall_s']:>9.1f}s")
     comm = result.get("comm")
     if comm:

@@ -7,7 +7,7 @@ into the expected struct, or that has another version, raises
 
 from __future__ import annotations
 
-from typing import Literal, TypeVar
+from typing import Literal, TypeVar, get_args
 
 import msgspec
 import numpy as np
@@ -79,6 +79,10 @@ class Keys:
 # ------------------------------------------------------------------ simulator
 
 
+HouseSize = Literal["small", "medium", "large"]
+HOUSE_SIZES: tuple[str, ...] = get_args(HouseSize)
+
+
 class EpisodeRequest(_Msg):
     """The query on sim/episode."""
 
@@ -89,6 +93,7 @@ class EpisodeRequest(_Msg):
     max_steps: int = 500
     clock: Clock | None = None
     robot: int = 0  # for observe
+    house: HouseSize = "small"
 
 
 class RoomInfo(_Msg):
@@ -108,6 +113,7 @@ class EpisodeInfo(_Msg):
     round: int
     bounds: tuple[float, float, float, float]
     rooms: list[RoomInfo]
+    house: HouseSize = "small"
 
 
 class ErrorReply(_Msg):

@@ -27,14 +27,14 @@ class SoloResult:
 
 
 def run_solo(seed: int, *, agents: int = 1, goals: int = 3, max_steps: int = 1000, explorer: str = "camon",
-             world=None) -> SoloResult:
+             world=None, house: str | None = None) -> SoloResult:
     from sim_server.world import World, WorldConfig
 
     own = world is None
     world = world or World(WorldConfig(num_robots=agents, num_goals=goals, max_steps=max_steps))
     try:
         t0 = time.perf_counter()
-        obs = world.reset(seed=seed, num_robots=agents, num_goals=goals, max_steps=max_steps)
+        obs = world.reset(seed=seed, num_robots=agents, num_goals=goals, max_steps=max_steps, house=house)
         cam = CameraModel.like(world.config)
         team = IndependentTeam()
         robots = {rid: Agent(rid, world.goals, planner=Planner(robot=rid), team=team if explorer == "camon" else None,

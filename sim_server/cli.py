@@ -7,7 +7,7 @@ import logging
 import sys
 
 from camon.proc import LOG_LEVELS, setup_logging, stop_on_signals
-from camon.protocol import EpisodeRequest, Keys
+from camon.protocol import HOUSE_SIZES, EpisodeRequest, Keys
 from camon.zconf import ConfigError, make_config, open_session
 
 log = logging.getLogger("camon.sim")
@@ -34,7 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "for them to come back before the episode ends (default 20)")
     p.add_argument("--seed", type=int, help="start an episode at once with this seed (else wait for a reset query)")
     p.add_argument("--agents", type=int, default=3, help="robots in the episode started by --seed (default 3)")
-    p.add_argument("--goals", type=int, default=3, help="goal categories (default 3)")
+    p.add_argument("--goals", type=int, default=4, help="goal categories (default 4)")
+    p.add_argument("--house", default="medium", choices=HOUSE_SIZES,
+                   help="house size for --seed and --render-house: small, medium (default) or large")
     p.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     p.add_argument("--render-house", metavar="FILE.png", help="draw the house of --seed to a PNG and exit")
     p.add_argument("--lease-ms", type=int, help="Zenoh link lease: how soon a hung robot is noticed")
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.seed is None:
             print("camon-sim: --render-house needs --seed S", file=sys.stderr)
             return 2
-        house = generate_house(args.seed)
+        house = generate_house(args.seed, args.house)
         try:
             render_house_png(house, args.render_house)
         except OSError as e:
@@ -86,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         server.start()
         if args.seed is not None:
             server.reset(EpisodeRequest(op="reset", seed=args.seed, agents=args.agents, goals=args.goals,
-                                        max_steps=args.max_steps))
+                                        max_steps=args.max_steps, house=args.house))
         server.run(stop)
     except ValueError as e:
         print(f"camon-sim: {e}", file=sys.stderr)

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from camon.categories import ROOM_TYPES
+from camon.protocol import HOUSE_SIZES
 from sim_server.geometry import (
     GridSpec,
     Rect,
@@ -812,9 +813,6 @@ def _connected(n: int, edges: list) -> bool:
                 seen.add(j)
                 todo.append(j)
     return len(seen) == n
-
-
-HOUSE_SIZES: tuple[str, ...] = ("small", "medium", "large")
 
 
 def _try_generate(rng: np.random.Generator, seed: int, size: str = "small") -> House | None:

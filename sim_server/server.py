@@ -196,13 +196,15 @@ class SimServer:
             max_steps=w.config.max_steps, clock=self.clock, done=w.done, round=self.round,
             bounds=w.house.bounds.as_tuple(),
             rooms=[RoomInfo(id=r.id, type=r.type, rect=r.rect.as_tuple()) for r in w.house.rooms],
+            house=w.config.house,
         )
 
     def reset(self, req: EpisodeRequest) -> EpisodeInfo:
         if req.clock is not None:
             self.clock = req.clock
         t0 = time.monotonic()
-        self.world.reset(req.seed, num_robots=req.agents, num_goals=req.goals, max_steps=req.max_steps)
+        self.world.reset(req.seed, num_robots=req.agents, num_goals=req.goals, max_steps=req.max_steps,
+                         house=req.house)
         self.world.oracle.shortest(frozenset(self.world.goals))  # geodesics now, not mid-episode
         self.episode += 1
         self.round = 0
