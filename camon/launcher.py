@@ -31,12 +31,15 @@ class RunError(RuntimeError):
     """The episode could not be run (a process died, nothing answered)."""
 
 
-CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent")
+CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask")
 
 
 @dataclass(frozen=True)
 class Chaos:
-    """`kill-leader@120`, `stop-leader@100` (SIGSTOP: a hang), `kill-agent:2@80`."""
+    """`kill-leader@120`, `stop-leader@100` (SIGSTOP: a hang), `kill-agent:2@80`;
+    `forge-claim@60` and `forge-ask@60`: another Zenoh client (the launcher's
+    own session) forges leadership claims (an overflowing epoch, a ghost
+    holder, a live robot that never claimed) or an ask in a live robot's name."""
 
     action: str
     at: int  # the simulator round
@@ -49,7 +52,7 @@ class Chaos:
         if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (name.endswith("agent") != bool(rid)) or \
                 (rid and not rid.isdigit()):
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
-                             f"kill-agent:ID@ROUND or stop-agent:ID@ROUND")
+                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-claim@ROUND or forge-ask@ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -196,6 +199,7 @@ class _Watch:
         self.telemetry: dict[int, object] = {}
         self.asks: dict[int, list] = {}
         self.malformed = 0
+        self.forged: set[bytes] = set()  # claims the launcher forged itself: not the team's
 
     def on_sample(self, key: str, data: bytes) -> None:  # Zenoh's thread: count, decode, store
         kind = wire_kind(key)
@@ -204,6 +208,9 @@ class _Watch:
             self.bytes[kind] = self.bytes.get(kind, 0) + len(data)
         try:
             if kind == "claim":
+                with self.lock:
+                    if bytes(data) in self.forged:
+                        return
                 c = self._dec(data, self._Claim)
                 with self.lock:
                     self.claims.append((time.time(), c))
@@ -263,7 +270,7 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
                 continue
             last = score
             while chaos and score.round >= chaos[0].at:
-                done_chaos.append(_do_chaos(chaos.pop(0), group, watch, score.round))
+                done_chaos.append(_do_chaos(chaos.pop(0), group, watch, score.round, session, keys, cfg))
             if bar:
                 bar.show(score)
             if score.done:
@@ -283,7 +290,53 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
     return _result(cfg, info, last, group, watch, done_chaos, log_dir, t0)
 
 
-def _do_chaos(ch: Chaos, group: ProcessGroup, watch: _Watch, rnd: int) -> dict:
+def _forge(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: RunConfig, entry: dict) -> dict:
+    """Hostile but well-formed team messages from a client that is no robot."""
+    from camon.leadership import AskReply, AskRequest, Claim, GlobalState, Status, epoch_for
+    from camon.planning.state import Option, Proposal, RobotRecord
+    from camon.runtime import dec, enc
+
+    holder = watch.holder()
+    with watch.lock:
+        top = max((c.epoch for _, c in watch.claims), default=0)
+    victims = [r for r in range(cfg.agents) if r != holder]
+    if holder is None or not victims:
+        entry["skipped"] = "no leader yet" if holder is None else "no robot but the leader"
+        return entry
+    victim = victims[0]
+    entry["target"] = victim
+    if ch.action == "forge-claim":
+        claims = [Claim(holder=victim, epoch=2**64 - 1),  # an epoch that overflows anything signed
+                  Claim(holder=cfg.agents + 90, epoch=top + 1),  # a ghost
+                  Claim(holder=victim, epoch=epoch_for(victim, top + 2, cfg.agents), state=GlobalState())]
+        entry["forged"] = []
+        for c in claims:
+            data = enc(c)
+            with watch.lock:
+                watch.forged.add(data)
+            session.put(f"{keys.root}/leader/claim", data, congestion_control=zenoh.CongestionControl.BLOCK)
+            entry["forged"].append({"holder": c.holder, "epoch": c.epoch})
+    else:
+        req = AskRequest(asker=victim, epoch_seen=top, proposal=Proposal(locks=[], action=0),
+                         status=Status(robot=victim, record=RobotRecord(id=victim)),
+                         options=[Option(room=0, type="unknown")])
+        kinds = []
+        for r in session.get(f"{keys.root}/leader", payload=enc(req), timeout=2.0):
+            data = (r.ok or r.err).payload.to_bytes()
+            try:
+                kinds.append(dec(data, AskReply).kind)
+            except Exception:
+                kinds.append("not_an_answer")
+        entry["replies"] = kinds
+    sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {victim} at round {entry['round']}\n")
+    return entry
+
+
+def _do_chaos(ch: Chaos, group: ProcessGroup, watch: _Watch, rnd: int, session: zenoh.Session, keys: Keys,
+              cfg: RunConfig) -> dict:
+    if ch.action.startswith("forge"):
+        return _forge(ch, watch, session, keys, cfg, {"action": ch.action, "at": ch.at, "round": rnd,
+                                                      "target": None, "t": time.time()})
     target = watch.holder() if ch.action.endswith("leader") else ch.robot
     entry = {"action": ch.action, "at": ch.at, "round": rnd, "target": target, "t": time.time()}
     proc = group.procs.get(f"agent{target}") if target is not None else None
@@ -360,9 +413,12 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
         entry["next_ask_outcome"] = after[0][2] if after else None
     recoveries = sum(1 for a in all_asks if a[2] in ("recovered",))
     fallbacks: dict[str, int] = {}
+    team_dropped: dict[str, int] = {}
     for t in tel.values():
         for k, n in t.fallbacks.items():
             fallbacks[k] = fallbacks.get(k, 0) + n
+        for k, n in t.dropped.items():
+            team_dropped[k] = team_dropped.get(k, 0) + n
     return {
         "config": {**asdict(cfg), "log_dir": log_dir},
         "episode": info.episode,
@@ -379,6 +435,10 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
             "bootstrap_messages": bootstrap,
             "asks": consultations, "handoffs": max(0, len(leaders) - 1),
             "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
+            "supersessions": sum(t.supersessions for t in tel.values()),
+            "refutations": sum(t.refutations for t in tel.values()),
+            "grants_taken_back": sum(t.grants_taken_back for t in tel.values()),
+            "dropped_by_robots": team_dropped,
             "ask_latency_ms": _percentiles([a[1] for a in all_asks]),
             "by_kind": sent, "wire": {"messages": wire_msgs, "bytes": wire_bytes},
             "ask_log": sorted([round(a[0], 3), round(a[1], 2), a[2], rid] for rid, v in asks.items() for a in v),

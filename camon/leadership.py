@@ -10,17 +10,35 @@ the process code (camon/runtime.py) feeds it and sends what it returns.
   S_g and leadership at epoch + 1. It sends the interrupts it decided. The
   asker takes the lead and publishes a claim.
 - Fencing: everything carries an epoch; anything older than the highest
-  epoch seen is refused or ignored, so two robots never act as leader for the
-  same epoch.
+  epoch seen is refused or ignored. Epoch e can only ever be held by robot
+  e mod N (N the team size): every grant and every takeover picks the next
+  epoch of its new holder's residue, so two robots never lead the same epoch,
+  even when two take over at once.
 - Crash: when the holder is gone, the asker turns to the previous holders in
   the chain, newest first; one of them resumes from the state it handed over,
   merged with the asker's, and hands leadership on at a higher epoch. With
   nobody alive in the chain the asker takes the lead with its own state.
+- Handoff confirmation: a grant is only a promise until the grantee's claim
+  is seen. Until then the grantor keeps answering (redirecting others to the
+  grantee); the grantee asking again means it never got the grant, and is
+  granted again at a higher epoch; a grant not confirmed within
+  `Timing.confirm_s` is taken back at a higher epoch. A reply that reaches an
+  asker after it gave up is never delivered (the get has ended), so a robot
+  never leads on a grant it did not take.
+- Validation: a claim changes nothing unless its epoch is within
+  `Timing.max_epoch_jump` of the highest seen, its holder is a live robot of
+  the team and its state keeps the invariants (one lock per goal, no lock on a
+  found goal, goals of this episode only). A claim in this robot's own name
+  that it did not make is refuted: the robot takes the lead above it.
+
+Time enters only as `now` arguments (seconds on any monotonic clock), so
+every timing rule is tested without sleeping.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Literal
 
 import msgspec
@@ -39,10 +57,34 @@ from camon.planning.state import (
 
 SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
 CHAIN_MAX = 8
+SCHEMA_VERSION = 1
+EPOCH_MAX = 2**53  # exact in every JSON reader; a claim beyond is refused
+
+
+@dataclass(frozen=True)
+class Timing:
+    """The leadership's timing rules, in seconds of the clock given as `now`."""
+
+    confirm_s: float = 1.0  # a grant with no claim from its grantee by then is taken back
+    max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused
+    supersede_after: int = 4  # asks in a row that a live holder leaves unanswered ...
+    supersede_window_s: float = 1.0  # ... over at least this long: the holder is superseded
+
+
+def epoch_for(robot: int, above: int, team_size: int) -> int:
+    """The smallest epoch above `above` that `robot` may hold (e = robot mod N)."""
+    n = max(1, team_size)
+    e = above + 1
+    return e + (robot - e) % n
 
 
 class _M(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
-    v: int = 1
+    v: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        # Decoding fails (msgspec.ValidationError) on another schema version.
+        if self.v != SCHEMA_VERSION:
+            raise ValueError(f"schema version {self.v}, this robot speaks {SCHEMA_VERSION}")
 
 
 class GlobalState(_M):
@@ -230,10 +272,11 @@ def apply_coordination(state: GlobalState, ctx: LeaderContext, c: Coordination) 
 class Leadership:
     """One robot's view of the leadership."""
 
-    def __init__(self, me: int, goals: list[str], team_size: int):
+    def __init__(self, me: int, goals: list[str], team_size: int, timing: Timing | None = None):
         self.me = me
         self.goals = list(goals)
         self.team_size = team_size
+        self.timing = timing or Timing()
         self.epoch = 0  # the highest epoch seen
         self.holder: int | None = None
         self.chain: list[int] = []  # previous holders, oldest first
@@ -241,6 +284,10 @@ class Leadership:
         self.state: GlobalState | None = None  # S_g while leading
         self.handed: GlobalState | None = None  # S_g as last handed over (for recovery)
         self.handed_epoch = 0
+        # A grant not yet confirmed by its grantee's claim: (epoch, grantee, when).
+        self.granted: tuple[int, int, float] | None = None
+        self.known: GlobalState | None = None  # the newest S_g seen in a claim or grant
+        self.silence: tuple[int, float] | None = None  # (unanswered asks in a row, since when)
 
     # ------------------------------------------------------------- bootstrap
 
@@ -255,7 +302,10 @@ class Leadership:
         state = GlobalState()
         for st in sorted(statuses, key=lambda s: s.robot):
             state = merge_status(state, st, self.goals)
-        return self._lead(1, state, [])
+        return self._lead(self._mine_above(0), state, [])
+
+    def _mine_above(self, epoch: int) -> int:
+        return epoch_for(self.me, epoch, self.team_size)
 
     def _lead(self, epoch: int, state: GlobalState, chain: list[int]) -> Claim:
         self.epoch = epoch
@@ -263,7 +313,14 @@ class Leadership:
         self.chain = list(chain)[-CHAIN_MAX:]
         self.leading = True
         self.state = state
+        self.known = state
+        self.granted = None
+        self.silence = None
         return self.current_claim()
+
+    def lead_at(self, epoch: int, state: GlobalState) -> Claim:
+        """Lead from the start (the fixed leader)."""
+        return self._lead(epoch, state, [])
 
     # ------------------------------------------------------------- claims
 
@@ -274,23 +331,110 @@ class Leadership:
             return None
         return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state)
 
-    def on_claim(self, claim: Claim) -> bool:
-        """A claim at a higher epoch wins; a leader at a lower one steps down
-        (True when this robot just stepped down)."""
+    def claim_problem(self, claim: Claim, alive: set[int]) -> str | None:
+        """Why a claim must change nothing (None: it may). Reasons are short
+        words, counted by the runtime."""
+        if not 0 < claim.epoch < EPOCH_MAX or claim.epoch > self.epoch + self.timing.max_epoch_jump:
+            return "epoch_range"
+        if claim.holder not in alive:
+            return "holder_not_live"
+        if claim.epoch % max(1, self.team_size) != claim.holder % max(1, self.team_size):
+            return "epoch_not_holders"
+        if any(not isinstance(r, int) or r < 0 for r in claim.chain) or len(claim.chain) > CHAIN_MAX:
+            return "chain"
+        if claim.state is not None and state_problem(claim.state, self.goals) is not None:
+            return "state_invariants"
+        return None
+
+    def on_claim(self, claim: Claim, alive: set[int] | None = None) -> str:
+        """What a claim does here, one word:
+
+        - "dropped:<reason>": invalid (see claim_problem); nothing changed;
+        - "refute": a claim in my name that I did not make: call `refute`;
+        - "stale": not above what I know; ignored;
+        - "confirmed": the grantee of my pending grant took the lead;
+        - "stepped_down": I led and a newer claim wins;
+        - "adopted": a newer holder, noted.
+        """
+        alive = alive if alive is not None else {claim.holder, self.me}
+        problem = self.claim_problem(claim, alive)
+        if problem is not None:
+            return f"dropped:{problem}"
+        if claim.holder == self.me:
+            mine = self.leading and claim.epoch == self.epoch
+            return "stale" if mine or claim.epoch < self.epoch else "refute"
         # Claims are ordered by (epoch, holder), like ballots: two robots that
         # took the lead alone at the same epoch (the second after the first
         # died, before its claim arrived) resolve to one.
         if (claim.epoch, claim.holder) <= (self.epoch, self.holder if self.holder is not None else -1):
-            return False
-        stepped_down = self.leading and claim.holder != self.me
-        if stepped_down:
+            if self.granted and claim.holder == self.granted[1]:
+                # The grantee leads (on this grant, or an earlier one of mine
+                # it took while I granted again): nothing to take back.
+                self.granted = None
+                return "confirmed"
+            return "stale"
+        outcome = "adopted"
+        if self.granted is not None:
+            outcome = "confirmed" if claim.holder == self.granted[1] else "adopted"
+            self.granted = None
+        if self.leading:
             self.handed, self.handed_epoch = self.state, self.epoch
             self.leading = False
             self.state = None
+            outcome = "stepped_down"
         self.epoch = claim.epoch
         self.holder = claim.holder
         self.chain = list(claim.chain)
-        return stepped_down
+        if claim.state is not None:
+            self.known = claim.state
+        return outcome
+
+    def refute(self, claim: Claim, status: Status) -> Claim:
+        """A claim in my name that I did not make: lead above it, so the team
+        is never left with a holder that does not serve."""
+        self.epoch = max(self.epoch, claim.epoch)
+        base = self.state if self.leading else (self.known or self.handed or GlobalState())
+        state = merge_status(base, status, self.goals)
+        chain = [*self.chain, self.holder] if self.holder not in (None, self.me) else list(self.chain)
+        return self._lead(self._mine_above(self.epoch), state, chain)
+
+    def on_silence(self, now: float, status: Status) -> Claim | None:
+        """An ask to the live holder got no answer at all. After
+        `supersede_after` in a row over `supersede_window_s`, the holder is
+        superseded: this robot leads above it (the claim to publish)."""
+        count, since = self.silence or (0, now)
+        self.silence = (count + 1, since)
+        t = self.timing
+        if count + 1 < t.supersede_after or now - since < t.supersede_window_s or self.leading:
+            return None
+        return self.refute(Claim(holder=self.me, epoch=self.epoch), status)
+
+    def on_answer(self) -> None:
+        """Any reply from the team's leader key ends a silence."""
+        self.silence = None
+
+    def on_redirect(self, reply: AskReply) -> None:
+        """A robot that does not lead names the holder it knows."""
+        if reply.holder is not None and reply.holder != self.me and reply.epoch >= self.epoch:
+            self.holder = reply.holder
+
+    def tick(self, now: float) -> Claim | None:
+        """Time passes: a grant its grantee never confirmed is taken back at a
+        higher epoch (the claim to publish), else None."""
+        if self.granted is None or now - self.granted[2] < self.timing.confirm_s or self.leading:
+            return None
+        epoch, grantee, _ = self.granted
+        if self.epoch > epoch or self.holder != grantee:
+            self.granted = None  # leadership moved on meanwhile
+            return None
+        # The grantee stays out of the chain: it may never have led, and a
+        # recovery must not wait on a robot with nothing to resume from.
+        return self._lead(self._mine_above(self.epoch), self.handed or GlobalState(), list(self.chain))
+
+    @property
+    def handing_over(self) -> bool:
+        """A grant is out and not yet confirmed: keep the `leader` queryable."""
+        return self.granted is not None
 
     # ------------------------------------------------------------- asking
 
@@ -320,12 +464,17 @@ class Leadership:
         base = self.handed if self.handed is not None else GlobalState()
         state = merge_status(base, status, self.goals)
         chain = [*self.chain, self.holder] if self.holder is not None else list(self.chain)
-        return self._lead(self.epoch + 1, state, chain)
+        return self._lead(self._mine_above(self.epoch), state, chain)
 
     def on_reply(self, reply: AskReply) -> Claim | None:
         """The asker takes the lead granted by a reply (unless a newer epoch
-        was seen meanwhile, then the grant is stale and ignored)."""
+        was seen meanwhile, then the grant is stale and ignored, or its state
+        breaks the invariants)."""
         if reply.kind != "grant" or reply.state is None or reply.epoch <= self.epoch:
+            return None
+        if reply.epoch % max(1, self.team_size) != self.me % max(1, self.team_size):
+            return None
+        if reply.epoch > self.epoch + self.timing.max_epoch_jump or state_problem(reply.state, self.goals):
             return None
         return self._lead(reply.epoch, reply.state, reply.chain)
 
@@ -347,8 +496,25 @@ class Leadership:
         if not req.options or req.proposal.action not in {o.room for o in req.options}:
             return AskReply(kind="error", reason="the proposal's room is not among its options")
         if req.epoch_seen > self.epoch:
+            if self.leading and req.epoch_seen <= self.epoch + self.timing.max_epoch_jump:
+                # I lead, yet the asker saw a newer claim: one I never made (a
+                # forged one, or one I missed while cut off). Serving above it
+                # is safe (the grant's epoch outranks it) and keeps the team
+                # moving; redirecting would send the asker to nobody.
+                self.epoch = req.epoch_seen
+                return None
+            if recovering and req.recover_from is not None and req.recover_from not in alive \
+                    and req.epoch_seen <= self.epoch + self.timing.max_epoch_jump:
+                # The asker's holder is gone and it knows more than I do: my
+                # redirect would be older than what it has. Resume for it (the
+                # grant goes above the epoch it saw).
+                return None
             return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
                             reason=f"epoch {req.epoch_seen} is newer than mine ({self.epoch})")
+        if self.granted is not None and req.asker == self.granted[1] and not recovering:
+            # The grantee asks the leader: it never took my grant (a lost or
+            # late reply, or a grant won by a forged ask). Grant again, higher.
+            return None
         if recovering and not self.leading:
             if req.recover_from is None or req.recover_from in alive:
                 return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
@@ -358,7 +524,7 @@ class Leadership:
                 # handed it to a live robot, perhaps in a recovery just now).
                 return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
                                 reason=f"robot {self.holder} leads now")
-            chain_alive = [r for r in self.chain if r in alive and r != self.me]
+            chain_alive = [r for r in self.chain if r in alive and r not in (self.me, req.asker)]
             if self.handed is None and not self.leading and (chain_alive or self.me != min(alive)):
                 return AskReply(kind="redirect", epoch=self.epoch, holder=self.holder,
                                 reason="I never led: nothing to resume from")
@@ -382,11 +548,12 @@ class Leadership:
         return ctx, None, state
 
     def grant(self, req: AskRequest, ctx: LeaderContext, state: GlobalState, c: Coordination,
-              recovering: bool = False) -> tuple[AskReply, list[Interrupt]]:
+              recovering: bool = False, now: float = 0.0) -> tuple[AskReply, list[Interrupt]]:
         """Hand leadership to the asker at a higher epoch, with S_g, and the
-        interrupts for the others. This robot stops leading."""
+        interrupts for the others. This robot stops leading, and holds the
+        grant as pending until the grantee's claim is seen (see `tick`)."""
         new_state = apply_coordination(state, ctx, c)
-        epoch = max(self.epoch, req.epoch_seen) + 1
+        epoch = epoch_for(req.asker, max(self.epoch, req.epoch_seen), self.team_size)
         chain = ([*self.chain, self.me] if self.me not in self.chain[-1:] else list(self.chain))[-CHAIN_MAX:]
         local = _to_local_room(new_state, req.asker, c.response.action)
         response = msgspec.structs.replace(c.response, action=local if local is not None else c.response.action)
@@ -397,6 +564,7 @@ class Leadership:
         self.epoch = epoch
         self.holder = req.asker
         self.chain = chain
+        self.granted = (epoch, req.asker, now)
         return AskReply(kind="grant", epoch=epoch, holder=req.asker, chain=chain, response=response,
                         state=new_state), interrupts
 
@@ -440,6 +608,18 @@ def _mark_alive(state: GlobalState, alive: set[int]) -> GlobalState:
     robots = [msgspec.structs.replace(r, alive=r.id in alive) for r in state.robots]
     locks = [(g, rid) for g, rid in state.locks if rid in alive]
     return msgspec.structs.replace(state, robots=robots, locks=locks)
+
+
+def state_problem(state: GlobalState, goals: list[str]) -> str | None:
+    """What is wrong with a state from the wire (None: nothing)."""
+    double, on_found = lock_violations(state)
+    if double or on_found:
+        return "locks"
+    if any(g not in goals for g, _ in state.locks) or any(g not in goals for g in state.found):
+        return "goals"
+    if any(rid < 0 for _, rid in state.locks):
+        return "locks"
+    return None
 
 
 def lock_violations(state: GlobalState) -> tuple[int, int]:

@@ -64,12 +64,24 @@ class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     handoffs: int = 0
     recoveries: int = 0
     interrupts_sent: int = 0
+    supersessions: int = 0  # silent live holders this robot superseded
+    refutations: int = 0  # forged claims in this robot's name it refuted
+    grants_taken_back: int = 0  # grants never confirmed by their grantee's claim
+    dropped: dict[str, int] = {}  # team messages refused, by reason
     fallbacks: dict[str, int] = {}
     sent: dict[str, int] = {}
     sent_bytes: dict[str, int] = {}
     received: dict[str, int] = {}
     received_bytes: dict[str, int] = {}
     done: bool = False
+
+    def __post_init__(self) -> None:
+        # Decoding fails (msgspec.ValidationError) on another schema version or a robot id
+        # no team has; the dashboard and the launcher drop such telemetry.
+        if self.v != 1:
+            raise ValueError(f"telemetry of schema version {self.v}, expected 1")
+        if not 0 <= self.robot < 10_000 or not 0 <= self.step < 10**9:
+            raise ValueError(f"telemetry for robot {self.robot} at step {self.step}: out of range")
 
 
 _enc = msgspec.msgpack.Encoder()
@@ -95,6 +107,10 @@ class RuntimeStats:
     interrupts_applied: int = 0
     recoveries: int = 0
     claims: int = 0
+    dropped: Counter = field(default_factory=Counter)  # team messages refused, by reason
+    refutations: int = 0
+    grants_taken_back: int = 0
+    supersessions: int = 0
 
 
 class TeamRuntime:
@@ -136,7 +152,7 @@ class TeamRuntime:
             bus.subscribe(f"agent/{robot}/interrupt", self._on_interrupt, "interrupt")
         if organization == "fixed-leader" and robot == 0:
             with self.lock:
-                self.lead._lead(1, GlobalState(), [])
+                self.lead.lead_at(1, GlobalState())
 
     def attach(self, agent: Agent) -> None:
         self.agent = agent
@@ -176,6 +192,10 @@ class TeamRuntime:
         try:
             rid = int(key.rsplit("/", 1)[1])
         except ValueError:
+            rid = -1
+        if not 0 <= rid < self.agents:
+            # A token for no robot of this team (another client's) changes nothing.
+            self.stats.dropped["alive_foreign"] += 1
             return
         if present:
             back = rid not in self._watched
@@ -206,9 +226,11 @@ class TeamRuntime:
             ids = set()
             for key in self.bus.alive("alive/agent/*", timeout=0.5):
                 try:
-                    ids.add(int(key.rsplit("/", 1)[1]))
+                    rid = int(key.rsplit("/", 1)[1])
                 except ValueError:
                     continue
+                if 0 <= rid < self.agents:
+                    ids.add(rid)
             self._alive = ids | {self.me}
             self._alive_at = time.monotonic()
         return set(self._alive)
@@ -271,10 +293,11 @@ class TeamRuntime:
         out = []
         for r in self.bus.request(key, enc(req), kind, timeout=ASK_TIMEOUT_S):
             try:
-                out.append(dec(r.payload, AskReply) if r.ok else AskReply(kind="error",
-                                                                         reason=_text(r.payload)))
+                out.append(dec(r.payload, AskReply))
             except (msgspec.DecodeError, msgspec.ValidationError):
-                self.stats.malformed["reply"] += 1
+                # Not a robot's answer: Zenoh's own error reply (a replier that
+                # timed out: hung, not gone) or garbage. Either way no answer.
+                self._drop("reply_not_an_answer" if not r.ok else "malformed_reply", "reply on %s", key)
         return out
 
     def _decide_camon(self, ctx: MemberContext, p: Proposal) -> tuple[Assignment | None, str]:
@@ -284,6 +307,7 @@ class TeamRuntime:
         backoff = 0.001
         orphaned: float | None = None
         while time.monotonic() < deadline:
+            self.tick()
             alive = self.alive()
             with self.lock:
                 target, who = self.lead.next_target(alive)
@@ -314,6 +338,9 @@ class TeamRuntime:
                 continue
             key = "leader" if target == "leader" else f"agent/{who}/ask"
             replies = self._request(key, req, "ask" if target == "leader" else "recover_ask")
+            if replies and target == "leader":
+                with self.lock:
+                    self.lead.on_answer()
             for reply in replies:
                 if reply.kind == "grant":
                     with self.lock:
@@ -327,8 +354,7 @@ class TeamRuntime:
                         else "recovered"
                 if reply.kind == "redirect" and reply.holder is not None:
                     with self.lock:
-                        if reply.epoch >= self.lead.epoch and reply.holder != self.lead.holder:
-                            self.lead.holder = reply.holder
+                        self.lead.on_redirect(reply)
                     outcome = "redirected"
                 elif reply.kind == "error":
                     self.stats.refused[reply.reason[:40]] += 1
@@ -336,9 +362,18 @@ class TeamRuntime:
             if not replies:
                 # Nobody answered: leadership in transit (the new holder's
                 # queryable is still on its way) while the holder's token is
-                # there; otherwise next_target turns to the chain.
+                # there; otherwise next_target turns to the chain. A live holder
+                # that stays silent for several asks is superseded.
                 self.alive(fresh=True)
                 outcome = "no_reply"
+                if target == "leader":
+                    with self.lock:
+                        claim = self.lead.on_silence(time.monotonic(), status)
+                    if claim is not None:
+                        self.stats.supersessions += 1
+                        log.warning("robot %d supersedes silent robot %s at epoch %d", self.me, holder, claim.epoch)
+                        self._became_leader(claim)
+                        return self._decide_self(ctx, p, status, self.alive()), "superseded"
             time.sleep(backoff)
             backoff = min(0.2, backoff * 2)
         return None, outcome
@@ -473,7 +508,7 @@ class TeamRuntime:
                 self.stats.refused[refusal.reason[:40]] += 1
                 return refusal.kind != "error", enc(refusal)
             c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
-            reply, interrupts = self.lead.grant(req, lctx, state, c, recovering=recovering)
+            reply, interrupts = self.lead.grant(req, lctx, state, c, recovering=recovering, now=time.monotonic())
             self.stats.handoffs += 1
             self._state = reply.state
         if recovering:
@@ -481,7 +516,9 @@ class TeamRuntime:
                         req.asker, req.recover_from, reply.epoch)
 
         def then() -> None:  # after the reply: the asker is not kept waiting for these
-            self._step_down()
+            # The `leader` queryable stays until the grantee's claim is seen
+            # (it redirects meanwhile), so a lost reply cannot leave the team
+            # without anyone answering.
             self._send_interrupts(interrupts)
 
         return True, enc(reply), then
@@ -502,16 +539,41 @@ class TeamRuntime:
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.stats.malformed["claim"] += 1
             return
-        if claim.holder == self.me:
-            return
+        alive = self.alive()
         with self.lock:
-            stepped_down = self.lead.on_claim(claim)
-            if claim.state is not None and claim.epoch >= self.lead.epoch:
+            outcome = self.lead.on_claim(claim, alive)
+            if outcome in ("adopted", "stepped_down", "confirmed") and claim.state is not None \
+                    and claim.epoch >= self.lead.epoch:
                 self._state = claim.state
                 self._found |= set(claim.state.found)
-        if stepped_down:
-            log.warning("robot %d steps down: robot %d leads at epoch %d", self.me, claim.holder, claim.epoch)
+            refutation = self.lead.refute(claim, self.status()) if outcome == "refute" else None
+        if outcome.startswith("dropped:"):
+            self._drop(outcome.split(":", 1)[1], "claim for robot %s at epoch %s", claim.holder, claim.epoch)
+        elif refutation is not None:
+            self.stats.refutations += 1
+            log.warning("robot %d refutes a claim in its name at epoch %d: it leads at epoch %d", self.me,
+                        claim.epoch, refutation.epoch)
+            self._became_leader(refutation)
+        elif outcome in ("stepped_down", "confirmed"):
+            if outcome == "stepped_down":
+                log.warning("robot %d steps down: robot %d leads at epoch %d", self.me, claim.holder, claim.epoch)
             self.bus.later(self._step_down)
+
+    def _drop(self, reason: str, what: str, *args) -> None:
+        self.stats.dropped[reason] += 1
+        n = self.stats.dropped[reason]
+        if n <= 3 or n % 100 == 0:  # logged, but a flood does not flood the log
+            log.warning("dropped (%s, %d so far): " + what, reason, n, *args)
+
+    def tick(self) -> None:
+        """Time-driven rules of the leadership: a grant never confirmed is taken back."""
+        with self.lock:
+            claim = self.lead.tick(time.monotonic())
+        if claim is not None:
+            self.stats.grants_taken_back += 1
+            log.warning("robot %d takes back its grant to robot %d: no claim came (epoch %d)", self.me,
+                        claim.chain[-1] if claim.chain else -1, claim.epoch)
+            self._became_leader(claim)
 
     def _on_interrupt(self, key: str, payload: bytes) -> None:
         try:
@@ -525,6 +587,8 @@ class TeamRuntime:
             self._pending_interrupt = it  # applied by the robot's loop, between steps
 
     def apply_pending(self, agent: Agent) -> None:
+        if self.org == "camon":
+            self.tick()
         it, self._pending_interrupt = self._pending_interrupt, None
         if it is None:
             return
@@ -551,20 +615,17 @@ class TeamRuntime:
                          fallbacks=dict(self.stats.fallbacks), sent=dict(st.sent), sent_bytes=dict(st.sent_bytes),
                          received=dict(st.received), received_bytes=dict(st.received_bytes), done=done,
                          llm_ms_new=[round(x, 3) for x in llm], turns_new=turns, handoffs=self.stats.handoffs,
-                         recoveries=self.stats.recoveries, interrupts_sent=self.stats.interrupts_sent)
+                         recoveries=self.stats.recoveries, interrupts_sent=self.stats.interrupts_sent,
+                         supersessions=self.stats.supersessions, refutations=self.stats.refutations,
+                         grants_taken_back=self.stats.grants_taken_back,
+                         dropped=dict(self.stats.dropped)
+                         | {f"malformed_{k}": n for k, n in self.stats.malformed.items()})
 
     def violations(self) -> tuple[int, int]:
         return lock_violations(self._state) if self._state is not None else (0, 0)
 
     def close(self) -> None:
         self._loop.close()
-
-
-def _text(payload: bytes) -> str:
-    try:
-        return dec(payload, AskReply).reason
-    except (msgspec.DecodeError, msgspec.ValidationError):
-        return payload[:200].decode(errors="replace")
 
 
 def _turn(me: int, a: Assignment) -> Turn:

@@ -61,8 +61,9 @@ def test_bootstrap_by_the_lowest_id():
     alive = {0, 1, 2}
     assert robots[1].bootstrap([status(1)], alive) is None
     claim = boot(robots, alive)
-    assert claim.holder == 0 and claim.epoch == 1 and robots[0].leading
-    assert all(r.holder == 0 and r.epoch == 1 for r in robots.values())
+    # Epoch e belongs to robot e mod N: robot 0 of 3 starts at epoch 3.
+    assert claim.holder == 0 and claim.epoch == 3 and robots[0].leading
+    assert all(r.holder == 0 and r.epoch == 3 for r in robots.values())
     # Rooms of different robots with the same centroid are one team room.
     assert len(claim.state.rooms) == 4 and len(claim.state.aliases) == 6
     assert robots[0].bootstrap([status(0)], alive) is None  # once only
@@ -76,13 +77,13 @@ def test_ask_hands_leadership_over_with_the_state():
     ctx, refusal, state = robots[0].serve(req, alive)
     assert refusal is None and ctx.asker == 1
     reply, interrupts = robots[0].grant(req, ctx, state, coordinate(ctx))
-    assert reply.kind == "grant" and reply.epoch == 2 and reply.holder == 1 and reply.chain == [0]
+    assert reply.kind == "grant" and reply.epoch == 4 and reply.holder == 1 and reply.chain == [0]
     assert not robots[0].leading and robots[0].handed is not None
     claim = robots[1].on_reply(reply)
-    assert claim.holder == 1 and claim.epoch == 2 and robots[1].leading
+    assert claim.holder == 1 and claim.epoch == 4 and robots[1].leading
     assert ("bed", 1) in claim.state.locks
-    robots[2].on_claim(claim)
-    assert robots[2].holder == 1 and robots[2].epoch == 2
+    assert robots[2].on_claim(claim, alive) == "adopted"
+    assert robots[2].holder == 1 and robots[2].epoch == 4
     # The response speaks the asker's own room ids.
     assert reply.response.action in {o.room for o in req.options}
 
@@ -105,21 +106,27 @@ def test_fencing_refuses_stale_and_foreign_requests():
     # A member that is not the leader redirects to the holder it knows.
     red = robots[2].serve(ask(robots[1], 1), alive)[1]
     assert red.kind == "redirect" and red.holder == 0
-    # An asker that has seen a newer epoch than the server is redirected.
+    # An asker that has seen a newer epoch than a member is redirected.
     newer = ask(robots[1], 1)
     newer.epoch_seen = 7
-    assert r0.serve(newer, alive)[1].kind == "redirect"
+    assert robots[2].serve(newer, alive)[1].kind == "redirect"
     # Nothing of this changed the leadership.
-    assert r0.leading and r0.epoch == 1
+    assert r0.leading and r0.epoch == 3
+    # The leader itself serves it, above the epoch the asker saw (a claim it
+    # never made, or one it missed): the grant outranks it.
+    ctx, refusal, state = r0.serve(newer, alive)
+    assert refusal is None
+    reply, _ = r0.grant(newer, ctx, state, coordinate(ctx))
+    assert reply.epoch == 10 and reply.holder == 1
 
 
 def test_an_old_leader_steps_down_on_a_newer_claim():
     robots = team(2)
     boot(robots, {0, 1})
-    assert robots[0].on_claim(Claim(holder=1, epoch=5, chain=[0], state=GlobalState()))
+    assert robots[0].on_claim(Claim(holder=1, epoch=5, chain=[0], state=GlobalState()), {0, 1}) == "stepped_down"
     assert not robots[0].leading and robots[0].holder == 1
     # An older claim is ignored.
-    assert not robots[0].on_claim(Claim(holder=0, epoch=3))
+    assert robots[0].on_claim(Claim(holder=1, epoch=3), {0, 1}) == "stale"
     assert robots[0].holder == 1 and robots[0].epoch == 5
     # Only a leader has a claim to send again (to a robot that rejoins).
     assert robots[0].current_claim() is None and robots[1].current_claim() is None
@@ -134,7 +141,7 @@ def test_the_current_claim_is_the_one_made_on_taking_the_lead():
 
 def test_stale_interrupts_are_ignored():
     m = Leadership(1, GOALS, 2)
-    m.on_claim(Claim(holder=0, epoch=4))
+    assert m.on_claim(Claim(holder=0, epoch=4), {0, 1}) == "adopted"
     assert not m.on_interrupt(Interrupt(epoch=3, by=0, robot=1))
     assert not m.on_interrupt(Interrupt(epoch=4, by=0, robot=2))
     assert m.on_interrupt(Interrupt(epoch=4, by=0, robot=1))
@@ -153,7 +160,7 @@ def test_recovery_through_the_chain():
         claim = robots[to].on_reply(reply)
         for r in robots.values():
             if r.me != to:
-                r.on_claim(claim)
+                r.on_claim(claim, alive)
 
     handoff(0, 1)
     handoff(1, 2)  # chain [0, 1], holder 2
@@ -166,8 +173,9 @@ def test_recovery_through_the_chain():
     ctx, refusal, state = robots[1].serve(req, alive, recovering=True)
     assert refusal is None
     reply, _ = robots[1].grant(req, ctx, state, coordinate(ctx), recovering=True)
-    assert reply.epoch == 4 and reply.holder == 3
-    assert robots[3].on_reply(reply).epoch == 4
+    # Epochs so far: 4 (robot 0), 5 (1), 6 (2); the next of robot 3 is 7.
+    assert reply.epoch == 7 and reply.holder == 3
+    assert robots[3].on_reply(reply).epoch == 7
     # The dead robot's locks are gone from S_g.
     assert all(rid != 2 for _, rid in reply.state.locks)
     # Recovery is refused while the holder is alive.
@@ -175,12 +183,12 @@ def test_recovery_through_the_chain():
     assert robots[1].serve(req2, alive, recovering=True)[1].kind == "redirect"
     # With the whole chain dead, the asker takes the lead alone.
     lone = Leadership(5, GOALS, 6)
-    lone.on_claim(Claim(holder=4, epoch=9, chain=[2, 3]))
+    assert lone.on_claim(Claim(holder=4, epoch=10, chain=[2, 3]), {4, 5}) == "adopted"
     assert lone.next_target({5}) == ("self", None)
     # Two askers never both lead alone: the lowest live id does.
     assert lone.next_target({1, 5}) == ("agent", 1)
     claim = lone.take_lead_alone(status(5))
-    assert claim.epoch == 10 and claim.holder == 5 and claim.chain == [2, 3, 4]
+    assert claim.epoch == 11 and claim.holder == 5 and claim.chain == [2, 3, 4]
 
 
 def test_merge_status_drops_locks_on_found_goals():
@@ -229,7 +237,7 @@ def test_invariants_under_random_interleavings(n, evs):
             if to not in alive:
                 continue
             if what == "claim":
-                robots[to].on_claim(msg)
+                robots[to].on_claim(msg, alive)
             elif what == "reply":
                 c = robots[to].on_reply(msg)
                 if c is not None:
@@ -249,7 +257,7 @@ def test_invariants_under_random_interleavings(n, evs):
                     if to not in alive:
                         continue
                     if what == "claim":
-                        robots[to].on_claim(msg)
+                        robots[to].on_claim(msg, alive)
                     else:
                         c = robots[to].on_reply(msg)
                         if c is not None:

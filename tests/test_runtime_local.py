@@ -44,19 +44,21 @@ def decide(rt, locks=("bed",)):
 def test_bootstrap_and_handoff_over_the_bus():
     net, (r0, r1, r2) = team(3)
     r0.maybe_bootstrap()
-    assert r0.lead.leading and r0.lead.epoch == 1
+    assert r0.lead.leading and r0.lead.epoch == 3  # epoch e is robot (e mod 3)'s
     assert r1.lead.holder == 0 and r2.lead.holder == 0  # the claim reached them
     a = decide(r1)
     assert a.source == "leader" and a.room in {o.room for o in OPTIONS}
-    assert r1.lead.leading and r1.lead.epoch == 2 and not r0.lead.leading
-    assert r2.lead.holder == 1 and r2.lead.epoch == 2
+    assert r1.lead.leading and r1.lead.epoch == 4 and not r0.lead.leading
+    assert r2.lead.holder == 1 and r2.lead.epoch == 4
+    # Robot 1's claim confirmed the grant: robot 0 holds nothing pending.
+    assert not r0.lead.handing_over
     # The leader's queryable moved with the role.
     leaders = [s for s in net.servers if s[0] == "leader"]
     assert len(leaders) == 1 and leaders[0][3] is r1.bus.stats
     # Robot 2 asks the new holder; robot 1's lock on bed is kept from robot 2.
     b = decide(r2, locks=("bed",))
     assert b.source == "leader" and "bed" not in b.locks
-    assert r2.lead.epoch == 3 and r0.lead.holder == 2
+    assert r2.lead.epoch == 5 and r0.lead.holder == 2
     assert r1.stats.handoffs == 1 and r0.stats.handoffs == 1
 
 
@@ -73,7 +75,7 @@ def test_queries_that_are_not_from_a_live_robot_change_nothing():
                                                                                record=RobotRecord(id=7)))
     (reply,) = stray.request("leader", enc(ghost), "ask")
     assert not reply.ok and "not a live robot" in dec(reply.payload, AskReply).reason
-    assert r0.lead.leading and r0.lead.epoch == 1 and r0.stats.handoffs == 0
+    assert r0.lead.leading and r0.lead.epoch == 2 and r0.stats.handoffs == 0
     assert r0.stats.malformed["ask"] == 3
 
 
