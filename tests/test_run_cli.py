@@ -40,9 +40,10 @@ def test_camon_run_writes_a_result_and_leaves_nothing(tmp_path):
     assert "progress" in r.stdout and "robot" in r.stdout
     res = json.loads(out.read_text())
     assert res["config"]["agents"] == 3 and res["config"]["seed"] == 5
-    assert len(res["goals"]) == 3 and set(res["found"]) <= set(res["goals"])
+    assert len(res["goals"]) == 4 and set(res["found"]) <= set(res["goals"])  # the default: 4 goals
+    assert res["config"]["house"] == "medium"
     assert 0.0 <= res["metrics"]["progress"] <= 1.0
-    assert res["metrics"]["progress"] == pytest.approx(len(res["found"]) / 3)
+    assert res["metrics"]["progress"] == pytest.approx(len(res["found"]) / 4)
     assert [a["id"] for a in res["agents"]] == [0, 1, 2]
     assert all(0 < a["steps"] <= 150 for a in res["agents"])
     # Real work: the robots moved.

@@ -16,8 +16,9 @@ CAMON = os.path.join(os.path.dirname(sys.executable), "camon")
 
 def run(tmp_path, *args, seed=8, agents=3, max_steps=400, goals=3, timeout=400):
     out = tmp_path / "r.json"
+    goal_args = ["--goals", str(goals)] if goals is not None else []
     r = subprocess.run([CAMON, "run", "--agents", str(agents), "--seed", str(seed), "--max-steps", str(max_steps),
-                        "--goals", str(goals),
+                        *goal_args,
                         "--team", f"chaos{os.getpid()}", "--quiet", "--out", str(out),
                         "--log-dir", str(tmp_path / "logs"), *args], capture_output=True, text=True,
                        timeout=timeout)
@@ -75,9 +76,12 @@ def test_a_hung_leader_under_a_short_lease(tmp_path):
 
 
 def test_main_job_defaults(tmp_path):
-    """The README's main job: 3 robots, seed 1, embedded defaults."""
-    res = run(tmp_path, seed=1, max_steps=500)
+    """The README's main job: 3 robots, seed 1, embedded defaults (a medium
+    house, 4 goals out of sight of the starts)."""
+    res = run(tmp_path, seed=1, max_steps=500, goals=None)
     check(res)
-    assert res["metrics"]["progress"] >= 0.75
+    assert res["config"]["house"] == "medium" and len(res["goals"]) == 4
+    # Half the goals at least; the README gives what the evaluation shows.
+    assert res["metrics"]["progress"] >= 0.5
     assert res["config"]["organization"] == "camon" and res["config"]["planner"] == "commonsense"
     assert res["comm"]["messages"] > 0 and res["comm"]["wire"]["messages"]["claim"] >= 1

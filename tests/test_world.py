@@ -115,10 +115,11 @@ def _view_pose(world, obj, dist):
         a = k * math.pi / 36
         dx, dy = math.cos(a), math.sin(a)
         # Step out from the centre until the footprint distance is `dist`.
-        for t in np.arange(0.0, 6.0, 0.005):
-            x, y = fp.cx + t * dx, fp.cy + t * dy
-            if fp.distance(x, y) >= dist:
-                break
+        lo, hi = 0.0, 6.0
+        for _ in range(60):  # bisection: the distance grows along the ray once outside
+            t = 0.5 * (lo + hi)
+            lo, hi = (t, hi) if fp.distance(fp.cx + t * dx, fp.cy + t * dy) < dist else (lo, t)
+        x, y = fp.cx + hi * dx, fp.cy + hi * dy
         if world._blocked_static(x, y):
             continue
         yaw = math.atan2(fp.cy - y, fp.cx - x)
