@@ -81,7 +81,9 @@ class CamonRobot:
             team.attach(agent)
             log.info("episode %d: goals %s, %d robots, organization %s", info.episode, info.goals, info.agents,
                      self.args.organization)
-            last_step = -1
+            # The first observation comes from a query to the simulator; from
+            # then on only the next step (or the same again) is taken.
+            last_step = first.step - 1 if first is not None else -1
             last_act: bytes | None = None
             last_obs_at = time.monotonic()
             while not stop.is_set():
@@ -102,7 +104,15 @@ class CamonRobot:
                     continue
                 if obs.episode != info.episode or obs.robot != self.id:
                     continue
-                if obs.done:  # whatever its step: the last one may repeat the step of a found call
+                if last_step >= 0 and obs.step not in (last_step, last_step + 1):
+                    # Not the next observation for this robot (another client's
+                    # put on our key, or a stale one): it must not move the
+                    # robot's step or end its episode.
+                    team.stats.dropped["obs_not_next"] += 1
+                    if team.stats.dropped["obs_not_next"] <= 3:
+                        log.warning("dropped an observation of step %d (at step %d)", obs.step, last_step)
+                    continue
+                if obs.done:  # the last one may repeat the step of a found call
                     break
                 if obs.step < last_step:
                     continue

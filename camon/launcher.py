@@ -31,7 +31,8 @@ class RunError(RuntimeError):
     """The episode could not be run (a process died, nothing answered)."""
 
 
-CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask")
+CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
+                 "forge-obs")
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,8 @@ class Chaos:
     """`kill-leader@120`, `stop-leader@100` (SIGSTOP: a hang), `kill-agent:2@80`;
     `forge-claim@60` and `forge-ask@60`: another Zenoh client (the launcher's
     own session) forges leadership claims (an overflowing epoch, a ghost
-    holder, a live robot that never claimed) or an ask in a live robot's name."""
+    holder, a live robot that never claimed), an ask in a live robot's name, or
+    (`forge-obs`) a final observation for robot 0 far in the future."""
 
     action: str
     at: int  # the simulator round
@@ -52,7 +54,8 @@ class Chaos:
         if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (name.endswith("agent") != bool(rid)) or \
                 (rid and not rid.isdigit()):
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
-                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-claim@ROUND or forge-ask@ROUND")
+                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-claim@ROUND, forge-ask@ROUND "
+                             f"or forge-obs@ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -270,7 +273,8 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
                 continue
             last = score
             while chaos and score.round >= chaos[0].at:
-                done_chaos.append(_do_chaos(chaos.pop(0), group, watch, score.round, session, keys, cfg))
+                done_chaos.append(_do_chaos(chaos.pop(0), group, watch, score.round, session, keys, cfg,
+                                            info.episode))
             if bar:
                 bar.show(score)
             if score.done:
@@ -292,6 +296,7 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
 
 def _forge(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: RunConfig, entry: dict) -> dict:
     """Hostile but well-formed team messages from a client that is no robot."""
+    episode = entry.pop("episode")
     from camon.leadership import AskReply, AskRequest, Claim, GlobalState, Status, epoch_for
     from camon.planning.state import Option, Proposal, RobotRecord
     from camon.runtime import dec, enc
@@ -299,6 +304,17 @@ def _forge(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: Ru
     holder = watch.holder()
     with watch.lock:
         top = max((c.epoch for _, c in watch.claims), default=0)
+    if ch.action == "forge-obs":
+        # The last observation of an episode, for robot 0, far in the future.
+        from camon.protocol import Observation, encode
+
+        px = 1
+        obs = Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=px,
+                          height=px, rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True)
+        session.put(keys.obs(0), encode(obs), congestion_control=zenoh.CongestionControl.BLOCK)
+        entry["target"] = 0
+        sys.stderr.write(f"\nchaos: forge-obs for robot 0 at round {entry['round']}\n")
+        return entry
     victims = [r for r in range(cfg.agents) if r != holder]
     if holder is None or not victims:
         entry["skipped"] = "no leader yet" if holder is None else "no robot but the leader"
@@ -333,10 +349,10 @@ def _forge(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: Ru
 
 
 def _do_chaos(ch: Chaos, group: ProcessGroup, watch: _Watch, rnd: int, session: zenoh.Session, keys: Keys,
-              cfg: RunConfig) -> dict:
+              cfg: RunConfig, episode: int = 0) -> dict:
     if ch.action.startswith("forge"):
         return _forge(ch, watch, session, keys, cfg, {"action": ch.action, "at": ch.at, "round": rnd,
-                                                      "target": None, "t": time.time()})
+                                                      "target": None, "t": time.time(), "episode": episode})
     target = watch.holder() if ch.action.endswith("leader") else ch.robot
     entry = {"action": ch.action, "at": ch.at, "round": rnd, "target": target, "t": time.time()}
     proc = group.procs.get(f"agent{target}") if target is not None else None

@@ -42,6 +42,27 @@ def test_aggregate_means_and_spread_by_hand(tmp_path):
     assert "| camon | 2 | 3 | 0.333 ± 0.577 | 0.500 ± 0.500 |" in md
 
 
+def test_old_result_files_load_and_a_missing_metric_is_absent_not_zero(tmp_path):
+    cfg = EvalConfig(organizations=["camon"], agents=[2], seeds=[0, 1], out=str(tmp_path), greedy=False)
+    eps = tmp_path / "episodes"
+    eps.mkdir()
+    old = _episode(1.0, 10, 2.0)  # a file of the first rounds: no makespan, time_spl, ppl_multion
+    new = _episode(1.0, 10, 2.0)
+    new["metrics"].update(makespan=120.0, time_spl=0.5, ppl_multion=0.3, l_star=9.5, t_star=60.0)
+    (eps / f"{episode_name('camon', 2, 0)}.json").write_text(json.dumps(old))
+    (eps / f"{episode_name('camon', 2, 1)}.json").write_text(json.dumps(new))
+    (row,) = aggregate(cfg)
+    assert row["episodes"] == 2 and row["progress"] == 1.0
+    assert row["makespan"] == 120.0 and row["time_spl"] == 0.5 and row["ppl_multion"] == 0.3
+    # Only one seed has it: an absent figure is not averaged in as 0.
+    md = markdown([row], cfg)
+    assert "| 120.0 ± 0.0 | 0.500 ± 0.000 |" in md
+    old_only = EvalConfig(organizations=["camon"], agents=[2], seeds=[0], out=str(tmp_path), greedy=False)
+    (row,) = aggregate(old_only)
+    assert row["makespan"] is None and row["time_spl"] is None
+    assert "| - | - |" in markdown([row], old_only)
+
+
 def test_a_failed_episode_is_recorded_and_retried(tmp_path):
     cfg = EvalConfig(organizations=["camon"], agents=[2], seeds=[0, 1], out=str(tmp_path), greedy=False)
     calls = []

@@ -1,8 +1,9 @@
 """Forged team messages during real episodes (camon run, real processes on
 127.0.0.1, plain TCP, no access control): claims with an overflowing epoch,
-for a ghost and for a live robot that never claimed, and an ask in a live
-robot's name. No robot exits, the episode completes, the drops are counted,
-the forged claim for a live robot is refuted, and the invariants hold."""
+for a ghost and for a live robot that never claimed, an ask in a live
+robot's name, and a last observation far in the future on a robot's key.
+No robot exits, the episode completes, the drops are counted, the forged
+claim for a live robot is refuted, and the invariants hold."""
 
 import json
 import os
@@ -19,14 +20,16 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     out = tmp_path / "r.json"
     r = subprocess.run([CAMON, "run", "--agents", "4", "--goals", "4", "--house", "small", "--seed", "3",
                         "--max-steps", "150", "--team", f"forge{os.getpid()}", "--quiet", "--out", str(out),
-                        "--log-dir", str(tmp_path / "logs"), "--chaos", "forge-claim@20", "--chaos", "forge-ask@40"],
+                        "--log-dir", str(tmp_path / "logs"), "--chaos", "forge-claim@20", "--chaos", "forge-ask@40",
+                        "--chaos", "forge-obs@60"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
     assert all(a["alive"] for a in res["agents"]), res["agents"]
     assert res["metrics"]["steps"] == 150 or res["metrics"]["success"] == 1.0
     assert res["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}
-    claim, asked = res["chaos"]
+    claim, asked, obs = res["chaos"]
+    assert "skipped" not in obs
     assert "skipped" not in claim and "skipped" not in asked, res["chaos"]
     assert [f["epoch"] for f in claim["forged"]][0] == 2**64 - 1
     comm = res["comm"]
@@ -36,5 +39,9 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     assert comm["refutations"] >= 1, comm
     assert asked["replies"], asked  # the forged ask was answered (a grant nobody takes, or a refusal)
     assert comm["fallbacks"].get("no_reply", 0) <= 1, comm["fallbacks"]
+    # The forged last observation neither ended robot 0's episode nor moved its step.
+    assert dropped.get("obs_not_next", 0) >= 1, dropped
+    robot0 = next(a for a in res["agents"] if a["id"] == 0)
+    assert robot0["steps"] == res["metrics"]["steps"] or res["metrics"]["success"] == 1.0, res["agents"]
     # The team went on leading after both forgeries.
     assert any(ld["t"] > asked["t"] for ld in res["leaders"]), res["leaders"]
