@@ -199,14 +199,26 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
             if c is not None:
                 publish(c)
 
+    def flush():
+        while pending:
+            deliver(*pending.pop(0))
+
+    def advance(dt):
+        """Time passes for everyone: grants never confirmed are taken back."""
+        nonlocal now
+        now += dt
+        for r in sorted(alive):
+            c = robots[r].tick(now)
+            if c is not None:
+                publish(c)
+
     def ask_once(me):
         m = robots[me]
         target, who = m.next_target(alive)
         if target in ("self", "agent") and not m.leading:
             # The runtime waits a grace period before any recovery: what was
             # in flight (a grant from the dead holder, its claims) lands.
-            while pending:
-                deliver(*pending.pop(0))
+            flush()
             target, who = m.next_target(alive)
         req = m.make_ask(Proposal(locks=["bed"], action=0), status(me),
                          [Option(room=0, type="bedroom"), Option(room=1, type="bathroom")],
@@ -246,11 +258,7 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
         elif kind == "dup" and pending:
             pending.append(pending[a % len(pending)])
         elif kind == "tick":
-            now += CONFIRM * (0.4 + b)
-            for r in sorted(alive):
-                c = robots[r].tick(now)
-                if c is not None:
-                    publish(c)
+            advance(CONFIRM * (0.4 + b))
         elif kind == "forge_claim":
             # Another client's claim in a live robot's name, at a plausible epoch.
             victim = sorted(alive)[a % len(alive)]
@@ -286,28 +294,16 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
     # Liveness: let what is in flight land, let time pass, and every live
     # robot's ask is served within a few rounds.
     for _ in range(6):
-        while pending:
-            deliver(*pending.pop(0))
-        now += CONFIRM
-        for r in sorted(alive):
-            c = robots[r].tick(now)
-            if c is not None:
-                publish(c)
-    while pending:
-        deliver(*pending.pop(0))
+        flush()
+        advance(CONFIRM)
+    flush()
     for me in sorted(alive):
         served = False
         for _ in range(2 * Timing().supersede_after):
             served = ask_once(me)
-            while pending:
-                deliver(*pending.pop(0))
+            flush()
             if served:
                 break
-            now += CONFIRM
-            for r in sorted(alive):
-                c = robots[r].tick(now)
-                if c is not None:
-                    publish(c)
-            while pending:
-                deliver(*pending.pop(0))
+            advance(CONFIRM)
+            flush()
         assert served, (me, {r: (m.epoch, m.holder, m.leading, m.granted) for r, m in robots.items()}, alive)
