@@ -22,6 +22,8 @@ from camon.simclient import SimClient, SimError
 log = logging.getLogger("camon.agent")
 TELEMETRY_EVERY = 5
 BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exist
+SIM_GONE_S = 3.0  # the simulator's token gone this long while teammates' stay: it is gone for good
+SIM_GONE = "sim-gone"
 
 
 class CamonRobot:
@@ -57,7 +59,7 @@ class CamonRobot:
         act_pub = s.declare_publisher(self.keys.act(self.id), congestion_control=zenoh.CongestionControl.BLOCK)
         bus = ZenohBus(s, self.keys.root)
         token = bus.token(f"alive/agent/{self.id}")
-        team = agent = None
+        team = agent = watch = None
         try:
             try:
                 info = self.sim.wait_for_episode(self.args.wait, stop)
@@ -86,7 +88,22 @@ class CamonRobot:
             last_step = first.step - 1 if first is not None else -1
             last_act: bytes | None = None
             last_obs_at = time.monotonic()
+            sim_gone_at: float | None = None
+            teammate_seen_at = 0.0
+            watch = bus.watch_alive("alive/sim", lambda _k, present: put((SIM_GONE, present)))
             while not stop.is_set():
+                now = time.monotonic()
+                # (An independent robot watches no teammates: it falls back on --obs-timeout.)
+                if team.org != "independent" and len(team.alive()) > 1:
+                    teammate_seen_at = now
+                if sim_gone_at is not None and now - sim_gone_at > SIM_GONE_S and \
+                        teammate_seen_at > sim_gone_at + 1.0:
+                    # Teammates stayed in sight after the simulator's token
+                    # went, so this is no cut link of ours (a lost router
+                    # takes every token at once).
+                    log.error("the simulator's liveliness token is gone (%.0f s) while teammates are alive: "
+                              "the simulator is gone; giving up at step %d", SIM_GONE_S, last_step)
+                    return 1
                 try:
                     item = self.events.get(timeout=0.2)
                 except queue.Empty:
@@ -94,6 +111,9 @@ class CamonRobot:
                         log.error("no observation for %.0f s at step %d: the simulator or the router is gone; "
                                   "giving up", self.args.obs_timeout, last_step)
                         return 1
+                    continue
+                if isinstance(item, tuple) and item[0] == SIM_GONE:
+                    sim_gone_at = None if item[1] else (sim_gone_at or time.monotonic())
                     continue
                 last_obs_at = time.monotonic()
                 try:
@@ -143,6 +163,8 @@ class CamonRobot:
         finally:
             if team is not None:
                 team.close()
+            if watch is not None:
+                bus.undeclare(watch)
             if agent is not None:
                 agent.close()
             bus.undeclare(token)

@@ -291,6 +291,14 @@ class SimServer:
         self.round += 1
         for o in result.observations.values():
             self._publish_obs(o)
+        if result.done:
+            # Whoever ended the episode, every robot gets a last observation
+            # (the world skips robots after the last find: they would wait).
+            for rid in self.world.robots:
+                if rid not in result.observations:
+                    last = self.world.observation(rid)
+                    last.done = True
+                    self._publish_obs(last)
         self._publish_score(force=self.clock == "lockstep" or result.done)
 
     # ------------------------------------------------------------- publishing

@@ -169,3 +169,25 @@ def test_a_robot_gives_up_with_a_clear_error_when_the_simulator_is_gone_for_good
     assert rc == 1 and 2.5 < waited < 30, (rc, waited)
     log = (tmp_path / "logs" / "agent0.log").read_text()
     assert "no observation for 3 s" in log and "giving up" in log
+
+
+@pytest.mark.slow
+def test_robots_see_the_simulator_go_and_exit_within_seconds(procs, endpoint, tmp_path):
+    team = "simgone"
+    start_router(procs, endpoint)
+    watch = ScoreWatch([endpoint], team)
+    try:
+        start_sim(procs, endpoint, team, agents=2, max_steps=300)
+        for rid in range(2):
+            start_agent(procs, rid, endpoint, team)  # the default observation timeout: 120 s
+        watch.until(lambda s: s.round >= 10, timeout=120, group=procs)
+    finally:
+        watch.close()
+    procs.signal("sim", signal.SIGKILL)
+    t0 = time.monotonic()
+    rcs = [procs.wait(f"agent{rid}", 60) for rid in range(2)]
+    waited = time.monotonic() - t0
+    assert rcs == [1, 1] and waited < 15, (rcs, waited)
+    for rid in range(2):
+        log = (tmp_path / "logs" / f"agent{rid}.log").read_text()
+        assert "the simulator's liveliness token is gone" in log, log[-2000:]
