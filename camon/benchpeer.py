@@ -5,6 +5,9 @@
 - `--robot N`: a robot's team runtime (organization camon) without the
   simulator or the robot's loop, asking whenever it does not lead, so that
   two of them pass the leadership back and forth; prints its ask RTTs as JSON.
+  With `--announce`, each decision the team served is also put on
+  `bench/served/<id>` with its wall-clock time (`camon bench failover`), and
+  with `--rejoin` it never bootstraps (a robot started again after a kill).
 """
 
 from __future__ import annotations
@@ -55,7 +58,8 @@ class _Scratch:
         self.history: list = []
 
 
-def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: float) -> int:
+def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: float, announce: bool = False,
+           rejoin: bool = False) -> int:
     from camon.bus import ZenohBus
     from camon.leadership import Status
     from camon.planning import MemberContext, Option, Planner, Progress, RobotRecord, RoomRecord
@@ -75,7 +79,7 @@ def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: 
         deadline = time.monotonic() + 20
         while len(rt.alive(fresh=True)) < agents and time.monotonic() < deadline:
             time.sleep(0.05)
-        if rid == 0:
+        if rid == 0 and not rejoin:
             rt.maybe_bootstrap()
         scratch = _Scratch()
         loop = asyncio.new_event_loop()
@@ -97,6 +101,9 @@ def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: 
             a = rt.decide(scratch, ctx, proposal)
             if a.source == "leader":
                 rtts.append((time.perf_counter() - t0) * 1000)
+            if announce and a.source != "fallback":
+                bus.publish(f"bench/served/{rid}", json.dumps({"t": time.time(), "source": a.source}).encode(),
+                            "bench")
         time.sleep(0.5)  # serve the other's last ask
         print(json.dumps({"robot": rid, "rtt_ms": rtts, "sent": dict(bus.stats.sent),
                           "get_ms": bus.stats.request_ms.get("ask", []),
@@ -115,12 +122,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agents", type=int, default=2)
     p.add_argument("--asks", type=int, default=200)
     p.add_argument("--seconds", type=float, default=60.0)
+    p.add_argument("--announce", action="store_true", help="put every served decision on bench/served/<id>")
+    p.add_argument("--rejoin", action="store_true", help="never bootstrap: started again after a kill")
     args = p.parse_args(argv)
     if args.router:
         return _router(args.connect, args.seconds)
     if args.raw:
         return _raw(args.connect, args.team, args.seconds)
-    return _robot(args.connect, args.team, args.robot, args.agents, args.asks, args.seconds)
+    return _robot(args.connect, args.team, args.robot, args.agents, args.asks, args.seconds, args.announce,
+                  args.rejoin)
 
 
 if __name__ == "__main__":

@@ -140,6 +140,12 @@ def build_parser() -> argparse.ArgumentParser:
     comm.add_argument("--asks", type=int, default=150, help="leader asks per robot for the round trip")
     comm.add_argument("--max-steps", type=int, default=120, help="steps of each counting episode (default 120)")
     comm.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    fo = bsub.add_parser("failover", help="SIGKILL the leader at random moments: time to the next served decision "
+                                          "vs the liveliness delete time")
+    fo.add_argument("--kills", type=int, default=20, help="leaders killed (default 20)")
+    fo.add_argument("--robots", type=int, default=4, help="team size (default 4)")
+    fo.add_argument("--seed", type=int, default=0, help="seed of the kill moments (default 0)")
+    fo.add_argument("--json", action="store_true", help="print one JSON list of rows")
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
     perc.add_argument("--seeds", type=_seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
     perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
@@ -348,6 +354,23 @@ def _bench(args) -> int:
             return 2
         rows = bench.bench_sim(args.robots, args.seed, args.rounds, args.width, args.height)
         bench.print_rows(rows, args.json, targets={("sim_steps_per_s", 3): 0.8})
+        return 0
+    if args.bench == "failover":
+        from camon.benchfailover import bench_failover
+
+        if args.kills < 1 or not 2 <= args.robots <= 16:
+            print("camon bench failover: --kills must be positive and --robots 2..16", file=sys.stderr)
+            return 2
+        rows = bench_failover(args.kills, args.robots, args.seed)
+        if args.json:
+            print(__import__("json").dumps(rows))
+        else:
+            print(f"{'figure':<14}{'stat':<6}{'value ms':>10}{'limit ms':>10}{'ratio':>8}  target p50 <= 50 ms")
+            for r in rows:
+                print(f"{r['figure']:<14}{r['params']['stat']:<6}{r['value']:>10.1f}{r['limit']:>10.1f}"
+                      f"{r['ratio']:>8.2f}")
+            print(f"limit: {rows[0]['params']['limit_is']}; {rows[0]['params']['kills']} kills, "
+                  f"{len(rows[0]['params']['skipped'])} without a served decision or a delete within 10 s")
         return 0
     if args.bench == "comm":
         orgs = [o.strip() for o in args.organizations.split(",") if o.strip()]

@@ -66,7 +66,8 @@ class Timing:
     """The leadership's timing rules, in seconds of the clock given as `now`."""
 
     confirm_s: float = 1.0  # a grant with no claim from its grantee by then is taken back
-    max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused
+    max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused ...
+    in_touch_s: float = 5.0  # ... by a robot that accepted a claim this recently (a rejoining one cannot judge)
     supersede_after: int = 4  # asks in a row that a live holder leaves unanswered ...
     supersede_window_s: float = 1.0  # ... over at least this long: the holder is superseded
 
@@ -288,6 +289,7 @@ class Leadership:
         self.granted: tuple[int, int, float] | None = None
         self.known: GlobalState | None = None  # the newest S_g seen in a claim or grant
         self.silence: tuple[int, float] | None = None  # (unanswered asks in a row, since when)
+        self.claim_at: float | None = None  # when the last claim was accepted (`now` of on_claim)
 
     # ------------------------------------------------------------- bootstrap
 
@@ -331,10 +333,14 @@ class Leadership:
             return None
         return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state)
 
-    def claim_problem(self, claim: Claim, alive: set[int]) -> str | None:
+    def claim_problem(self, claim: Claim, alive: set[int], now: float | None = None) -> str | None:
         """Why a claim must change nothing (None: it may). Reasons are short
-        words, counted by the runtime."""
-        if not 0 < claim.epoch < EPOCH_MAX or claim.epoch > self.epoch + self.timing.max_epoch_jump:
+        words, counted by the runtime. The jump bound holds for a robot in
+        touch with the team; one that has accepted no claim for a while (it
+        just started, or its link was down) takes any epoch in range."""
+        in_touch = self.epoch > 0 and (now is None or (self.claim_at is not None
+                                                       and now - self.claim_at < self.timing.in_touch_s))
+        if not 0 < claim.epoch < EPOCH_MAX or (in_touch and claim.epoch > self.epoch + self.timing.max_epoch_jump):
             return "epoch_range"
         if claim.holder not in alive:
             return "holder_not_live"
@@ -346,7 +352,7 @@ class Leadership:
             return "state_invariants"
         return None
 
-    def on_claim(self, claim: Claim, alive: set[int] | None = None) -> str:
+    def on_claim(self, claim: Claim, alive: set[int] | None = None, now: float | None = None) -> str:
         """What a claim does here, one word:
 
         - "dropped:<reason>": invalid (see claim_problem); nothing changed;
@@ -357,9 +363,11 @@ class Leadership:
         - "adopted": a newer holder, noted.
         """
         alive = alive if alive is not None else {claim.holder, self.me}
-        problem = self.claim_problem(claim, alive)
+        problem = self.claim_problem(claim, alive, now)
         if problem is not None:
             return f"dropped:{problem}"
+        if now is not None:
+            self.claim_at = now
         if claim.holder == self.me:
             mine = self.leading and claim.epoch == self.epoch
             return "stale" if mine or claim.epoch < self.epoch else "refute"
@@ -474,7 +482,7 @@ class Leadership:
             return None
         if reply.epoch % max(1, self.team_size) != self.me % max(1, self.team_size):
             return None
-        if reply.epoch > self.epoch + self.timing.max_epoch_jump or state_problem(reply.state, self.goals):
+        if reply.epoch >= EPOCH_MAX or state_problem(reply.state, self.goals):
             return None
         return self._lead(reply.epoch, reply.state, reply.chain)
 

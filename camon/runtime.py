@@ -40,7 +40,6 @@ log = logging.getLogger("camon.runtime")
 ORGANIZATIONS = ("camon", "fixed-leader", "broadcast", "independent")
 ASK_TIMEOUT_S = 1.5  # one get; a busy leader on a loaded machine still answers within it
 DECIDE_DEADLINE_S = 4.0  # after this, the robot acts on its own proposal
-TAKEOVER_GRACE_S = 0.3  # how long a robot waits for a claim in flight before recovering
 
 
 class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
@@ -305,21 +304,17 @@ class TeamRuntime:
         status = self.status()
         outcome = "timeout"
         backoff = 0.001
-        orphaned: float | None = None
         while time.monotonic() < deadline:
             self.tick()
             alive = self.alive()
             with self.lock:
                 target, who = self.lead.next_target(alive)
                 holder = self.lead.holder
-                in_grace = False
-                if target in ("self", "agent") and not self.lead.leading:
-                    # The holder is gone. Wait a moment before any recovery: a
-                    # grant it sent just before it died makes someone else
-                    # leader, and that robot's claim is on its way.
-                    orphaned = orphaned or time.monotonic()
-                    in_grace = time.monotonic() - orphaned < TAKEOVER_GRACE_S
-                if not in_grace and (self.lead.leading or target == "self"):
+                # No grace before a recovery: a grant the dead holder sent just
+                # before dying may make someone else leader meanwhile, but at
+                # an epoch of its own residue, so the two can never share one;
+                # the newer claim wins when they meet.
+                if self.lead.leading or target == "self":
                     if not self.lead.leading:
                         claim = self.lead.take_lead_alone(status)
                         self.stats.recoveries += 1
@@ -329,9 +324,6 @@ class TeamRuntime:
                     return self._decide_self(ctx, p, status, alive), "self"
                 req = self.lead.make_ask(p, status, ctx.options, recover_from=holder if target == "agent"
                                          else None)
-            if in_grace:
-                time.sleep(0.02)
-                continue
             if target == "leader" and who is None:
                 self.maybe_bootstrap()
                 time.sleep(0.05)  # no leader claimed yet
@@ -541,7 +533,7 @@ class TeamRuntime:
             return
         alive = self.alive()
         with self.lock:
-            outcome = self.lead.on_claim(claim, alive)
+            outcome = self.lead.on_claim(claim, alive, time.monotonic())
             if outcome in ("adopted", "stepped_down", "confirmed") and claim.state is not None \
                     and claim.epoch >= self.lead.epoch:
                 self._state = claim.state
@@ -568,11 +560,12 @@ class TeamRuntime:
     def tick(self) -> None:
         """Time-driven rules of the leadership: a grant never confirmed is taken back."""
         with self.lock:
+            grantee = self.lead.granted[1] if self.lead.granted else None
             claim = self.lead.tick(time.monotonic())
         if claim is not None:
             self.stats.grants_taken_back += 1
-            log.warning("robot %d takes back its grant to robot %d: no claim came (epoch %d)", self.me,
-                        claim.chain[-1] if claim.chain else -1, claim.epoch)
+            log.warning("robot %d takes back its grant to robot %s: no claim came (epoch %d)", self.me, grantee,
+                        claim.epoch)
             self._became_leader(claim)
 
     def _on_interrupt(self, key: str, payload: bytes) -> None:

@@ -215,11 +215,6 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
     def ask_once(me):
         m = robots[me]
         target, who = m.next_target(alive)
-        if target in ("self", "agent") and not m.leading:
-            # The runtime waits a grace period before any recovery: what was
-            # in flight (a grant from the dead holder, its claims) lands.
-            flush()
-            target, who = m.next_target(alive)
         req = m.make_ask(Proposal(locks=["bed"], action=0), status(me),
                          [Option(room=0, type="bedroom"), Option(room=1, type="bathroom")],
                          recover_from=m.holder if target == "agent" else None)
@@ -307,3 +302,19 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
             advance(CONFIRM)
             flush()
         assert served, (me, {r: (m.epoch, m.holder, m.leading, m.granted) for r, m in robots.items()}, alive)
+
+
+def test_a_robot_out_of_touch_takes_any_epoch_in_range_one_in_touch_bounds_the_jump():
+    robots = team(3)
+    alive = {0, 1, 2}
+    boot(robots, alive)
+    far = Claim(holder=2, epoch=epoch_for(2, 5000, 3), state=GlobalState())
+    m = robots[1]
+    assert m.on_claim(Claim(holder=0, epoch=6), alive, now=100.0) == "adopted"
+    # In touch (a claim 1 s ago): a jump of 5000 epochs is refused ...
+    assert m.on_claim(far, alive, now=101.0) == "dropped:epoch_range"
+    # ... but a robot that has heard nothing for a while (it rejoins) takes it.
+    assert m.on_claim(far, alive, now=101.0 + Timing().in_touch_s) == "adopted"
+    fresh = Leadership(1, GOALS, 3)
+    assert fresh.on_claim(far, alive, now=0.0) == "adopted"
+    assert fresh.on_claim(Claim(holder=2, epoch=EPOCH_MAX + 2), alive, now=1.0) == "dropped:epoch_range"
