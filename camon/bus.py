@@ -56,7 +56,10 @@ class Bus:
 
     def publish(self, key: str, payload: bytes, kind: str) -> None: ...
     def subscribe(self, key: str, handler: Handler, kind: str) -> object: ...
-    def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0) -> list[Reply]: ...
+    def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
+                abandon: Callable[[], bool] | None = None) -> list[Reply]:
+        """Replies to a get. With `abandon`, a get that is still waiting ends
+        as soon as abandon() says so (the replier's token went)."""
     def serve(self, key: str, server: Server, kind: str) -> object: ...
     def later(self, fn: Callable[[], None]) -> None:
         """Run fn soon on the bus's own thread, in the order given, after
@@ -125,11 +128,13 @@ class ZenohBus(Bus):
             except Exception:  # a bad message must not stop the robot
                 logging.getLogger("camon.bus").exception("handler failed on %s", key)
 
-    def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0) -> list[Reply]:
+    def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
+                abandon: Callable[[], bool] | None = None) -> list[Reply]:
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
         out = []
-        for r in self.session.get(self._k(key), payload=payload, timeout=timeout):
+        replies = self.session.get(self._k(key), payload=payload, timeout=timeout)
+        for r in (replies if abandon is None else self._polled(replies, t0, abandon, kind)):
             if r.ok is not None:
                 data = r.ok.payload.to_bytes()
                 out.append(Reply(True, data, self._rel(str(r.ok.key_expr))))
@@ -139,6 +144,24 @@ class ZenohBus(Bus):
             self.stats.inc(kind + "_reply", len(data))
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out
+
+    def _polled(self, replies, t0: float, abandon: Callable[[], bool], kind: str):
+        """The replies of a get, given up when abandon() turns true. The first
+        2 ms are polled without sleeping (a healthy ask is answered by then),
+        later ones every millisecond."""
+        while True:
+            try:
+                r = replies.try_recv()
+            except self._z.ZError:  # the get is over
+                return
+            if r is not None:
+                yield r
+                continue
+            if time.perf_counter() - t0 > 0.002:
+                if abandon():
+                    self.stats.inc(kind + "_abandoned", 0)
+                    return
+                time.sleep(0.001)
 
     def serve(self, key: str, server: Server, kind: str) -> object:
         stats = self.stats
@@ -261,7 +284,8 @@ class LocalBus(Bus):
         self.net.subs.append(entry)
         return ("sub", entry)
 
-    def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0) -> list[Reply]:
+    def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
+                abandon: Callable[[], bool] | None = None) -> list[Reply]:
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
         out = []

@@ -59,6 +59,7 @@ class Chaos:
         return cls(name, int(at), int(rid) if rid else None)
 
 
+SERVED_OUTCOMES = ("leader", "recovered", "self", "superseded", "broadcast")
 # What the result JSON carries from the simulator's score (docs/metrics.md).
 RESULT_METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "l_star", "t_star",
                   "steps", "path_length", "collisions", "failed_found")
@@ -427,6 +428,10 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
         after = sorted(a for a in all_asks if a[0] >= entry["t"])
         entry["next_ask_ms"] = round(after[0][1], 2) if after else None
         entry["next_ask_outcome"] = after[0][2] if after else None
+        # From the chaos to the end of the first decision the team served after it.
+        served = sorted(a[0] + a[1] / 1000 for a in all_asks
+                        if a[2] in SERVED_OUTCOMES and a[0] + a[1] / 1000 >= entry["t"])
+        entry["first_served_after_ms"] = round((served[0] - entry["t"]) * 1000, 1) if served else None
     recoveries = sum(1 for a in all_asks if a[2] in ("recovered",))
     fallbacks: dict[str, int] = {}
     team_dropped: dict[str, int] = {}
@@ -462,7 +467,10 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
         "leaders": leaders,
         "agents": [{"id": r.id, "steps": r.steps, "path_length": r.path_length, "collisions": r.collisions,
                     "found": list(tel[r.id].found) if r.id in tel else [],
-                    "alive": bool(group.alive(f"agent{r.id}") or (r.alive and group.returncode(f"agent{r.id}") == 0))}
+                    # Exited cleanly, or still running and still in the simulator's sight: a
+                    # SIGSTOPped robot is a running process but gone from the team.
+                    "alive": bool(group.returncode(f"agent{r.id}") == 0
+                                  or (group.alive(f"agent{r.id}") and r.alive))}
                    for r in last.robots],
         "chaos": chaos,
         "invariants": {"double_locks": double,

@@ -288,9 +288,12 @@ class TeamRuntime:
         agent.history.append(_turn(self.me, a))
         return a
 
-    def _request(self, key: str, req: AskRequest, kind: str) -> list[AskReply]:
+    def _request(self, key: str, req: AskRequest, kind: str, to: int | None = None) -> list[AskReply]:
         out = []
-        for r in self.bus.request(key, enc(req), kind, timeout=ASK_TIMEOUT_S):
+        # A get to a robot whose token goes (SIGKILL, or a hung robot past its
+        # lease) ends then, not at its timeout.
+        abandon = (lambda: to not in self.alive()) if to is not None and self._watch is not None else None
+        for r in self.bus.request(key, enc(req), kind, timeout=ASK_TIMEOUT_S, abandon=abandon):
             try:
                 out.append(dec(r.payload, AskReply))
             except (msgspec.DecodeError, msgspec.ValidationError):
@@ -329,7 +332,7 @@ class TeamRuntime:
                 time.sleep(0.05)  # no leader claimed yet
                 continue
             key = "leader" if target == "leader" else f"agent/{who}/ask"
-            replies = self._request(key, req, "ask" if target == "leader" else "recover_ask")
+            replies = self._request(key, req, "ask" if target == "leader" else "recover_ask", to=who)
             if replies and target == "leader":
                 with self.lock:
                     self.lead.on_answer()

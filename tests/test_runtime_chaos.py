@@ -73,6 +73,12 @@ def test_a_hung_leader_under_a_short_lease(tmp_path):
     assert "skipped" not in ch
     after = [ld for ld in res["leaders"] if ld["t"] > ch["t"]]
     assert after and all(ld["holder"] != ch["target"] for ld in after)
+    # The hung robot is reported as lost, and the team was served again soon after the lease.
+    assert not next(a for a in res["agents"] if a["id"] == ch["target"])["alive"], res["agents"]
+    assert ch["first_served_after_ms"] is not None, ch
+    assert ch["next_ask_outcome"] in ("leader", "recovered", "self", "superseded"), ch  # not a fallback
+    print(f"\nhung leader: the next ask took {ch['next_ask_ms']} ms ({ch['next_ask_outcome']}); the first decision "
+          f"served ended {ch['first_served_after_ms']} ms after the SIGSTOP (lease 1000 ms)")
 
 
 def test_main_job_defaults(tmp_path):
