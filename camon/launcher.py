@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import os
 import queue
+import random
+import secrets
 import signal
 import sys
 import tempfile
@@ -32,7 +34,7 @@ class RunError(RuntimeError):
 
 
 CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
-                 "forge-obs")
+                 "forge-obs", "forge-reset", "forge-alive", "forge-garbage")
 
 
 @dataclass(frozen=True)
@@ -40,8 +42,11 @@ class Chaos:
     """`kill-leader@120`, `stop-leader@100` (SIGSTOP: a hang), `kill-agent:2@80`;
     `forge-claim@60` and `forge-ask@60`: another Zenoh client (the launcher's
     own session) forges leadership claims (an overflowing epoch, a ghost
-    holder, a live robot that never claimed), an ask in a live robot's name, or
-    (`forge-obs`) a final observation for robot 0 far in the future."""
+    holder, a live robot that never claimed), an ask in a live robot's name,
+    (`forge-obs`) a final observation for robot 0 far in the future,
+    (`forge-reset`) a reset of the episode without the operator's token,
+    (`forge-alive`) liveliness tokens for robots no team has, or
+    (`forge-garbage`) random bytes on every leader and team key."""
 
     action: str
     at: int  # the simulator round
@@ -54,8 +59,8 @@ class Chaos:
         if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (name.endswith("agent") != bool(rid)) or \
                 (rid and not rid.isdigit()):
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
-                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-claim@ROUND, forge-ask@ROUND "
-                             f"or forge-obs@ROUND")
+                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, or forge-claim, forge-ask, forge-obs, "
+                             f"forge-reset, forge-alive, forge-garbage @ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -158,8 +163,11 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
     t0 = time.monotonic()
     lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
     with ProcessGroup(log_dir) as group:
+        # Only this launcher may reset the episode: the simulator wants its token.
+        token = secrets.token_hex(16)
         group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
-                                      "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease))
+                                      "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease),
+                    env={"CAMON_OPERATOR_TOKEN": token})
         for i in range(cfg.agents):
             extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
                      "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
@@ -176,7 +184,7 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
         keys = Keys(cfg.team)
         session = open_session(make_config("client", connect=[endpoint]), wait_s=60.0, stop=stop)
         try:
-            result = _drive(cfg, group, session, keys, log_dir, t0, progress, stop)
+            result = _drive(cfg, group, session, keys, log_dir, t0, progress, stop, token)
         finally:
             session.close()
         if cfg.dashboard_port is not None and cfg.dashboard_linger_s > 0 and not stop.is_set():
@@ -204,6 +212,8 @@ class _Watch:
         self.asks: dict[int, list] = {}
         self.malformed = 0
         self.forged: set[bytes] = set()  # claims the launcher forged itself: not the team's
+        self.held: list = []  # liveliness tokens forged by --chaos forge-alive
+        self.agents = 10_000  # the team size, once known: telemetry from other ids is dropped
 
     def on_sample(self, key: str, data: bytes) -> None:  # Zenoh's thread: count, decode, store
         kind = wire_kind(key)
@@ -220,6 +230,9 @@ class _Watch:
                     self.claims.append((time.time(), c))
             elif kind == "telemetry":
                 t = self._dec(data, self._Telemetry)
+                if Keys.robot_of(key.replace("/telemetry/", "/agent/")) != t.robot or \
+                        not 0 <= t.robot < self.agents:
+                    raise ValueError(f"telemetry for robot {t.robot} on {key}: not a robot of this team")
                 with self.lock:
                     self.telemetry[t.robot] = t
                     self.asks.setdefault(t.robot, []).extend(t.asks_new)
@@ -235,7 +248,7 @@ class _Watch:
 
 
 def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Keys, log_dir: str, t0: float,
-           progress: bool, stop: threading.Event) -> dict:
+           progress: bool, stop: threading.Event, token: str = "") -> dict:
     sim = SimClient(session, keys)
     deadline = time.monotonic() + 60.0
     while not sim.sim_alive(timeout=0.5):
@@ -245,12 +258,13 @@ def _drive(cfg: RunConfig, group: ProcessGroup, session: zenoh.Session, keys: Ke
             raise RunError(f"the simulator did not come up within 60 s: see {log_dir}/sim.log")
     scores: queue.SimpleQueue = queue.SimpleQueue()
     watch = _Watch()
+    watch.agents = cfg.agents
     subs = [session.declare_subscriber(keys.score, zenoh.handlers.Callback(
         lambda s: scores.put(s.payload.to_bytes()), None, indirect=False)),
         session.declare_subscriber(f"{keys.root}/**", zenoh.handlers.Callback(
             lambda s: watch.on_sample(str(s.key_expr), s.payload.to_bytes()), None, indirect=False))]
     try:
-        info = sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock, house=cfg.house)
+        info = sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock, house=cfg.house, token=token)
     except SimError as e:
         raise RunError(str(e)) from e
     bar = _Progress(cfg.max_steps) if progress else None
@@ -305,6 +319,8 @@ def _forge(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: Ru
     holder = watch.holder()
     with watch.lock:
         top = max((c.epoch for _, c in watch.claims), default=0)
+    if ch.action in ("forge-reset", "forge-alive", "forge-garbage"):
+        return _forge_other(ch, watch, session, keys, cfg, entry)
     if ch.action == "forge-obs":
         # The last observation of an episode, for robot 0, far in the future.
         from camon.protocol import Observation, encode
@@ -346,6 +362,36 @@ def _forge(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: Ru
                 kinds.append("not_an_answer")
         entry["replies"] = kinds
     sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {victim} at round {entry['round']}\n")
+    return entry
+
+
+def _forge_other(ch: Chaos, watch: _Watch, session: zenoh.Session, keys: Keys, cfg: RunConfig, entry: dict) -> dict:
+    from camon.protocol import EpisodeRequest, encode
+
+    block = zenoh.CongestionControl.BLOCK
+    if ch.action == "forge-reset":
+        req = EpisodeRequest(op="reset", seed=999, agents=1, goals=1, max_steps=5)
+        entry["replies"] = [("error" if r.err is not None else "ok")
+                            for r in session.get(keys.episode, payload=encode(req), timeout=5.0)]
+    elif ch.action == "forge-alive":
+        # Held by the launcher's session to the end of the episode.
+        entry["tokens"] = [-1, cfg.agents + 5]
+        watch.held = [session.liveliness().declare_token(keys.alive_agent(r)) for r in entry["tokens"]]
+    else:
+        rnd = random.Random(ch.at)
+        junk = [b"", b"\xc1", bytes(rnd.getrandbits(8) for _ in range(64)), b"\x93\x01\x02\x03"]
+        keys_put = ["leader/claim", "agent/0/interrupt", f"telemetry/{cfg.agents + 7}", "telemetry/0"]
+        for k in keys_put:
+            for j in junk:
+                session.put(f"{keys.root}/{k}", j, congestion_control=block)
+        replies = []
+        for k in ("leader", "agent/0/ask", "agent/1/ask"):
+            for j in junk:
+                replies += [("error" if r.err is not None else "ok")
+                            for r in session.get(f"{keys.root}/{k}", payload=j, timeout=2.0)]
+        entry["puts"] = len(keys_put) * len(junk)
+        entry["replies"] = replies
+    sys.stderr.write(f"\nchaos: {ch.action} at round {entry['round']}\n")
     return entry
 
 

@@ -94,6 +94,7 @@ class EpisodeRequest(_Msg):
     clock: Clock | None = None
     robot: int = 0  # for observe
     house: HouseSize = "small"
+    token: str = ""  # a reset's operator token, when the simulator has one (CAMON_OPERATOR_TOKEN)
 
 
 class RoomInfo(_Msg):

@@ -44,9 +44,9 @@ class SimClient:
         raise SimError(f"no simulator answered {req.op} on {self.keys.episode} within {timeout:g} s")
 
     def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
-              timeout: float = 30.0, house: str = "small") -> EpisodeInfo:
+              timeout: float = 30.0, house: str = "small", token: str = "") -> EpisodeInfo:
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
-                             house=house)
+                             house=house, token=token)
         return self._request(req, EpisodeInfo, timeout)
 
     def info(self, timeout: float = 5.0) -> EpisodeInfo:

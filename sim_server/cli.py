@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 from camon.proc import LOG_LEVELS, setup_logging, stop_on_signals
@@ -84,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     server = None
     try:
         server = SimServer(session, keys, config, clock=args.clock, frame_hz=args.frame_hz,
-                           join_timeout_s=args.join_timeout, rejoin_grace_s=args.rejoin_grace)
+                           join_timeout_s=args.join_timeout, rejoin_grace_s=args.rejoin_grace,
+                           operator_token=os.environ.get("CAMON_OPERATOR_TOKEN"))
         server.start()
         if args.seed is not None:
             server.reset(EpisodeRequest(op="reset", seed=args.seed, agents=args.agents, goals=args.goals,

@@ -13,6 +13,7 @@ Clocks:
 
 from __future__ import annotations
 
+import hmac
 import logging
 import queue
 import threading
@@ -57,11 +58,14 @@ def to_wire(episode: int, o: WorldObservation) -> Observation:
 class SimServer:
     def __init__(self, session: zenoh.Session, keys: Keys, config: WorldConfig | None = None,
                  clock: str = "lockstep", frame_hz: float = 2.0, join_timeout_s: float = 60.0,
-                 rejoin_grace_s: float = 20.0):
+                 rejoin_grace_s: float = 20.0, operator_token: str | None = None):
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
         self.session = session
         self.keys = keys
+        # With a token, only the operator who knows it resets an episode:
+        # another client's reset is refused, and the episode goes on.
+        self.operator_token = operator_token or None
         self.world = World(config or WorldConfig())
         self.clock = clock
         self.frame_hz = frame_hz
@@ -175,6 +179,9 @@ class SimServer:
                 return
             try:
                 if req.op == "reset":
+                    if self.operator_token is not None and not hmac.compare_digest(req.token, self.operator_token):
+                        self._warn("foreign_reset", "a reset without the operator's token")
+                        raise ValueError("a reset needs the operator's token (CAMON_OPERATOR_TOKEN of camon-sim)")
                     reply = self.reset(req)
                 elif req.op == "info":
                     if self.world.house is None:
@@ -227,6 +234,10 @@ class SimServer:
     def _on_alive(self, key: str, present: bool) -> None:
         rid = Keys.robot_of(key)
         if rid is None:
+            return
+        if self.world.house is not None and rid not in self.world.robots:
+            # A token for no robot of this episode (another client's) changes nothing.
+            self._warn("alive_foreign", "liveliness token %s", key)
             return
         if present:
             self.present.add(rid)

@@ -21,15 +21,18 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     r = subprocess.run([CAMON, "run", "--agents", "4", "--goals", "4", "--house", "small", "--seed", "3",
                         "--max-steps", "150", "--team", f"forge{os.getpid()}", "--quiet", "--out", str(out),
                         "--log-dir", str(tmp_path / "logs"), "--chaos", "forge-claim@20", "--chaos", "forge-ask@40",
-                        "--chaos", "forge-obs@60"],
+                        "--chaos", "forge-obs@60", "--chaos", "forge-alive@5", "--chaos", "forge-reset@70",
+                        "--chaos", "forge-garbage@80"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
     assert all(a["alive"] for a in res["agents"]), res["agents"]
     assert res["metrics"]["steps"] == 150 or res["metrics"]["success"] == 1.0
     assert res["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}
-    claim, asked, obs = res["chaos"]
-    assert "skipped" not in obs
+    alive, claim, asked, obs, reset, garbage = res["chaos"]
+    assert all("skipped" not in c for c in res["chaos"]), res["chaos"]
+    assert reset["replies"] == ["error"], reset  # refused: the launcher alone holds the operator's token
+    assert garbage["puts"] > 0 and "ok" not in garbage["replies"], garbage
     assert "skipped" not in claim and "skipped" not in asked, res["chaos"]
     assert [f["epoch"] for f in claim["forged"]][0] == 2**64 - 1
     comm = res["comm"]
@@ -45,3 +48,8 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     assert robot0["steps"] == res["metrics"]["steps"] or res["metrics"]["success"] == 1.0, res["agents"]
     # The team went on leading after both forgeries.
     assert any(ld["t"] > asked["t"] for ld in res["leaders"]), res["leaders"]
+    # Tokens for robots no team has did not keep the team from bootstrapping.
+    assert dropped.get("alive_foreign", 0) >= 4 and res["leaders"][0]["t"] > alive["t"], dropped
+    assert res["dropped"].get("alive_foreign", 0) >= 1, res["dropped"]  # the simulator's own count
+    # Garbage on the leader keys is dropped and counted.
+    assert sum(n for k, n in dropped.items() if k.startswith("malformed_")) >= 4, dropped
