@@ -469,7 +469,8 @@ def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: s
             double += d + f
         if (c.epoch, c.holder) not in seen:
             seen.add((c.epoch, c.holder))
-            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "t": round(ts, 3)})
+            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "t": round(ts, 3),
+                            "why": c.why})
     for entry in chaos:
         after = sorted(a for a in all_asks if a[0] >= entry["t"])
         entry["next_ask_ms"] = round(after[0][1], 2) if after else None

@@ -142,11 +142,17 @@ class AskReply(_M):
     reason: str = ""
 
 
+ClaimWhy = Literal["", "bootstrap", "fixed", "grant", "alone", "refute", "supersede", "take_back"]
+
+
 class Claim(_M):
     holder: int
     epoch: int
     chain: list[int] = []
     state: GlobalState | None = None
+    # How the holder came to lead (the leader timeline): a grant, the
+    # bootstrap, leading alone, a refutation, a supersession, a grant taken back.
+    why: ClaimWhy = ""
 
 
 class Interrupt(_M):
@@ -282,6 +288,7 @@ class Leadership:
         self.holder: int | None = None
         self.chain: list[int] = []  # previous holders, oldest first
         self.leading = False
+        self.why = ""  # how this robot came to lead, while it does
         self.state: GlobalState | None = None  # S_g while leading
         self.handed: GlobalState | None = None  # S_g as last handed over (for recovery)
         self.handed_epoch = 0
@@ -304,12 +311,13 @@ class Leadership:
         state = GlobalState()
         for st in sorted(statuses, key=lambda s: s.robot):
             state = merge_status(state, st, self.goals)
-        return self._lead(self._mine_above(0), state, [])
+        return self._lead(self._mine_above(0), state, [], "bootstrap")
 
     def _mine_above(self, epoch: int) -> int:
         return epoch_for(self.me, epoch, self.team_size)
 
-    def _lead(self, epoch: int, state: GlobalState, chain: list[int]) -> Claim:
+    def _lead(self, epoch: int, state: GlobalState, chain: list[int], why: str = "grant") -> Claim:
+        self.why = why
         self.epoch = epoch
         self.holder = self.me
         self.chain = list(chain)[-CHAIN_MAX:]
@@ -322,7 +330,7 @@ class Leadership:
 
     def lead_at(self, epoch: int, state: GlobalState) -> Claim:
         """Lead from the start (the fixed leader)."""
-        return self._lead(epoch, state, [])
+        return self._lead(epoch, state, [], "fixed")
 
     # ------------------------------------------------------------- claims
 
@@ -331,7 +339,7 @@ class Leadership:
         again when a robot rejoins that may have missed the newer claims."""
         if not (self.leading and self.holder == self.me):
             return None
-        return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state)
+        return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state, why=self.why)
 
     def claim_problem(self, claim: Claim, alive: set[int], now: float | None = None) -> str | None:
         """Why a claim must change nothing (None: it may). Reasons are short
@@ -397,14 +405,14 @@ class Leadership:
             self.known = claim.state
         return outcome
 
-    def refute(self, claim: Claim, status: Status) -> Claim:
+    def refute(self, claim: Claim, status: Status, why: str = "refute") -> Claim:
         """A claim in my name that I did not make: lead above it, so the team
         is never left with a holder that does not serve."""
         self.epoch = max(self.epoch, claim.epoch)
         base = self.state if self.leading else (self.known or self.handed or GlobalState())
         state = merge_status(base, status, self.goals)
         chain = [*self.chain, self.holder] if self.holder not in (None, self.me) else list(self.chain)
-        return self._lead(self._mine_above(self.epoch), state, chain)
+        return self._lead(self._mine_above(self.epoch), state, chain, why)
 
     def on_silence(self, now: float, status: Status) -> Claim | None:
         """An ask to the live holder got no answer at all. After
@@ -415,7 +423,7 @@ class Leadership:
         t = self.timing
         if count + 1 < t.supersede_after or now - since < t.supersede_window_s or self.leading:
             return None
-        return self.refute(Claim(holder=self.me, epoch=self.epoch), status)
+        return self.refute(Claim(holder=self.me, epoch=self.epoch), status, "supersede")
 
     def on_answer(self) -> None:
         """Any reply from the team's leader key ends a silence."""
@@ -437,7 +445,7 @@ class Leadership:
             return None
         # The grantee stays out of the chain: it may never have led, and a
         # recovery must not wait on a robot with nothing to resume from.
-        return self._lead(self._mine_above(self.epoch), self.handed or GlobalState(), list(self.chain))
+        return self._lead(self._mine_above(self.epoch), self.handed or GlobalState(), list(self.chain), "take_back")
 
     @property
     def handing_over(self) -> bool:
@@ -472,7 +480,7 @@ class Leadership:
         base = self.handed if self.handed is not None else GlobalState()
         state = merge_status(base, status, self.goals)
         chain = [*self.chain, self.holder] if self.holder is not None else list(self.chain)
-        return self._lead(self._mine_above(self.epoch), state, chain)
+        return self._lead(self._mine_above(self.epoch), state, chain, "alone")
 
     def on_reply(self, reply: AskReply) -> Claim | None:
         """The asker takes the lead granted by a reply (unless a newer epoch

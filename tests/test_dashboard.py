@@ -150,6 +150,29 @@ def test_malformed_payloads_are_counted_and_change_nothing():
     assert s["messages_total"] == before["messages_total"] + 5
 
 
+def test_forged_robots_and_claims_put_no_phantom_on_the_page():
+    v, _ = view_with_team()
+    robots = [RobotScore(id=i, steps=5, path_length=0.0, collisions=0, alive=True, x=0.0, y=0.0, yaw=0.0)
+              for i in range(3)]
+    v.on_sample(f"{ROOT}/sim/score", encode(Score(episode=1, round=5, done=False, goals=["bed"], found=[],
+                                                  metrics={}, dropped={}, robots=robots)))
+    v.on_sample(f"{ROOT}/leader/claim", claim(0, 3))
+    before = v.snapshot()
+    v.on_sample(f"{ROOT}/telemetry/99", telemetry(99, 10**6))  # an id no robot of the episode has
+    v.on_sample(f"{ROOT}/telemetry/1", telemetry(2, 10))  # robot 2's report on robot 1's key
+    v.on_sample(f"{ROOT}/leader/claim", claim(99, 99))  # a ghost holder
+    v.on_sample(f"{ROOT}/leader/claim", claim(1, 2**64 - 1))  # an epoch that overflows
+    v.on_sample(f"{ROOT}/leader/claim", claim(2, 7))  # 7 mod 3 is robot 1's epoch, not robot 2's
+    s = v.snapshot()
+    assert [r["id"] for r in s["robots"]] == [0, 1, 2]
+    assert s["leader"]["holder"] == 0 and s["leader"]["epoch"] == 3
+    assert s["malformed"].get("foreign_robot") == 1 and s["malformed"].get("claim") == 3
+    assert s["malformed"].get("telemetry") == 1 and s["robots"][1]["step"] == before["robots"][1]["step"]
+    # A supersession says so in the timeline.
+    v.on_sample(f"{ROOT}/leader/claim", enc(Claim(holder=1, epoch=4, why="supersede")))
+    assert v.snapshot()["timeline"][-1]["kind"] == "supersession"
+
+
 def test_routes_and_metrics_parse_with_prometheus_client():
     v, _ = view_with_team()
     v.on_sample(f"{ROOT}/agent/1/act", b"x" * 10)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import msgspec
 import numpy as np
 
-from camon.leadership import Claim, Interrupt
+from camon.leadership import EPOCH_MAX, Claim, Interrupt
 from camon.protocol import Frame, Keys, MalformedMessage, Score, decode, wire_kind
 from camon.runtime import Telemetry, dec
 
@@ -33,6 +33,10 @@ SIM_SILENT_S = 5.0  # no score for this long while the token is gone: the simula
 KEEP_SAMPLES = 20000
 KEEP_TURNS = 300
 
+
+# Claims that say how their holder came to lead, as the leader timeline names them.
+WHY_KINDS = {"supersede": "supersession", "refute": "refutation", "take_back": "grant taken back",
+             "alone": "recovery"}
 
 class Histogram:
     """Latency samples in fixed buckets (for /metrics) and the recent samples
@@ -124,6 +128,7 @@ class TeamView:
         self.frame: bytes | None = None
         self.frame_geometry: dict | None = None
         self.episode: int | None = None
+        self.team_ids: set[int] | None = None  # the episode's robot ids, from the simulator's score
 
     # ---------------------------------------------------------------- input
 
@@ -142,13 +147,20 @@ class TeamView:
             rid = Keys.robot_of(key)
             if rid is None and kind == "telemetry":
                 rid = _last_int(key)
+            if rid is not None and self.team_ids is not None and rid not in self.team_ids:
+                # An id no robot of the episode has (another client's put): no phantom robot.
+                self.malformed["foreign_robot"] += 1
+                return
             if rid is not None:
                 r = self.robot(rid)
                 r.wire[kind] += 1
                 r.wire_bytes[kind] += len(payload)
             try:
                 if kind == "telemetry":
-                    self._on_telemetry(dec(payload, Telemetry), now)
+                    t = dec(payload, Telemetry)
+                    if t.robot != rid:
+                        raise ValueError(f"telemetry for robot {t.robot} on {key}")
+                    self._on_telemetry(t, now)
                 elif kind == "claim":
                     self._on_claim(dec(payload, Claim), now)
                 elif kind == "interrupt":
@@ -184,8 +196,14 @@ class TeamView:
     def _on_claim(self, c: Claim, now: float) -> None:
         if (c.epoch, c.holder) <= (self.epoch, self.holder if self.holder is not None else -1):
             return  # a stale or repeated claim
+        ids = self.team_ids
+        if ids is not None and (c.holder not in ids or c.epoch >= EPOCH_MAX
+                                or c.epoch % len(ids) != c.holder % len(ids)):
+            raise ValueError(f"claim for robot {c.holder} at epoch {c.epoch}: no robot of this team")
         before = self.holder
-        if before is None:
+        if c.why in WHY_KINDS:
+            kind = WHY_KINDS[c.why]
+        elif before is None:
             kind = "bootstrap"
         elif before in self.robots and not self.robots[before].alive:
             kind = "recovery"
@@ -205,6 +223,7 @@ class TeamView:
         self.score = {"episode": s.episode, "round": s.round, "done": s.done, "goals": list(s.goals),
                       "found": list(s.found), "metrics": dict(s.metrics), "dropped": dict(s.dropped)}
         self.score_at = now
+        self.team_ids = {rs.id for rs in s.robots}
         for rs in s.robots:
             r = self.robot(rs.id)
             r.x, r.y = rs.x, rs.y
