@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 Handler = Callable[[str, bytes], None]  # (key, payload)
 # (key, payload) -> (ok, reply) or (ok, reply, then): `then` runs after the reply is sent
-Server = Callable[[str, bytes], tuple]
+Server = Callable[[str, bytes], tuple]  # (ok, reply bytes or None for no reply, [a follow-up to run after])
 
 
 @dataclass
@@ -203,11 +203,14 @@ class ZenohBus(Bus):
             except Exception as e:  # a bad request gets an error reply, never a crash
                 ok, reply = False, f"server error: {e}".encode()
             self.stats.serve_ms[kind].append((time.perf_counter() - t0) * 1000)
-            if ok:
+            if reply is None:  # nothing to say: the query ends without a reply from here
+                pass
+            elif ok:
                 q.reply(q.key_expr, reply)
             else:
                 q.reply_err(reply)
-        self.stats.out(kind + "_reply", len(reply))
+        if reply is not None:
+            self.stats.out(kind + "_reply", len(reply))
         if after is not None:  # the server's follow-up, once the asker has its answer
             after()
 
@@ -293,8 +296,9 @@ class LocalBus(Bus):
             if self._match(pattern, key) or self._match(key, pattern):
                 st.inc(k, len(payload))
                 ok, data, *rest = server(pattern, payload)
-                out.append(Reply(ok, data, pattern))
-                self.stats.inc(kind + "_reply", len(data))
+                if data is not None:
+                    out.append(Reply(ok, data, pattern))
+                    self.stats.inc(kind + "_reply", len(data))
                 if rest:
                     rest[0]()
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)

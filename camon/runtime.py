@@ -499,6 +499,11 @@ class TeamRuntime:
         alive = self.alive(fresh=recovering)
         with self.lock:
             lctx, refusal, state = self.lead.serve(req, alive, recovering=recovering)
+            if refusal is not None and refusal.kind == "redirect" and not recovering and self.lead.handing_over:
+                # On the leader key while my grant is unconfirmed: the new
+                # holder answers there; a redirect from me too would only
+                # double the messages of every ask in the handoff.
+                return True, None
             if refusal is not None:
                 self.stats.refused[refusal.reason[:40]] += 1
                 return refusal.kind != "error", enc(refusal)
