@@ -133,8 +133,11 @@ class ZenohBus(Bus):
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
         out = []
-        replies = self.session.get(self._k(key), payload=payload, timeout=timeout)
-        for r in (replies if abandon is None else self._polled(replies, t0, abandon, kind)):
+        if abandon is None:
+            replies = self.session.get(self._k(key), payload=payload, timeout=timeout)
+        else:
+            replies = self._abandonable(key, payload, timeout, abandon, kind)
+        for r in replies:
             if r.ok is not None:
                 data = r.ok.payload.to_bytes()
                 out.append(Reply(True, data, self._rel(str(r.ok.key_expr))))
@@ -145,23 +148,25 @@ class ZenohBus(Bus):
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out
 
-    def _polled(self, replies, t0: float, abandon: Callable[[], bool], kind: str):
-        """The replies of a get, given up when abandon() turns true. The first
-        2 ms are polled without sleeping (a healthy ask is answered by then),
-        later ones every millisecond."""
+    def _abandonable(self, key: str, payload: bytes, timeout: float, abandon: Callable[[], bool], kind: str):
+        """The replies of a get, given up when abandon() turns true (checked
+        every 20 ms while none comes). Zenoh's thread only queues the replies,
+        and the end of the get; no polling, so a healthy ask costs nothing more."""
+        q: queue.SimpleQueue = queue.SimpleQueue()
+        end = object()
+        self.session.get(self._k(key), payload=payload, timeout=timeout,
+                         handler=self._z.handlers.Callback(q.put, lambda: q.put(end), indirect=False))
         while True:
             try:
-                r = replies.try_recv()
-            except self._z.ZError:  # the get is over
-                return
-            if r is not None:
-                yield r
-                continue
-            if time.perf_counter() - t0 > 0.002:
+                r = q.get(timeout=0.02)
+            except queue.Empty:
                 if abandon():
                     self.stats.inc(kind + "_abandoned", 0)
                     return
-                time.sleep(0.001)
+                continue
+            if r is end:
+                return
+            yield r
 
     def serve(self, key: str, server: Server, kind: str) -> object:
         stats = self.stats
