@@ -151,19 +151,24 @@ def test_secure_episode_over_tls_with_users_and_team_access_control(procs, secur
             open_session(conf).close()
 
 
-@pytest.mark.slow
-def test_a_robot_gives_up_with_a_clear_error_when_the_simulator_is_gone_for_good(procs, endpoint, tmp_path):
-    team = "orphan"
+def _kill_the_simulator_at_round_10(procs, endpoint, team: str, agents: int, agent_args=()) -> float:
+    """A team stepping through a router, then the simulator SIGKILLed; returns when."""
     start_router(procs, endpoint)
     watch = ScoreWatch([endpoint], team)
     try:
-        start_sim(procs, endpoint, team, agents=1, max_steps=300)
-        start_agent(procs, 0, endpoint, team, args=["--obs-timeout", "3"])
+        start_sim(procs, endpoint, team, agents=agents, max_steps=300)
+        for rid in range(agents):
+            start_agent(procs, rid, endpoint, team, args=list(agent_args))
         watch.until(lambda s: s.round >= 10, timeout=120, group=procs)
     finally:
         watch.close()
     procs.signal("sim", signal.SIGKILL)
-    t0 = time.monotonic()
+    return time.monotonic()
+
+
+@pytest.mark.slow
+def test_a_robot_gives_up_with_a_clear_error_when_the_simulator_is_gone_for_good(procs, endpoint, tmp_path):
+    t0 = _kill_the_simulator_at_round_10(procs, endpoint, "orphan", 1, ["--obs-timeout", "3"])
     rc = procs.wait("agent0", 60)
     waited = time.monotonic() - t0
     assert rc == 1 and 2.5 < waited < 30, (rc, waited)
@@ -173,18 +178,8 @@ def test_a_robot_gives_up_with_a_clear_error_when_the_simulator_is_gone_for_good
 
 @pytest.mark.slow
 def test_robots_see_the_simulator_go_and_exit_within_seconds(procs, endpoint, tmp_path):
-    team = "simgone"
-    start_router(procs, endpoint)
-    watch = ScoreWatch([endpoint], team)
-    try:
-        start_sim(procs, endpoint, team, agents=2, max_steps=300)
-        for rid in range(2):
-            start_agent(procs, rid, endpoint, team)  # the default observation timeout: 120 s
-        watch.until(lambda s: s.round >= 10, timeout=120, group=procs)
-    finally:
-        watch.close()
-    procs.signal("sim", signal.SIGKILL)
-    t0 = time.monotonic()
+    # The default observation timeout (120 s): the simulator's token going is what they notice.
+    t0 = _kill_the_simulator_at_round_10(procs, endpoint, "simgone", 2)
     rcs = [procs.wait(f"agent{rid}", 60) for rid in range(2)]
     waited = time.monotonic() - t0
     assert rcs == [1, 1] and waited < 15, (rcs, waited)
