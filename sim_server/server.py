@@ -236,8 +236,13 @@ class SimServer:
         if rid is None:
             return
         if self.world.house is not None and rid not in self.world.robots:
-            # A token for no robot of this episode (another client's) changes nothing.
-            self._warn("alive_foreign", "liveliness token %s", key)
+            # A token for no robot of this episode changes nothing in it (another
+            # client's, or a robot of the next episode: remembered for its reset).
+            if present:
+                self.present.add(rid)
+                self._warn("alive_foreign", "liveliness token %s", key)
+            else:
+                self.present.discard(rid)
             return
         if present:
             self.present.add(rid)
