@@ -65,9 +65,8 @@ def _forge(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entry: dic
         # The last observation of an episode, for robot 0, far in the future.
         from camon.protocol import Observation, encode
 
-        px = 1
-        obs = Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=px,
-                          height=px, rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True)
+        obs = Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=1, height=1,
+                          rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True)
         session.put(keys.obs(0), encode(obs), congestion_control=zenoh.CongestionControl.BLOCK)
         entry["target"] = 0
         sys.stderr.write(f"\nchaos: forge-obs for robot 0 at round {entry['round']}\n")

@@ -54,10 +54,10 @@ from camon.planning.state import (
     RobotRecord,
     RoomRecord,
 )
+from camon.protocol import SCHEMA_VERSION
 
 SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
 CHAIN_MAX = 8
-SCHEMA_VERSION = 1
 EPOCH_MAX = 2**53  # exact in every JSON reader; a claim beyond is refused
 
 

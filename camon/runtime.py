@@ -34,6 +34,7 @@ from camon.leadership import (
     merge_status,
 )
 from camon.planning import Decision, MemberContext, Planner, Proposal, RobotRecord, RoomRecord, Turn
+from camon.protocol import SCHEMA_VERSION
 
 log = logging.getLogger("camon.runtime")
 
@@ -43,7 +44,7 @@ DECIDE_DEADLINE_S = 4.0  # after this, the robot acts on its own proposal
 
 
 class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
-    v: int = 1
+    v: int = SCHEMA_VERSION
     robot: int
     t: float
     step: int
@@ -77,8 +78,8 @@ class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     def __post_init__(self) -> None:
         # Decoding fails (msgspec.ValidationError) on another schema version or a robot id
         # no team has; the dashboard and the launcher drop such telemetry.
-        if self.v != 1:
-            raise ValueError(f"telemetry of schema version {self.v}, expected 1")
+        if self.v != SCHEMA_VERSION:
+            raise ValueError(f"telemetry of schema version {self.v}, expected {SCHEMA_VERSION}")
         if not 0 <= self.robot < 10_000 or not 0 <= self.step < 10**9:
             raise ValueError(f"telemetry for robot {self.robot} at step {self.step}: out of range")
 
@@ -517,7 +518,7 @@ class TeamRuntime:
 
         def then() -> None:  # after the reply: the asker is not kept waiting for these
             # The `leader` queryable stays until the grantee's claim is seen
-            # (it redirects meanwhile), so a lost reply cannot leave the team
+            # (it answers only the grantee meanwhile), so a lost reply cannot leave the team
             # without anyone answering.
             self._send_interrupts(interrupts)
 
