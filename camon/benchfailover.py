@@ -65,7 +65,7 @@ class _Watch:
 
         cb = zenoh.handlers.Callback
         self._subs = [
-            session.declare_subscriber(f"{root}/leader/claim", cb(on_claim, None, indirect=False)),
+            session.declare_subscriber(f"{root}/leader/claim/*", cb(on_claim, None, indirect=False)),
             session.declare_subscriber(f"{root}/bench/served/*", cb(on_served, None, indirect=False)),
             session.liveliness().declare_subscriber(f"{root}/alive/agent/*", cb(on_alive, None, indirect=False),
                                                     history=True),

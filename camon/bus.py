@@ -71,6 +71,17 @@ class Bus:
     def close(self) -> None: ...
 
 
+def concrete(asked: str, served: str) -> str:
+    """The key a reply goes out on: the asked key with each `*` part filled
+    from the served key (`agent/*/status/0` served as `agent/1/status/*` is
+    answered on `agent/1/status/0`), so that the reply names its replier
+    and stays within the keys access control lets it answer on."""
+    a, s = asked.split("/"), served.split("/")
+    if len(a) != len(s) or "**" in a or "**" in s:
+        return asked
+    return "/".join(y if x == "*" else x for x, y in zip(a, s, strict=True))
+
+
 class ZenohBus(Bus):
     def __init__(self, session, root: str):
         import zenoh
@@ -175,7 +186,7 @@ class ZenohBus(Bus):
         def on_query(q) -> None:  # Zenoh's thread
             data = q.payload.to_bytes() if q.payload is not None else b""
             stats.inc(kind, len(data))
-            jobs.put(lambda: self._answer(q, data, server, kind))
+            jobs.put(lambda: self._answer(q, data, server, kind, key))
 
         qa = self.session.declare_queryable(self._k(key), self._z.handlers.Callback(on_query, None,
                                                                                    indirect=False))
@@ -198,7 +209,7 @@ class ZenohBus(Bus):
             except Exception:
                 logging.getLogger("camon.bus").exception("a call on the bus thread failed")
 
-    def _answer(self, q, data: bytes, server: Server, kind: str) -> None:
+    def _answer(self, q, data: bytes, server: Server, kind: str, served: str) -> None:
         after = None
         with q:  # always dropped: the asker never waits for its timeout
             t0 = time.perf_counter()
@@ -211,7 +222,7 @@ class ZenohBus(Bus):
             if reply is None:  # nothing to say: the query ends without a reply from here
                 pass
             elif ok:
-                q.reply(q.key_expr, reply)
+                q.reply(self._k(concrete(self._rel(str(q.key_expr)), served)), reply)
             else:
                 q.reply_err(reply)
         if reply is not None:
@@ -274,6 +285,12 @@ class LocalBus(Bus):
         self.stats = BusStats()
 
     @staticmethod
+    def _intersects(a: str, b: str) -> bool:
+        """Whether two key expressions of single-part wildcards share a key."""
+        pa, pb = a.split("/"), b.split("/")
+        return len(pa) == len(pb) and all(x == y or "*" in (x, y) for x, y in zip(pa, pb, strict=True))
+
+    @staticmethod
     def _match(pattern: str, key: str) -> bool:
         p, k = pattern.split("/"), key.split("/")
         if p and p[-1] == "**":
@@ -298,9 +315,9 @@ class LocalBus(Bus):
         self.stats.out(kind, len(payload))
         out = []
         for pattern, server, k, st in list(self.net.servers):
-            if self._match(pattern, key) or self._match(key, pattern):
+            if self._intersects(pattern, key):
                 st.inc(k, len(payload))
-                ok, data, *rest = server(pattern, payload)
+                ok, data, *rest = server(key, payload)
                 if data is not None:
                     out.append(Reply(ok, data, pattern))
                     self.stats.inc(kind + "_reply", len(data))

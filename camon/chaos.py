@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import zenoh
 
 from camon.procgroup import ProcessGroup
-from camon.protocol import Keys
+from camon.protocol import Keys, TeamKeys
 
 CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
                  "forge-obs", "forge-reset", "forge-alive", "forge-garbage")
@@ -86,14 +86,17 @@ def _forge(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entry: dic
             data = enc(c)
             with watch.lock:
                 watch.forged.add(data)
-            session.put(f"{keys.root}/leader/claim", data, congestion_control=zenoh.CongestionControl.BLOCK)
+            # On the key of the robot it names: without access control nothing
+            # on the transport stops it; the claim's own checks must.
+            session.put(f"{keys.root}/{TeamKeys.claim(c.holder)}", data,
+                        congestion_control=zenoh.CongestionControl.BLOCK)
             entry["forged"].append({"holder": c.holder, "epoch": c.epoch})
     else:
         req = AskRequest(asker=victim, epoch_seen=top, proposal=Proposal(locks=[], action=0),
                          status=Status(robot=victim, record=RobotRecord(id=victim)),
                          options=[Option(room=0, type="unknown")])
         kinds = []
-        for r in session.get(f"{keys.root}/leader", payload=enc(req), timeout=2.0):
+        for r in session.get(f"{keys.root}/{TeamKeys.leader_ask(victim)}", payload=enc(req), timeout=2.0):
             data = (r.ok or r.err).payload.to_bytes()
             try:
                 kinds.append(dec(data, AskReply).kind)
@@ -111,7 +114,7 @@ def _forge_other(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entr
     if ch.action == "forge-reset":
         req = EpisodeRequest(op="reset", seed=999, agents=1, goals=1, max_steps=5)
         entry["replies"] = [("error" if r.err is not None else "ok")
-                            for r in session.get(keys.episode, payload=encode(req), timeout=5.0)]
+                            for r in session.get(keys.reset, payload=encode(req), timeout=5.0)]
     elif ch.action == "forge-alive":
         # Held by the launcher's session to the end of the episode.
         entry["tokens"] = [-1, cfg.agents + 5]
@@ -119,12 +122,13 @@ def _forge_other(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entr
     else:
         rnd = random.Random(ch.at)
         junk = [b"", b"\xc1", bytes(rnd.getrandbits(8) for _ in range(64)), b"\x93\x01\x02\x03"]
-        keys_put = ["leader/claim", "agent/0/interrupt", f"telemetry/{cfg.agents + 7}", "telemetry/0"]
+        keys_put = [TeamKeys.claim(0), TeamKeys.interrupt(0, 1), TeamKeys.telemetry(cfg.agents + 7),
+                    TeamKeys.telemetry(0)]
         for k in keys_put:
             for j in junk:
                 session.put(f"{keys.root}/{k}", j, congestion_control=block)
         replies = []
-        for k in ("leader", "agent/0/ask", "agent/1/ask"):
+        for k in (TeamKeys.leader_ask(0), TeamKeys.ask(0, 1), TeamKeys.ask(1, 0)):
             for j in junk:
                 replies += [("error" if r.err is not None else "ok")
                             for r in session.get(f"{keys.root}/{k}", payload=j, timeout=2.0)]

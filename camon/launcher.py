@@ -23,7 +23,7 @@ import zenoh
 
 from camon.chaos import Chaos, do_chaos
 from camon.procgroup import ProcessGroup, python_cmd
-from camon.protocol import HOUSE_SIZES, Keys, MalformedMessage, Score, decode, wire_kind
+from camon.protocol import HOUSE_SIZES, Keys, MalformedMessage, Score, TeamKeys, decode, wire_kind
 from camon.simclient import SimClient, SimError
 from camon.zconf import free_port, make_config, open_session
 
@@ -194,11 +194,13 @@ class _Watch:
                     if bytes(data) in self.forged:
                         return
                 c = self._dec(data, self._Claim)
+                if TeamKeys.sender(key) != c.holder:
+                    raise ValueError(f"claim for robot {c.holder} on {key}")
                 with self.lock:
                     self.claims.append((time.time(), c))
             elif kind == "telemetry":
                 t = self._dec(data, self._Telemetry)
-                if Keys.robot_of(key.replace("/telemetry/", "/agent/")) != t.robot or \
+                if TeamKeys.sender(key) != t.robot or \
                         not 0 <= t.robot < self.agents:
                     raise ValueError(f"telemetry for robot {t.robot} on {key}: not a robot of this team")
                 with self.lock:

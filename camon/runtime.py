@@ -34,7 +34,7 @@ from camon.leadership import (
     merge_status,
 )
 from camon.planning import Decision, MemberContext, Planner, Proposal, RobotRecord, RoomRecord, Turn
-from camon.protocol import SCHEMA_VERSION
+from camon.protocol import SCHEMA_VERSION, TeamKeys
 
 log = logging.getLogger("camon.runtime")
 
@@ -145,11 +145,11 @@ class TeamRuntime:
         if organization == "independent":
             return
         self._watch = bus.watch_alive("alive/agent/*", self._on_alive)
-        bus.serve(f"agent/{robot}/status", self._serve_status, "status")
-        bus.serve(f"agent/{robot}/ask", self._serve_direct, "direct_ask")
+        bus.serve(TeamKeys.status(robot, "*"), self._serve_status, "status")
+        bus.serve(TeamKeys.ask(robot, "*"), self._serve_direct, "direct_ask")
         if organization == "camon":
-            bus.subscribe("leader/claim", self._on_claim, "claim")
-            bus.subscribe(f"agent/{robot}/interrupt", self._on_interrupt, "interrupt")
+            bus.subscribe(TeamKeys.CLAIMS, self._on_claim, "claim")
+            bus.subscribe(TeamKeys.interrupt(robot, "*"), self._on_interrupt, "interrupt")
         if organization == "fixed-leader" and robot == 0:
             with self.lock:
                 self.lead.lead_at(1, GlobalState())
@@ -215,7 +215,7 @@ class TeamRuntime:
         if claim is None:
             return
         self.stats.claims += 1
-        self.bus.publish("leader/claim", enc(claim), "claim")
+        self.bus.publish(TeamKeys.claim(self.me), enc(claim), "claim")
 
     def alive(self, fresh: bool = False) -> set[int]:
         """Live robots: as the liveliness subscriber knows them (instantly,
@@ -245,7 +245,7 @@ class TeamRuntime:
         if not self.lead.is_bootstrapper(alive):
             return
         statuses = [self.status()]
-        for r in self.bus.request("agent/*/status", b"", "status_get", timeout=1.0):
+        for r in self.bus.request(TeamKeys.status("*", self.me), b"", "status_get", timeout=1.0):
             if r.ok:
                 try:
                     st = dec(r.payload, Status)
@@ -332,7 +332,7 @@ class TeamRuntime:
                 self.maybe_bootstrap()
                 time.sleep(0.05)  # no leader claimed yet
                 continue
-            key = "leader" if target == "leader" else f"agent/{who}/ask"
+            key = TeamKeys.leader_ask(self.me) if target == "leader" else TeamKeys.ask(who, self.me)
             replies = self._request(key, req, "ask" if target == "leader" else "recover_ask", to=who)
             if replies and target == "leader":
                 with self.lock:
@@ -392,7 +392,7 @@ class TeamRuntime:
             if self.me == 0:
                 return self._decide_self(ctx, p, status, self.alive()), "self"
             req = self.lead.make_ask(p, status, ctx.options)
-        for reply in self._request("agent/0/ask", req, "ask"):
+        for reply in self._request(TeamKeys.ask(0, self.me), req, "ask"):
             if reply.kind == "answer":
                 self._state = reply.state
                 return self._assignment(reply.response, reply.state), "leader"
@@ -407,7 +407,7 @@ class TeamRuntime:
         state = merge_status(GlobalState(), status, self.goals)
         req = self.lead.make_ask(p, status, ctx.options)
         for rid in sorted(alive - {self.me}):
-            for reply in self._request(f"agent/{rid}/ask", req, "broadcast_ask"):
+            for reply in self._request(TeamKeys.ask(rid, self.me), req, "broadcast_ask"):
                 if reply.kind == "status" and reply.status is not None:
                     state = merge_status(state, reply.status, self.goals)
         self._found |= set(state.found)
@@ -442,11 +442,11 @@ class TeamRuntime:
         self.bus.later(lambda: self._announce(claim))
 
     def _announce(self, claim: Claim) -> None:
-        self.bus.publish("leader/claim", enc(claim), "claim")
+        self.bus.publish(TeamKeys.claim(self.me), enc(claim), "claim")
         with self.lock:
             leading = self.lead.leading and self.lead.epoch == claim.epoch
         if leading and self._leader_q is None:
-            self._leader_q = self.bus.serve("leader", self._serve_leader, "leader_ask")
+            self._leader_q = self.bus.serve(TeamKeys.LEADER_ASKS, self._serve_leader, "leader_ask")
 
     def _step_down(self) -> None:
         if self._leader_q is not None:
@@ -454,14 +454,25 @@ class TeamRuntime:
             self._leader_q = None
 
     def _serve_leader(self, key: str, payload: bytes) -> tuple[bool, bytes]:
-        return self._serve_ask(payload, recovering=False)
+        return self._serve_ask(key, payload, recovering=False)
 
-    def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes]:
+    def _decode_ask(self, key: str, payload: bytes) -> AskRequest | AskReply:
+        """The ask, or the error to answer with. The asker is the one the key
+        names (under access control, the only one who may ask on it)."""
         try:
             req = dec(payload, AskRequest)
         except (msgspec.DecodeError, msgspec.ValidationError) as e:
             self.stats.malformed["ask"] += 1
-            return False, enc(AskReply(kind="error", reason=f"malformed request: {e}"))
+            return AskReply(kind="error", reason=f"malformed request: {e}")
+        if TeamKeys.sender(key) != req.asker:
+            self._drop("ask_not_from_asker", "ask for robot %s on %s", req.asker, key)
+            return AskReply(kind="error", reason=f"an ask on {key} must come from the robot it names")
+        return req
+
+    def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes]:
+        req = self._decode_ask(key, payload)
+        if isinstance(req, AskReply):
+            return False, enc(req)
         if self.org == "broadcast":
             if req.asker not in self.alive() or req.asker == self.me:
                 return False, enc(AskReply(kind="error", reason="not a live robot of this team"))
@@ -470,7 +481,7 @@ class TeamRuntime:
             return True, enc(AskReply(kind="status", status=self.status()))
         if self.org == "fixed-leader":
             return self._serve_fixed(req)
-        return self._serve_ask(payload, recovering=True)
+        return self._serve_ask(key, payload, recovering=True)
 
     def _serve_fixed(self, req: AskRequest) -> tuple[bool, bytes]:
         alive = self.alive()
@@ -491,12 +502,10 @@ class TeamRuntime:
         return True, enc(AskReply(kind="answer", epoch=self.lead.epoch, holder=self.me, response=response,
                                   state=self.lead.state))
 
-    def _serve_ask(self, payload: bytes, recovering: bool) -> tuple[bool, bytes]:
-        try:
-            req = dec(payload, AskRequest)
-        except (msgspec.DecodeError, msgspec.ValidationError) as e:
-            self.stats.malformed["ask"] += 1
-            return False, enc(AskReply(kind="error", reason=f"malformed request: {e}"))
+    def _serve_ask(self, key: str, payload: bytes, recovering: bool) -> tuple[bool, bytes]:
+        req = self._decode_ask(key, payload)
+        if isinstance(req, AskReply):
+            return False, enc(req)
         alive = self.alive(fresh=recovering)
         with self.lock:
             lctx, refusal, state = self.lead.serve(req, alive, recovering=recovering)
@@ -527,7 +536,7 @@ class TeamRuntime:
     def _send_interrupts(self, interrupts: list[Interrupt]) -> None:
         for it in interrupts:
             self.stats.interrupts_sent += 1
-            self.bus.publish(f"agent/{it.robot}/interrupt", enc(it), "interrupt")
+            self.bus.publish(TeamKeys.interrupt(it.robot, self.me), enc(it), "interrupt")
 
     # ------------------------------------------------------------- listening
 
@@ -539,6 +548,9 @@ class TeamRuntime:
             claim = dec(payload, Claim)
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.stats.malformed["claim"] += 1
+            return
+        if TeamKeys.sender(key) != claim.holder:
+            self._drop("claim_not_from_holder", "claim for robot %s on %s", claim.holder, key)
             return
         alive = self.alive()
         with self.lock:
@@ -582,6 +594,9 @@ class TeamRuntime:
             it = dec(payload, Interrupt)
         except (msgspec.DecodeError, msgspec.ValidationError):
             self.stats.malformed["interrupt"] += 1
+            return
+        if TeamKeys.sender(key) != it.by:
+            self._drop("interrupt_not_from_sender", "interrupt by robot %s on %s", it.by, key)
             return
         with self.lock:
             ok = self.lead.on_interrupt(it)

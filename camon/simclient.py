@@ -1,5 +1,7 @@
-"""Talking to the simulator over Zenoh: the sim/episode query (reset, info,
-observe), for the robots, the launcher and the benchmarks."""
+"""Talking to the simulator over Zenoh, for the robots, the launcher and the
+benchmarks: a reset on sim/reset (the operator's key), the episode's info on
+sim/episode, a robot's current observation on agent/<id>/observe (its own
+key, so that access control can keep one robot from another's)."""
 
 from __future__ import annotations
 
@@ -28,8 +30,9 @@ class SimClient:
         self.session = session
         self.keys = keys
 
-    def _request(self, req: EpisodeRequest, kind: type, timeout: float) -> object:
-        replies = self.session.get(self.keys.episode, payload=encode(req), timeout=timeout)
+    def _request(self, req: EpisodeRequest, kind: type, timeout: float, key: str | None = None) -> object:
+        key = key or self.keys.episode
+        replies = self.session.get(key, payload=encode(req), timeout=timeout)
         for reply in replies:
             if reply.ok is not None:
                 try:
@@ -41,19 +44,20 @@ class SimClient:
             except MalformedMessage:
                 err = reply.err.payload.to_string()
             raise SimError(f"simulator refused {req.op}: {err}")
-        raise SimError(f"no simulator answered {req.op} on {self.keys.episode} within {timeout:g} s")
+        raise SimError(f"no simulator answered {req.op} on {key} within {timeout:g} s")
 
     def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
               timeout: float = 30.0, house: str = "small", token: str = "") -> EpisodeInfo:
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
                              house=house, token=token)
-        return self._request(req, EpisodeInfo, timeout)
+        return self._request(req, EpisodeInfo, timeout, self.keys.reset)
 
     def info(self, timeout: float = 5.0) -> EpisodeInfo:
         return self._request(EpisodeRequest(op="info"), EpisodeInfo, timeout)
 
     def observe(self, robot: int, timeout: float = 5.0) -> Observation:
-        return self._request(EpisodeRequest(op="observe", robot=robot), Observation, timeout)
+        return self._request(EpisodeRequest(op="observe", robot=robot), Observation, timeout,
+                             self.keys.observe(robot))
 
     def sim_alive(self, timeout: float = 1.0) -> bool:
         return any(r.ok is not None for r in self.session.liveliness().get(self.keys.alive_sim, timeout=timeout))

@@ -98,6 +98,12 @@ class SimServer:
         cb = zenoh.handlers.Callback
         self._entities.append(
             s.declare_queryable(self.keys.episode, cb(lambda q: put(("query", q)), None, indirect=False)))
+        # Resets and observations on keys of their own: under access control
+        # only the operator may query sim/reset, robot N only agent/N/observe.
+        self._entities.append(
+            s.declare_queryable(self.keys.reset, cb(lambda q: put(("query", q)), None, indirect=False)))
+        self._entities.append(
+            s.declare_queryable(self.keys.observe(), cb(lambda q: put(("query", q)), None, indirect=False)))
         self._entities.append(s.declare_subscriber(self.keys.act(), cb(
             lambda smp: put(("act", smp.payload.to_bytes(), str(smp.key_expr))), None, indirect=False)))
         self._entities.append(s.liveliness().declare_subscriber(self.keys.alive_agent(), cb(
@@ -177,7 +183,18 @@ class SimServer:
                 self._warn("malformed_query", "%s", e)
                 query.reply_err(encode(ErrorReply(error=str(e))))
                 return
+            key = str(query.key_expr)
             try:
+                if key == self.keys.reset:
+                    if req.op != "reset":
+                        raise ValueError(f"{key} takes resets only")
+                elif key.endswith("/observe"):
+                    if req.op != "observe" or Keys.robot_of(key) != req.robot:
+                        self._warn("foreign_observe", "an observe query for robot %s on %s", req.robot, key)
+                        raise ValueError(f"{key} takes the observe of its own robot only")
+                elif req.op != "info":
+                    raise ValueError(f"{key} answers info only: resets go to {self.keys.reset}, observations "
+                                     f"to {self.keys.observe()}")
                 if req.op == "reset":
                     if self.operator_token is not None and not hmac.compare_digest(req.token, self.operator_token):
                         self._warn("foreign_reset", "a reset without the operator's token")
@@ -194,7 +211,7 @@ class SimServer:
             except ValueError as e:
                 query.reply_err(encode(ErrorReply(error=str(e))))
                 return
-            query.reply(self.keys.episode, encode(reply))
+            query.reply(query.key_expr, encode(reply))
 
     def info(self) -> EpisodeInfo:
         w = self.world

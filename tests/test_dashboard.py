@@ -85,14 +85,14 @@ def test_counts_by_kind_and_by_robot_from_the_wire():
 
 def test_leader_timeline_bootstrap_handoff_lost_and_recovery():
     v, clock = view_with_team()
-    v.on_sample(f"{ROOT}/leader/claim", claim(0, 1, [RoomRecord(id=0, type="kitchen", centroid=(1.0, 2.0))]))
+    v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 1, [RoomRecord(id=0, type="kitchen", centroid=(1.0, 2.0))]))
     clock.t += 1
-    v.on_sample(f"{ROOT}/leader/claim", claim(1, 2))
-    v.on_sample(f"{ROOT}/leader/claim", claim(0, 1))  # stale: ignored
+    v.on_sample(f"{ROOT}/leader/claim/1", claim(1, 2))
+    v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 1))  # stale: ignored
     clock.t += 1
     v.on_alive("alive/agent/1", False)  # the holder dies
     clock.t += 1
-    v.on_sample(f"{ROOT}/leader/claim", claim(2, 3))
+    v.on_sample(f"{ROOT}/leader/claim/2", claim(2, 3))
     s = v.snapshot()
     assert [e["kind"] for e in s["timeline"]] == ["bootstrap", "handoff", "lost", "recovery"]
     assert s["timeline"][2] == {"t": 1002.0, "kind": "lost", "epoch": 2, "holder": 1, "robot": 1, "leader": True}
@@ -105,11 +105,11 @@ def test_leader_timeline_bootstrap_handoff_lost_and_recovery():
 
 def test_rooms_conversation_and_interrupts():
     v, _ = view_with_team()
-    v.on_sample(f"{ROOT}/leader/claim", claim(0, 1, [RoomRecord(id=3, type="bedroom", explored=0.5,
+    v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 1, [RoomRecord(id=3, type="bedroom", explored=0.5,
                                                                 centroid=(4.0, 5.0), explored_by=[1])]))
     v.on_sample(f"{ROOT}/telemetry/1", telemetry(1, 10, turns=[("robot 1", "I propose room 3."),
                                                              ("leader", "Robot 1 goes to room 3.")]))
-    v.on_sample(f"{ROOT}/agent/2/interrupt", enc(Interrupt(epoch=1, by=0, robot=2, room=4, thoughts="toilet")))
+    v.on_sample(f"{ROOT}/agent/2/interrupt/0", enc(Interrupt(epoch=1, by=0, robot=2, room=4, thoughts="toilet")))
     s = v.snapshot()
     assert s["rooms"] == [{"id": 3, "type": "bedroom", "x": 4.0, "y": 5.0, "explored": 0.5, "by": [1]}]
     assert [c["speaker"] for c in s["conversation"]] == ["robot 1", "leader", "leader (robot 0)"]
@@ -136,9 +136,9 @@ def test_score_frame_and_a_lost_simulator():
 
 def test_malformed_payloads_are_counted_and_change_nothing():
     v, _ = view_with_team()
-    v.on_sample(f"{ROOT}/leader/claim", claim(1, 4))
+    v.on_sample(f"{ROOT}/leader/claim/1", claim(1, 4))
     before = v.snapshot()
-    for key in ("leader/claim", "telemetry/1", "sim/score", "sim/frame", "agent/1/interrupt"):
+    for key in ("leader/claim/1", "telemetry/1", "sim/score", "sim/frame", "agent/1/interrupt/0"):
         v.on_sample(f"{ROOT}/{key}", b"\x00garbage")
     v.on_alive("alive/agent/notanumber", True)
     s = v.snapshot()
@@ -156,27 +156,29 @@ def test_forged_robots_and_claims_put_no_phantom_on_the_page():
               for i in range(3)]
     v.on_sample(f"{ROOT}/sim/score", encode(Score(episode=1, round=5, done=False, goals=["bed"], found=[],
                                                   metrics={}, dropped={}, robots=robots)))
-    v.on_sample(f"{ROOT}/leader/claim", claim(0, 3))
+    v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 3))
     before = v.snapshot()
     v.on_sample(f"{ROOT}/telemetry/99", telemetry(99, 10**6))  # an id no robot of the episode has
     v.on_sample(f"{ROOT}/telemetry/1", telemetry(2, 10))  # robot 2's report on robot 1's key
-    v.on_sample(f"{ROOT}/leader/claim", claim(99, 99))  # a ghost holder
-    v.on_sample(f"{ROOT}/leader/claim", claim(1, 2**64 - 1))  # an epoch that overflows
-    v.on_sample(f"{ROOT}/leader/claim", claim(2, 7))  # 7 mod 3 is robot 1's epoch, not robot 2's
+    v.on_sample(f"{ROOT}/leader/claim/99", claim(99, 99))  # a ghost holder
+    v.on_sample(f"{ROOT}/leader/claim/1", claim(1, 2**64 - 1))  # an epoch that overflows
+    v.on_sample(f"{ROOT}/leader/claim/2", claim(2, 7))  # 7 mod 3 is robot 1's epoch, not robot 2's
+    v.on_sample(f"{ROOT}/leader/claim/2", claim(1, 4))  # robot 1's claim put on robot 2's key
     s = v.snapshot()
     assert [r["id"] for r in s["robots"]] == [0, 1, 2]
     assert s["leader"]["holder"] == 0 and s["leader"]["epoch"] == 3
-    assert s["malformed"].get("foreign_robot") == 1 and s["malformed"].get("claim") == 3
+    # The ghost's claim is on a key no robot of the team has: foreign, like its telemetry.
+    assert s["malformed"].get("foreign_robot") == 2 and s["malformed"].get("claim") == 3
     assert s["malformed"].get("telemetry") == 1 and s["robots"][1]["step"] == before["robots"][1]["step"]
     # A supersession says so in the timeline.
-    v.on_sample(f"{ROOT}/leader/claim", enc(Claim(holder=1, epoch=4, why="supersede")))
+    v.on_sample(f"{ROOT}/leader/claim/1", enc(Claim(holder=1, epoch=4, why="supersede")))
     assert v.snapshot()["timeline"][-1]["kind"] == "supersession"
 
 
 def test_routes_and_metrics_parse_with_prometheus_client():
     v, _ = view_with_team()
     v.on_sample(f"{ROOT}/agent/1/act", b"x" * 10)
-    v.on_sample(f"{ROOT}/leader/claim", claim(1, 2))
+    v.on_sample(f"{ROOT}/leader/claim/1", claim(1, 2))
     v.on_sample(f"{ROOT}/telemetry/1", telemetry(1, 5, asks_new=[(0.0, 1.5, "leader"), (0.0, 700.0, "leader")],
                                                  llm=[3.0]))
     port = free_port()

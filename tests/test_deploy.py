@@ -80,64 +80,135 @@ def secure(tmp_path) -> Path:
     return d
 
 
-def _client(secure: Path, team: str | None, endpoint: str, password: str | None = None):
-    """A session config as a host of `team` would have it (None: TLS with no user)."""
+def _client(secure: Path, identity: str | None, endpoint: str, password: str | None = None):
+    """A session config as `identity` (alpha-robot-1, beta-operator, ...) would have it (None: TLS, no user)."""
     from camon.zconf import make_config
 
-    if team is None:
+    if identity is None:
         conf = make_config("client", connect=[endpoint])
     else:
-        conf = make_config("client", connect=[endpoint], config_file=str(secure / f"{team}.json5"))
+        conf = make_config("client", connect=[endpoint], config_file=str(secure / f"{identity}.json5"))
         if password is not None:
             conf.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
     conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(secure / "certs" / "ca.pem")))
     return conf
 
 
+def test_make_acl_writes_what_is_committed(tmp_path):
+    """deploy/secure's files are make-acl.py's output, so the two never drift apart."""
+    script = REPO / "deploy" / "secure" / "make-acl.py"
+    r = subprocess.run([sys.executable, str(script), "alpha:3", "beta:1", "--passwords", "example", "--out",
+                        str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    for f in sorted(tmp_path.iterdir()):
+        assert f.read_text() == (REPO / "deploy" / "secure" / f.name).read_text(), f.name
+    bad = subprocess.run([sys.executable, str(script), "alpha", "--out", str(tmp_path)], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "use TEAM:AGENTS" in bad.stderr
+
+
+def _robot0_forgeries(episode: int):
+    """A claim, an ask, an observation and an action in robot 0's name, well formed."""
+    from camon.leadership import AskRequest, Claim, Status, epoch_for
+    from camon.planning.state import Option, Proposal, RobotRecord
+    from camon.protocol import Action, Observation, encode
+    from camon.runtime import enc
+
+    claim = enc(Claim(holder=0, epoch=epoch_for(0, 10**6, 2)))
+    ask = enc(AskRequest(asker=0, epoch_seen=0, proposal=Proposal(locks=[], action=0),
+                         status=Status(robot=0, record=RobotRecord(id=0)), options=[Option(room=0, type="unknown")]))
+    obs = encode(Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=1, height=1,
+                             rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True))
+    act = encode(Action(episode=episode, robot=0, step=1, action="found"))
+    return claim, ask, obs, act
+
+
 @pytest.mark.slow
-def test_secure_episode_over_tls_with_users_and_team_access_control(procs, secure):
+def test_secure_episode_over_tls_with_a_user_per_robot_and_access_control(procs, secure):
     import zenoh
 
+    from camon.protocol import EpisodeInfo, EpisodeRequest, decode, encode
     from camon.zconf import ConfigError, free_port, open_session
 
     port = free_port()
     tls = f"tls/127.0.0.1:{port}"
     cwd = str(secure)
+    root = "camon/alpha"
     start_router(procs, tls, config="router.json5", cwd=cwd)
-    start_sim(procs, tls, "alpha", agents=2, goals=5, max_steps=150, config="alpha.json5", cwd=cwd)
+    start_sim(procs, tls, "alpha", agents=2, goals=5, max_steps=150, config="alpha-sim.json5", cwd=cwd)
     for rid in range(2):
-        start_agent(procs, rid, tls, "alpha", config="alpha.json5", cwd=cwd)
-    watch = ScoreWatch([tls], "alpha", conf=_client(secure, "alpha", tls))
-    beta = open_session(_client(secure, "beta", tls), wait_s=20)
-    beta2 = open_session(_client(secure, "beta", tls), wait_s=20)
+        start_agent(procs, rid, tls, "alpha", config=f"alpha-robot-{rid}.json5", cwd=cwd)
+    watch = ScoreWatch([tls], "alpha", conf=_client(secure, "alpha-dashboard", tls))
+    beta = open_session(_client(secure, "beta-operator", tls), wait_s=20)
+    beta2 = open_session(_client(secure, "beta-robot-0", tls), wait_s=20)
+    seen_by = open_session(_client(secure, "alpha-dashboard", tls), wait_s=20)
+    robot1 = open_session(_client(secure, "alpha-robot-1", tls), wait_s=20)
     cb = zenoh.handlers.Callback
+    reset = encode(EpisodeRequest(op="reset", seed=999, agents=1, goals=1, max_steps=5))
     try:
-        watch.until(lambda s: s.round >= 5, timeout=120, group=procs)
+        first = watch.until(lambda s: s.round >= 5, timeout=120, group=procs)
         # Another team's session is connected and works on its own keys ...
         own: list[str] = []
         beta.declare_subscriber("camon/beta/**", cb(lambda s: own.append(str(s.key_expr)), None, indirect=False))
         # ... but sees nothing of this team's, and cannot write into it.
         stolen: list[str] = []
-        beta.declare_subscriber("camon/alpha/**", cb(lambda s: stolen.append(str(s.key_expr)), None,
-                                                     indirect=False))
+        beta.declare_subscriber(f"{root}/**", cb(lambda s: stolen.append(str(s.key_expr)), None, indirect=False))
+        seen: list[tuple[str, bytes]] = []
+        seen_by.declare_subscriber(f"{root}/**", cb(lambda s: seen.append((str(s.key_expr), s.payload.to_bytes())),
+                                                    None, indirect=False))
         seen_by_alpha = watch.q.qsize()
         time.sleep(1.5)
-        beta2.put("camon/beta/hello", b"hi")
+        beta2.put("camon/beta/telemetry/0", b"hi")
         for i in range(20):
-            beta2.put(f"camon/alpha/agent/{i % 2}/act", b"\x00forged")
-            beta2.put("camon/alpha/leader/claim", b"\x00forged")
-        replies = list(beta2.get("camon/alpha/sim/episode", payload=b"{}", timeout=2.0))
-        tokens = list(beta2.liveliness().get("camon/alpha/**", timeout=1.0))
+            beta2.put(f"{root}/agent/{i % 2}/act", b"\x00forged")
+            beta2.put(f"{root}/leader/claim/0", b"\x00forged")
+        replies = list(beta2.get(f"{root}/sim/episode", payload=b"{}", timeout=2.0))
+        tokens = list(beta2.liveliness().get(f"{root}/**", timeout=1.0))
+        # Robot 1's credentials: its own keys work ...
+        robot1.put(f"{root}/leader/claim/1", b"\x00probe")
+        mine = [r for r in robot1.get(f"{root}/agent/1/observe",
+                                      payload=encode(EpisodeRequest(op="observe", robot=1)), timeout=5.0)]
+        # ... robot 0's do not: no claim, ask, observation or action in its name, no reset.
+        claim, ask, obs, act = _robot0_forgeries(first.episode)
+        robot1.put(f"{root}/leader/claim/0", claim)
+        robot1.put(f"{root}/agent/0/obs", obs)
+        robot1.put(f"{root}/agent/0/act", act)
+        asked = list(robot1.get(f"{root}/leader/ask/0", payload=ask, timeout=2.0))
+        observed = list(robot1.get(f"{root}/agent/0/observe",
+                                   payload=encode(EpisodeRequest(op="observe", robot=0)), timeout=2.0))
+        robot_reset = list(robot1.get(f"{root}/sim/reset", payload=reset, timeout=2.0))
         time.sleep(1.0)
-        assert own == ["camon/beta/hello"]
+        assert own == ["camon/beta/telemetry/0"]
         assert stolen == []
         assert watch.q.qsize() > seen_by_alpha  # the team's own traffic flowed meanwhile
         assert [r for r in replies if r.ok is not None] == []
         assert [t for t in tokens if t.ok is not None] == []
+        assert (f"{root}/leader/claim/1", b"\x00probe") in seen
+        assert [r for r in mine if r.ok is not None], "robot 1 could not observe as itself"
+        assert not [k for k, data in seen if data in (claim, obs, act)], "a forgery in robot 0's name got through"
+        assert asked == [] and observed == [] and robot_reset == []
         final = watch.until(lambda s: s.done, timeout=240, group=procs)
+        assert final.episode == first.episode  # nobody but the operator resets
+        time.sleep(1.0)  # the robots' last telemetry
+        # The team itself lost nothing to the policy: its asks were served, by a leader that moved.
+        from camon.runtime import Telemetry, dec
+
+        last = {}
+        for k, data in seen:
+            if k.startswith(f"{root}/telemetry/"):
+                t = dec(data, Telemetry)
+                last[t.robot] = t
+        assert sorted(last) == [0, 1]
+        assert sum(t.asks for t in last.values()) > 0
+        assert all(not t.fallbacks for t in last.values()), {r: t.fallbacks for r, t in last.items()}
+        assert max(t.epoch for t in last.values()) > 2, "the lead never moved"
+        # The operator's identity may.
+        with open_session(_client(secure, "alpha-operator", tls), wait_s=20) as operator:
+            (r,) = list(operator.get(f"{root}/sim/reset", payload=reset, timeout=30.0))
+            assert r.ok is not None and decode(r.ok.payload.to_bytes(), EpisodeInfo).episode == first.episode + 1
     finally:
-        beta.close()
-        beta2.close()
+        for s in (beta, beta2, seen_by, robot1):
+            s.close()
         watch.close()
     assert final.metrics["progress"] > 0
     # The forged actions never reached the simulator.
@@ -145,8 +216,8 @@ def test_secure_episode_over_tls_with_users_and_team_access_control(procs, secur
     for rid in range(2):
         assert procs.wait(f"agent{rid}", 30) == 0
     # Without credentials, with a wrong password, or over plain TCP: no session.
-    for conf in (_client(secure, None, tls), _client(secure, "alpha", tls, password="wrong"),
-                 _client(secure, "alpha", f"tcp/127.0.0.1:{port}")):
+    for conf in (_client(secure, None, tls), _client(secure, "alpha-robot-0", tls, password="wrong"),
+                 _client(secure, "alpha-robot-0", f"tcp/127.0.0.1:{port}")):
         with pytest.raises(ConfigError, match="cannot open a Zenoh session"):
             open_session(conf).close()
 

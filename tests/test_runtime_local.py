@@ -6,8 +6,9 @@ import asyncio
 import msgspec
 
 from camon.bus import LocalBus
-from camon.leadership import AskReply, Status
+from camon.leadership import AskReply, Claim, Interrupt, Status
 from camon.planning import MemberContext, Option, Planner, Progress, Proposal, RobotRecord, RoomRecord
+from camon.protocol import TeamKeys
 from camon.runtime import TeamRuntime, dec, enc
 
 GOALS = ["bed", "toilet", "sofa"]
@@ -53,7 +54,7 @@ def test_bootstrap_and_handoff_over_the_bus():
     # Robot 1's claim confirmed the grant: robot 0 holds nothing pending.
     assert not r0.lead.handing_over
     # The leader's queryable moved with the role.
-    leaders = [s for s in net.servers if s[0] == "leader"]
+    leaders = [s for s in net.servers if s[0] == TeamKeys.LEADER_ASKS]
     assert len(leaders) == 1 and leaders[0][3] is r1.bus.stats
     # Robot 2 asks the new holder; robot 1's lock on bed is kept from robot 2.
     b = decide(r2, locks=("bed",))
@@ -67,16 +68,19 @@ def test_queries_that_are_not_from_a_live_robot_change_nothing():
     r0.maybe_bootstrap()
     stray = LocalBus(net)  # any client, no robot token
     for payload in (b"", b"\x00garbage", msgspec.msgpack.encode({"asker": 1})):
-        (reply,) = stray.request("leader", payload, "ask")
+        (reply,) = stray.request(TeamKeys.leader_ask(1), payload, "ask")
         assert not reply.ok and dec(reply.payload, AskReply).kind == "error"
     # A well-formed request in the name of a robot that is not alive.
     req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
     ghost = msgspec.structs.replace(req, asker=7, status=msgspec.structs.replace(req.status, robot=7,
                                                                                record=RobotRecord(id=7)))
-    (reply,) = stray.request("leader", enc(ghost), "ask")
+    (reply,) = stray.request(TeamKeys.leader_ask(7), enc(ghost), "ask")
     assert not reply.ok and "not a live robot" in dec(reply.payload, AskReply).reason
+    # Robot 1's ask on a key that names another robot: the key is who asks.
+    (reply,) = stray.request(TeamKeys.leader_ask(0), enc(req), "ask")
+    assert not reply.ok and "must come from the robot it names" in dec(reply.payload, AskReply).reason
     assert r0.lead.leading and r0.lead.epoch == 2 and r0.stats.handoffs == 0
-    assert r0.stats.malformed["ask"] == 3
+    assert r0.stats.malformed["ask"] == 3 and r0.stats.dropped["ask_not_from_asker"] == 1
 
 
 def test_broadcast_asks_everyone_and_fixed_leader_keeps_the_lead():
@@ -96,3 +100,19 @@ def test_no_leader_left_falls_back_to_the_proposal():
     net.servers.clear()
     a = decide(r1)
     assert a.source == "fallback" and r1.stats.fallbacks["no_leader"] == 1
+
+
+def test_claims_and_interrupts_on_another_robots_key_change_nothing():
+    net, (r0, r1, r2) = team(3)
+    r0.maybe_bootstrap()
+    stray = LocalBus(net)
+    # Robot 1's claim at an epoch of its own, but put on robot 2's key.
+    stray.publish(TeamKeys.claim(2), enc(Claim(holder=1, epoch=4, state=r0.lead.state)), "claim")
+    assert r0.lead.leading and r2.lead.holder == 0 and r2.lead.epoch == 3
+    assert r2.stats.dropped["claim_not_from_holder"] == 1
+    # An interrupt signed by the leader, put on robot 1's key.
+    stray.publish(TeamKeys.interrupt(2, 1), enc(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
+    assert r2._pending_interrupt is None and r2.stats.dropped["interrupt_not_from_sender"] == 1
+    # The same interrupt on the leader's own key is taken.
+    stray.publish(TeamKeys.interrupt(2, 0), enc(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
+    assert r2._pending_interrupt is not None

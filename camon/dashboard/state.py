@@ -145,8 +145,8 @@ class TeamView:
             self.messages[kind] += 1
             self.bytes[kind] += len(payload)
             rid = Keys.robot_of(key)
-            if rid is None and kind == "telemetry":
-                rid = _last_int(key)
+            if rid is None and kind in ("telemetry", "claim"):
+                rid = _last_int(key)  # the robot that put it: telemetry/<id>, leader/claim/<id>
             if rid is not None and self.team_ids is not None and rid not in self.team_ids:
                 # An id no robot of the episode has (another client's put): no phantom robot.
                 self.malformed["foreign_robot"] += 1
@@ -162,7 +162,10 @@ class TeamView:
                         raise ValueError(f"telemetry for robot {t.robot} on {key}")
                     self._on_telemetry(t, now)
                 elif kind == "claim":
-                    self._on_claim(dec(payload, Claim), now)
+                    c = dec(payload, Claim)
+                    if c.holder != rid:
+                        raise ValueError(f"claim for robot {c.holder} on {key}")
+                    self._on_claim(c, now)
                 elif kind == "interrupt":
                     it = dec(payload, Interrupt)
                     self.conversation.append({"t": now, "speaker": f"leader (robot {it.by})",
