@@ -4,7 +4,9 @@ simulator's Zenoh keys, and its team over the bus (camon.runtime)."""
 from __future__ import annotations
 
 import logging
+import os
 import queue
+import threading
 import time
 
 import zenoh
@@ -24,6 +26,22 @@ TELEMETRY_EVERY = 5
 BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exist
 SIM_GONE_S = 3.0  # the simulator's token gone this long while teammates' stay: it is gone for good
 SIM_GONE = "sim-gone"
+THREAD_DIED = "thread-died"
+FAULT_ENV = "CAMON_FAULT"  # test hook: "bus-thread@STEP" kills this robot's bus thread at that step
+
+
+class InjectedFault(BaseException):
+    """Raised on purpose by CAMON_FAULT, past every `except Exception` of the bus."""
+
+
+def _fault_step(robot: int) -> int | None:
+    """The step of a CAMON_FAULT=bus-thread[:ROBOT]@STEP meant for this robot."""
+    spec = os.environ.get(FAULT_ENV, "")
+    what, _, at = spec.partition("@")
+    name, _, rid = what.partition(":")
+    if name != "bus-thread" or not at.isdigit() or (rid and rid != str(robot)):
+        return None
+    return int(at)
 
 
 class CamonRobot:
@@ -60,6 +78,18 @@ class CamonRobot:
         bus = ZenohBus(s, self.keys.root)
         token = bus.token(f"alive/agent/{self.id}")
         team = agent = watch = None
+        # A robot whose internal thread dies (the bus's server or a
+        # subscriber's dispatcher) cannot serve its team any more: it says
+        # so, with the traceback, and exits non-zero instead of going on half alive.
+        hook = threading.excepthook
+
+        def on_thread_death(a: threading.ExceptHookArgs) -> None:
+            name = a.thread.name if a.thread is not None else "?"
+            log.critical("internal thread %s died", name, exc_info=(a.exc_type, a.exc_value, a.exc_traceback))
+            put((THREAD_DIED, name))
+
+        threading.excepthook = on_thread_death
+        fault_at = _fault_step(self.id)
         try:
             try:
                 info = self.sim.wait_for_episode(self.args.wait, stop)
@@ -115,6 +145,10 @@ class CamonRobot:
                 if isinstance(item, tuple) and item[0] == SIM_GONE:
                     sim_gone_at = None if item[1] else (sim_gone_at or time.monotonic())
                     continue
+                if isinstance(item, tuple) and item[0] == THREAD_DIED:
+                    log.error("internal thread %s died at step %d (traceback above): giving up", item[1],
+                              last_step)
+                    return 1
                 last_obs_at = time.monotonic()
                 try:
                     obs = item if isinstance(item, Observation) else decode(item, Observation)
@@ -146,6 +180,8 @@ class CamonRobot:
                         log.info("observation %d again: action sent again", obs.step)
                     continue
                 last_step = obs.step
+                if obs.step == fault_at:
+                    bus.later(_die)
                 team.apply_pending(agent)
                 if obs.step == BOOTSTRAP_STEP:
                     team.maybe_bootstrap()
@@ -161,6 +197,7 @@ class CamonRobot:
                      sorted(agent.my_found) if agent else [])
             return 0
         finally:
+            threading.excepthook = hook
             if team is not None:
                 team.close()
             if watch is not None:
@@ -171,3 +208,7 @@ class CamonRobot:
             bus.close()
             sub.undeclare()
             act_pub.undeclare()
+
+
+def _die() -> None:
+    raise InjectedFault(f"{FAULT_ENV} asked for it")

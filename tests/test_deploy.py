@@ -257,3 +257,24 @@ def test_robots_see_the_simulator_go_and_exit_within_seconds(procs, endpoint, tm
     for rid in range(2):
         log = (tmp_path / "logs" / f"agent{rid}.log").read_text()
         assert "the simulator's liveliness token is gone" in log, log[-2000:]
+
+
+@pytest.mark.slow
+def test_a_robot_whose_internal_thread_dies_exits_with_the_traceback(procs, endpoint, tmp_path):
+    """Robot 1's bus thread (its queryables' answers) dies at step 20: robot 1
+    exits 1 with the traceback instead of staying half alive; robot 0 finishes."""
+    start_router(procs, endpoint)
+    watch = ScoreWatch([endpoint], "dies")
+    try:
+        start_sim(procs, endpoint, "dies", agents=2, max_steps=150)
+        start_agent(procs, 0, endpoint, "dies")
+        start_agent(procs, 1, endpoint, "dies", env={"CAMON_FAULT": "bus-thread:1@20"})
+        assert procs.wait("agent1", 120) == 1
+        final = watch.until(lambda s: s.done, timeout=240, group=procs)
+    finally:
+        watch.close()
+    assert procs.wait("agent0", 30) == 0
+    assert final.robots[1].steps < final.robots[0].steps
+    log = (tmp_path / "logs" / "agent1.log").read_text()
+    assert "internal thread bus-server died" in log and "Traceback" in log and "InjectedFault" in log, log[-2000:]
+    assert "giving up" in log

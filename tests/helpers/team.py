@@ -37,11 +37,12 @@ def start_sim(group: ProcessGroup, connect: str, team: str, *, seed: int = 4, ag
 
 
 def start_agent(group: ProcessGroup, rid: int, connect: str, team: str, *, ns: str | None = None,
-                config: str | None = None, cwd: str | None = None, lease_ms: int = 1000, args: Sequence[str] = ()):
+                config: str | None = None, cwd: str | None = None, lease_ms: int = 1000, args: Sequence[str] = (),
+                env: dict[str, str] | None = None):
     extra = (["--config", config] if config else []) + list(args)
     return group.spawn(f"agent{rid}", prefix(ns) + python_cmd(
         "agent_process.main", "--id", str(rid), "--connect", connect, "--team", team, "--seed", "4",
-        "--lease-ms", str(lease_ms), *extra), cwd=cwd)
+        "--lease-ms", str(lease_ms), *extra), cwd=cwd, env=env)
 
 
 class ScoreWatch:
