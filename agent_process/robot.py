@@ -17,8 +17,8 @@ from camon.describe import Describer
 from camon.perception.mapping import CameraModel
 from camon.planning import Planner
 from camon.planning.log import ConversationLog
-from camon.protocol import Action, Keys, MalformedMessage, Observation, decode, encode
-from camon.runtime import TeamRuntime, enc
+from camon.protocol import Action, Keys, MalformedMessage, Observation, TeamKeys, decode, encode
+from camon.runtime import TeamRuntime
 from camon.simclient import SimClient, SimError
 
 log = logging.getLogger("camon.agent")
@@ -189,9 +189,9 @@ class CamonRobot:
                 last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action))
                 act_pub.put(last_act)
                 if obs.step % TELEMETRY_EVERY == 0:
-                    bus.publish(f"telemetry/{self.id}", enc(team.telemetry(agent)), "telemetry")
+                    bus.publish(TeamKeys.telemetry(self.id), encode(team.telemetry(agent)), "telemetry")
             if team is not None and agent is not None:
-                bus.publish(f"telemetry/{self.id}", enc(team.telemetry(agent, done=True)), "telemetry")
+                bus.publish(TeamKeys.telemetry(self.id), encode(team.telemetry(agent, done=True)), "telemetry")
                 time.sleep(0.2)  # let the last report leave before the session closes
             log.info("episode over for me at step %d: found %s", agent.step if agent else -1,
                      sorted(agent.my_found) if agent else [])

@@ -30,8 +30,7 @@ class _Watch:
     def __init__(self, session, team: str):
         import zenoh
 
-        from camon.leadership import Claim
-        from camon.runtime import dec
+        from camon.protocol import Claim, decode
 
         self.lock = threading.Lock()
         self.holder: tuple[int, int] | None = None  # (epoch, holder)
@@ -42,7 +41,7 @@ class _Watch:
 
         def on_claim(s):
             try:
-                c = dec(s.payload.to_bytes(), Claim)
+                c = decode(s.payload.to_bytes(), Claim)
             except Exception:
                 return
             with self.lock:

@@ -61,8 +61,8 @@ class _Scratch:
 def _robot(endpoint: str, team: str, rid: int, agents: int, asks: int, seconds: float, announce: bool = False,
            rejoin: bool = False) -> int:
     from camon.bus import ZenohBus
-    from camon.leadership import Status
     from camon.planning import MemberContext, Option, Planner, Progress, RobotRecord, RoomRecord
+    from camon.protocol import Status
     from camon.runtime import TeamRuntime
 
     goals = ["bed", "toilet", "sofa"]

@@ -52,9 +52,19 @@ class Chaos:
 def _forge(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entry: dict) -> dict:
     """Hostile but well-formed team messages from a client that is no robot."""
     episode = entry.pop("episode")
-    from camon.leadership import AskReply, AskRequest, Claim, GlobalState, Status, epoch_for
-    from camon.planning.state import Option, Proposal, RobotRecord
-    from camon.runtime import dec, enc
+    from camon.protocol import (
+        AskReply,
+        AskRequest,
+        Claim,
+        GlobalState,
+        Option,
+        Proposal,
+        RobotRecord,
+        Status,
+        decode,
+        encode,
+        epoch_for,
+    )
 
     holder = watch.holder()
     with watch.lock:
@@ -83,7 +93,7 @@ def _forge(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entry: dic
                   Claim(holder=victim, epoch=epoch_for(victim, top + 2, cfg.agents), state=GlobalState())]
         entry["forged"] = []
         for c in claims:
-            data = enc(c)
+            data = encode(c)
             with watch.lock:
                 watch.forged.add(data)
             # On the key of the robot it names: without access control nothing
@@ -96,10 +106,10 @@ def _forge(ch: Chaos, watch, session: zenoh.Session, keys: Keys, cfg, entry: dic
                          status=Status(robot=victim, record=RobotRecord(id=victim)),
                          options=[Option(room=0, type="unknown")])
         kinds = []
-        for r in session.get(f"{keys.root}/{TeamKeys.leader_ask(victim)}", payload=enc(req), timeout=2.0):
+        for r in session.get(f"{keys.root}/{TeamKeys.leader_ask(victim)}", payload=encode(req), timeout=2.0):
             data = (r.ok or r.err).payload.to_bytes()
             try:
-                kinds.append(dec(data, AskReply).kind)
+                kinds.append(decode(data, AskReply).kind)
             except Exception:
                 kinds.append("not_an_answer")
         entry["replies"] = kinds

@@ -23,7 +23,18 @@ import zenoh
 
 from camon.chaos import Chaos, do_chaos
 from camon.procgroup import ProcessGroup, python_cmd
-from camon.protocol import HOUSE_SIZES, Keys, MalformedMessage, Score, TeamKeys, decode, wire_kind
+from camon.protocol import (
+    HOUSE_SIZES,
+    Claim,
+    Keys,
+    MalformedMessage,
+    Score,
+    TeamKeys,
+    Telemetry,
+    decode,
+    lock_violations,
+    wire_kind,
+)
 from camon.simclient import SimClient, SimError
 from camon.zconf import free_port, make_config, open_session
 
@@ -167,11 +178,6 @@ class _Watch:
     telemetry."""
 
     def __init__(self):
-        # Imported here, once: the launcher itself needs none of the robot's code.
-        from camon.leadership import Claim
-        from camon.runtime import Telemetry, dec
-
-        self._Claim, self._Telemetry, self._dec = Claim, Telemetry, dec
         self.lock = threading.Lock()
         self.messages: dict[str, int] = {}
         self.bytes: dict[str, int] = {}
@@ -193,13 +199,13 @@ class _Watch:
                 with self.lock:
                     if bytes(data) in self.forged:
                         return
-                c = self._dec(data, self._Claim)
+                c = decode(data, Claim)
                 if TeamKeys.sender(key) != c.holder:
                     raise ValueError(f"claim for robot {c.holder} on {key}")
                 with self.lock:
                     self.claims.append((time.time(), c))
             elif kind == "telemetry":
-                t = self._dec(data, self._Telemetry)
+                t = decode(data, Telemetry)
                 if TeamKeys.sender(key) != t.robot or \
                         not 0 <= t.robot < self.agents:
                     raise ValueError(f"telemetry for robot {t.robot} on {key}: not a robot of this team")
@@ -295,7 +301,6 @@ TEAM_KINDS = ("ask", "ask_reply", "leader_ask", "leader_ask_reply", "recover_ask
 
 
 def _result(cfg, info, last, group, watch: _Watch, chaos: list[dict], log_dir: str, t0: float) -> dict:
-    from camon.leadership import lock_violations
 
     with watch.lock:
         tel = dict(watch.telemetry)

@@ -39,26 +39,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import msgspec
 
-from camon.planning.state import (
-    Coordination,
-    Directive,
-    LeaderContext,
+from camon.planning.state import Coordination, Directive, LeaderContext, Progress
+from camon.protocol import (
+    EPOCH_MAX,
+    AskReply,
+    AskRequest,
+    Claim,
+    GlobalState,
+    Interrupt,
     Option,
-    Progress,
     Proposal,
     Response,
     RobotRecord,
     RoomRecord,
+    Status,
+    epoch_for,
+    lock_violations,
 )
-from camon.protocol import SCHEMA_VERSION
 
 SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
 CHAIN_MAX = 8
-EPOCH_MAX = 2**53  # exact in every JSON reader; a claim beyond is refused
 
 
 @dataclass(frozen=True)
@@ -70,100 +73,6 @@ class Timing:
     in_touch_s: float = 5.0  # ... by a robot that accepted a claim this recently (a rejoining one cannot judge)
     supersede_after: int = 4  # asks in a row that a live holder leaves unanswered ...
     supersede_window_s: float = 1.0  # ... over at least this long: the holder is superseded
-
-
-def epoch_for(robot: int, above: int, team_size: int) -> int:
-    """The smallest epoch above `above` that `robot` may hold (e = robot mod N)."""
-    n = max(1, team_size)
-    e = above + 1
-    return e + (robot - e) % n
-
-
-class _M(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
-    v: int = SCHEMA_VERSION
-
-    def __post_init__(self) -> None:
-        # Decoding fails (msgspec.ValidationError) on another schema version.
-        if self.v != SCHEMA_VERSION:
-            raise ValueError(f"schema version {self.v}, this robot speaks {SCHEMA_VERSION}")
-
-
-class GlobalState(_M):
-    """S_g: what the team knows. Rooms have team-wide ids; `aliases` maps a
-    robot's own room id ("robot:room") to the team-wide one. Locks are a list
-    of (goal, robot) so that a double lock is visible on the wire."""
-
-    robots: list[RobotRecord] = []
-    rooms: list[RoomRecord] = []
-    aliases: dict[str, int] = {}
-    found: list[str] = []
-    locks: list[tuple[str, int]] = []
-    steps: int = 0
-    max_steps: int = 0
-
-    def robot(self, rid: int) -> RobotRecord | None:
-        return next((r for r in self.robots if r.id == rid), None)
-
-    def holder_of(self, goal: str) -> int | None:
-        return next((rid for g, rid in self.locks if g == goal), None)
-
-
-class Status(_M):
-    """A robot's state, sent with every ask and served for the bootstrap."""
-
-    robot: int
-    record: RobotRecord
-    rooms: list[RoomRecord] = []
-    found: list[str] = []
-    steps: int = 0
-    max_steps: int = 0
-
-
-class AskRequest(_M):
-    asker: int
-    epoch_seen: int
-    proposal: Proposal
-    status: Status
-    options: list[Option]
-    recover_from: int | None = None  # the dead holder, when asking a previous one
-
-
-class AskReply(_M):
-    """grant: the response and leadership; answer: the response only (the
-    fixed leader); status: a robot's state (broadcast); redirect, error."""
-
-    kind: Literal["grant", "answer", "status", "redirect", "error"]
-    epoch: int = 0
-    holder: int | None = None
-    chain: list[int] = []
-    response: Response | None = None
-    state: GlobalState | None = None
-    status: Status | None = None
-    reason: str = ""
-
-
-ClaimWhy = Literal["", "bootstrap", "fixed", "grant", "alone", "refute", "supersede", "take_back"]
-
-
-class Claim(_M):
-    holder: int
-    epoch: int
-    chain: list[int] = []
-    state: GlobalState | None = None
-    # How the holder came to lead (the leader timeline): a grant, the
-    # bootstrap, leading alone, a refutation, a supersession, a grant taken back.
-    why: ClaimWhy = ""
-
-
-class Interrupt(_M):
-    epoch: int
-    by: int
-    robot: int
-    room: int | None = None  # team-wide room id
-    local_room: int | None = None  # the robot's own id for it, when known
-    point: tuple[float, float] | None = None  # the room's centroid
-    locks: list[str] = []
-    thoughts: str = ""
 
 
 # ------------------------------------------------------------------ merging
@@ -638,9 +547,3 @@ def state_problem(state: GlobalState, goals: list[str]) -> str | None:
     return None
 
 
-def lock_violations(state: GlobalState) -> tuple[int, int]:
-    """(double locks, locks on found goals) in a state: both must be 0."""
-    goals = [g for g, _ in state.locks]
-    double = len(goals) - len(set(goals))
-    found = sum(1 for g in goals if g in state.found)
-    return double, found

@@ -18,81 +18,32 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
-import msgspec
-
 from camon.agent import Agent, Assignment
 from camon.bus import Bus
-from camon.leadership import (
+from camon.leadership import Leadership, lock_violations, merge_status
+from camon.planning import Decision, MemberContext, Planner, Turn
+from camon.protocol import (
     AskReply,
     AskRequest,
     Claim,
     GlobalState,
     Interrupt,
-    Leadership,
+    MalformedMessage,
+    Proposal,
+    RobotRecord,
+    RoomRecord,
     Status,
-    lock_violations,
-    merge_status,
+    TeamKeys,
+    Telemetry,
+    decode,
+    encode,
 )
-from camon.planning import Decision, MemberContext, Planner, Proposal, RobotRecord, RoomRecord, Turn
-from camon.protocol import SCHEMA_VERSION, TeamKeys
 
 log = logging.getLogger("camon.runtime")
 
 ORGANIZATIONS = ("camon", "fixed-leader", "broadcast", "independent")
 ASK_TIMEOUT_S = 1.5  # one get; a busy leader on a loaded machine still answers within it
 DECIDE_DEADLINE_S = 4.0  # after this, the robot acts on its own proposal
-
-
-class Telemetry(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
-    v: int = SCHEMA_VERSION
-    robot: int
-    t: float
-    step: int
-    x: float
-    y: float
-    organization: str
-    holder: int | None
-    epoch: int
-    leading: bool
-    locks: list[str]
-    found: list[str]
-    target: int | None
-    asks: int
-    asks_new: list[tuple[float, float, str]] = []  # (start time, ms, outcome) since the last report
-    llm_ms_new: list[float] = []  # planner call latencies since the last report
-    turns_new: list[tuple[str, str]] = []  # (speaker, text) of the conversation since the last report
-    handoffs: int = 0
-    recoveries: int = 0
-    interrupts_sent: int = 0
-    supersessions: int = 0  # silent live holders this robot superseded
-    refutations: int = 0  # forged claims in this robot's name it refuted
-    grants_taken_back: int = 0  # grants never confirmed by their grantee's claim
-    dropped: dict[str, int] = {}  # team messages refused, by reason
-    fallbacks: dict[str, int] = {}
-    sent: dict[str, int] = {}
-    sent_bytes: dict[str, int] = {}
-    received: dict[str, int] = {}
-    received_bytes: dict[str, int] = {}
-    done: bool = False
-
-    def __post_init__(self) -> None:
-        # Decoding fails (msgspec.ValidationError) on another schema version or a robot id
-        # no team has; the dashboard and the launcher drop such telemetry.
-        if self.v != SCHEMA_VERSION:
-            raise ValueError(f"telemetry of schema version {self.v}, expected {SCHEMA_VERSION}")
-        if not 0 <= self.robot < 10_000 or not 0 <= self.step < 10**9:
-            raise ValueError(f"telemetry for robot {self.robot} at step {self.step}: out of range")
-
-
-_enc = msgspec.msgpack.Encoder()
-
-
-def enc(obj) -> bytes:
-    return _enc.encode(obj)
-
-
-def dec(data: bytes, kind):
-    return msgspec.msgpack.decode(data, type=kind)
 
 
 @dataclass
@@ -215,7 +166,7 @@ class TeamRuntime:
         if claim is None:
             return
         self.stats.claims += 1
-        self.bus.publish(TeamKeys.claim(self.me), enc(claim), "claim")
+        self.bus.publish(TeamKeys.claim(self.me), encode(claim), "claim")
 
     def alive(self, fresh: bool = False) -> set[int]:
         """Live robots: as the liveliness subscriber knows them (instantly,
@@ -248,8 +199,8 @@ class TeamRuntime:
         for r in self.bus.request(TeamKeys.status("*", self.me), b"", "status_get", timeout=1.0):
             if r.ok:
                 try:
-                    st = dec(r.payload, Status)
-                except (msgspec.DecodeError, msgspec.ValidationError):
+                    st = decode(r.payload, Status)
+                except MalformedMessage:
                     self.stats.malformed["status"] += 1
                     continue
                 if st.robot != self.me:
@@ -294,10 +245,10 @@ class TeamRuntime:
         # A get to a robot whose token goes (SIGKILL, or a hung robot past its
         # lease) ends then, not at its timeout.
         abandon = (lambda: to not in self.alive()) if to is not None and self._watch is not None else None
-        for r in self.bus.request(key, enc(req), kind, timeout=ASK_TIMEOUT_S, abandon=abandon):
+        for r in self.bus.request(key, encode(req), kind, timeout=ASK_TIMEOUT_S, abandon=abandon):
             try:
-                out.append(dec(r.payload, AskReply))
-            except (msgspec.DecodeError, msgspec.ValidationError):
+                out.append(decode(r.payload, AskReply))
+            except MalformedMessage:
                 # Not a robot's answer: Zenoh's own error reply (a replier that
                 # timed out: hung, not gone) or garbage. Either way no answer.
                 self._drop("reply_not_an_answer" if not r.ok else "malformed_reply", "reply on %s", key)
@@ -442,7 +393,7 @@ class TeamRuntime:
         self.bus.later(lambda: self._announce(claim))
 
     def _announce(self, claim: Claim) -> None:
-        self.bus.publish(TeamKeys.claim(self.me), enc(claim), "claim")
+        self.bus.publish(TeamKeys.claim(self.me), encode(claim), "claim")
         with self.lock:
             leading = self.lead.leading and self.lead.epoch == claim.epoch
         if leading and self._leader_q is None:
@@ -460,8 +411,8 @@ class TeamRuntime:
         """The ask, or the error to answer with. The asker is the one the key
         names (under access control, the only one who may ask on it)."""
         try:
-            req = dec(payload, AskRequest)
-        except (msgspec.DecodeError, msgspec.ValidationError) as e:
+            req = decode(payload, AskRequest)
+        except MalformedMessage as e:
             self.stats.malformed["ask"] += 1
             return AskReply(kind="error", reason=f"malformed request: {e}")
         if TeamKeys.sender(key) != req.asker:
@@ -472,13 +423,13 @@ class TeamRuntime:
     def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes]:
         req = self._decode_ask(key, payload)
         if isinstance(req, AskReply):
-            return False, enc(req)
+            return False, encode(req)
         if self.org == "broadcast":
             if req.asker not in self.alive() or req.asker == self.me:
-                return False, enc(AskReply(kind="error", reason="not a live robot of this team"))
+                return False, encode(AskReply(kind="error", reason="not a live robot of this team"))
             if self.agent is not None:
                 self._found |= set(req.status.found)
-            return True, enc(AskReply(kind="status", status=self.status()))
+            return True, encode(AskReply(kind="status", status=self.status()))
         if self.org == "fixed-leader":
             return self._serve_fixed(req)
         return self._serve_ask(key, payload, recovering=True)
@@ -487,25 +438,25 @@ class TeamRuntime:
         alive = self.alive()
         with self.lock:
             if not self.lead.leading:
-                return False, enc(AskReply(kind="error", reason="not the fixed leader"))
+                return False, encode(AskReply(kind="error", reason="not the fixed leader"))
             refusal = self.lead.check(req, alive)
             if refusal is not None:
                 self.stats.refused[refusal.reason[:40]] += 1
-                return False, enc(refusal)
+                return False, encode(refusal)
             lctx, state = self.lead.own_context(req, alive)
             if lctx is None:
-                return False, enc(AskReply(kind="error", reason="none of the options is a known room"))
+                return False, encode(AskReply(kind="error", reason="none of the options is a known room"))
             c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
             # The fixed leader answers the asker only; it sends no interrupts.
             response, _ = self.lead.decide_as_leader(lctx, state, c)
             self._state = self.lead.state
-        return True, enc(AskReply(kind="answer", epoch=self.lead.epoch, holder=self.me, response=response,
+        return True, encode(AskReply(kind="answer", epoch=self.lead.epoch, holder=self.me, response=response,
                                   state=self.lead.state))
 
     def _serve_ask(self, key: str, payload: bytes, recovering: bool) -> tuple[bool, bytes]:
         req = self._decode_ask(key, payload)
         if isinstance(req, AskReply):
-            return False, enc(req)
+            return False, encode(req)
         alive = self.alive(fresh=recovering)
         with self.lock:
             lctx, refusal, state = self.lead.serve(req, alive, recovering=recovering)
@@ -516,7 +467,7 @@ class TeamRuntime:
                 return True, None
             if refusal is not None:
                 self.stats.refused[refusal.reason[:40]] += 1
-                return refusal.kind != "error", enc(refusal)
+                return refusal.kind != "error", encode(refusal)
             c = self.planner.run(self.planner.coordinate(lctx), self._loop).value
             reply, interrupts = self.lead.grant(req, lctx, state, c, recovering=recovering, now=time.monotonic())
             self.stats.handoffs += 1
@@ -531,22 +482,22 @@ class TeamRuntime:
             # without anyone answering.
             self._send_interrupts(interrupts)
 
-        return True, enc(reply), then
+        return True, encode(reply), then
 
     def _send_interrupts(self, interrupts: list[Interrupt]) -> None:
         for it in interrupts:
             self.stats.interrupts_sent += 1
-            self.bus.publish(TeamKeys.interrupt(it.robot, self.me), enc(it), "interrupt")
+            self.bus.publish(TeamKeys.interrupt(it.robot, self.me), encode(it), "interrupt")
 
     # ------------------------------------------------------------- listening
 
     def _serve_status(self, key: str, payload: bytes) -> tuple[bool, bytes]:
-        return True, enc(self.status())
+        return True, encode(self.status())
 
     def _on_claim(self, key: str, payload: bytes) -> None:
         try:
-            claim = dec(payload, Claim)
-        except (msgspec.DecodeError, msgspec.ValidationError):
+            claim = decode(payload, Claim)
+        except MalformedMessage:
             self.stats.malformed["claim"] += 1
             return
         if TeamKeys.sender(key) != claim.holder:
@@ -591,8 +542,8 @@ class TeamRuntime:
 
     def _on_interrupt(self, key: str, payload: bytes) -> None:
         try:
-            it = dec(payload, Interrupt)
-        except (msgspec.DecodeError, msgspec.ValidationError):
+            it = decode(payload, Interrupt)
+        except MalformedMessage:
             self.stats.malformed["interrupt"] += 1
             return
         if TeamKeys.sender(key) != it.by:

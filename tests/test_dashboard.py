@@ -22,10 +22,8 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from camon.dashboard.app import make_app
 from camon.dashboard.state import TeamView
-from camon.leadership import Claim, GlobalState, Interrupt
 from camon.planning import RoomRecord
-from camon.protocol import Frame, RobotScore, Score, encode
-from camon.runtime import Telemetry, enc
+from camon.protocol import Claim, Frame, GlobalState, Interrupt, RobotScore, Score, Telemetry, encode
 from camon.zconf import free_port
 
 ROOT = "camon/t"
@@ -41,14 +39,14 @@ class Clock:
 
 
 def telemetry(rid: int, step: int, asks_new=(), llm=(), turns=(), sent=None, leading=False) -> bytes:
-    return enc(Telemetry(robot=rid, t=0.0, step=step, x=1.0 * rid, y=2.0, organization="camon", holder=0, epoch=1,
+    return encode(Telemetry(robot=rid, t=0.0, step=step, x=1.0 * rid, y=2.0, organization="camon", holder=0, epoch=1,
                          leading=leading, locks=["bed"] if leading else [], found=[], target=None, asks=len(asks_new),
                          asks_new=list(asks_new), llm_ms_new=list(llm), turns_new=list(turns),
                          sent=sent or {"ask": 2, "telemetry": 3}, sent_bytes={"ask": 200, "telemetry": 300}))
 
 
 def claim(holder: int, epoch: int, rooms=()) -> bytes:
-    return enc(Claim(holder=holder, epoch=epoch, state=GlobalState(rooms=list(rooms))))
+    return encode(Claim(holder=holder, epoch=epoch, state=GlobalState(rooms=list(rooms))))
 
 
 def view_with_team() -> tuple[TeamView, Clock]:
@@ -109,7 +107,7 @@ def test_rooms_conversation_and_interrupts():
                                                                 centroid=(4.0, 5.0), explored_by=[1])]))
     v.on_sample(f"{ROOT}/telemetry/1", telemetry(1, 10, turns=[("robot 1", "I propose room 3."),
                                                              ("leader", "Robot 1 goes to room 3.")]))
-    v.on_sample(f"{ROOT}/agent/2/interrupt/0", enc(Interrupt(epoch=1, by=0, robot=2, room=4, thoughts="toilet")))
+    v.on_sample(f"{ROOT}/agent/2/interrupt/0", encode(Interrupt(epoch=1, by=0, robot=2, room=4, thoughts="toilet")))
     s = v.snapshot()
     assert s["rooms"] == [{"id": 3, "type": "bedroom", "x": 4.0, "y": 5.0, "explored": 0.5, "by": [1]}]
     assert [c["speaker"] for c in s["conversation"]] == ["robot 1", "leader", "leader (robot 0)"]
@@ -171,7 +169,7 @@ def test_forged_robots_and_claims_put_no_phantom_on_the_page():
     assert s["malformed"].get("foreign_robot") == 2 and s["malformed"].get("claim") == 3
     assert s["malformed"].get("telemetry") == 1 and s["robots"][1]["step"] == before["robots"][1]["step"]
     # A supersession says so in the timeline.
-    v.on_sample(f"{ROOT}/leader/claim/1", enc(Claim(holder=1, epoch=4, why="supersede")))
+    v.on_sample(f"{ROOT}/leader/claim/1", encode(Claim(holder=1, epoch=4, why="supersede")))
     assert v.snapshot()["timeline"][-1]["kind"] == "supersession"
 
 

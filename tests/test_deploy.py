@@ -109,13 +109,21 @@ def test_make_acl_writes_what_is_committed(tmp_path):
 
 def _robot0_forgeries(episode: int):
     """A claim, an ask, an observation and an action in robot 0's name, well formed."""
-    from camon.leadership import AskRequest, Claim, Status, epoch_for
-    from camon.planning.state import Option, Proposal, RobotRecord
-    from camon.protocol import Action, Observation, encode
-    from camon.runtime import enc
+    from camon.protocol import (
+        Action,
+        AskRequest,
+        Claim,
+        Observation,
+        Option,
+        Proposal,
+        RobotRecord,
+        Status,
+        encode,
+        epoch_for,
+    )
 
-    claim = enc(Claim(holder=0, epoch=epoch_for(0, 10**6, 2)))
-    ask = enc(AskRequest(asker=0, epoch_seen=0, proposal=Proposal(locks=[], action=0),
+    claim = encode(Claim(holder=0, epoch=epoch_for(0, 10**6, 2)))
+    ask = encode(AskRequest(asker=0, epoch_seen=0, proposal=Proposal(locks=[], action=0),
                          status=Status(robot=0, record=RobotRecord(id=0)), options=[Option(room=0, type="unknown")]))
     obs = encode(Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=1, height=1,
                              rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True))
@@ -191,12 +199,12 @@ def test_secure_episode_over_tls_with_a_user_per_robot_and_access_control(procs,
         assert final.episode == first.episode  # nobody but the operator resets
         time.sleep(1.0)  # the robots' last telemetry
         # The team itself lost nothing to the policy: its asks were served, by a leader that moved.
-        from camon.runtime import Telemetry, dec
+        from camon.protocol import Telemetry
 
         last = {}
         for k, data in seen:
             if k.startswith(f"{root}/telemetry/"):
-                t = dec(data, Telemetry)
+                t = decode(data, Telemetry)
                 last[t.robot] = t
         assert sorted(last) == [0, 1]
         assert sum(t.asks for t in last.values()) > 0

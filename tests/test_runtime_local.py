@@ -6,10 +6,9 @@ import asyncio
 import msgspec
 
 from camon.bus import LocalBus
-from camon.leadership import AskReply, Claim, Interrupt, Status
 from camon.planning import MemberContext, Option, Planner, Progress, Proposal, RobotRecord, RoomRecord
-from camon.protocol import TeamKeys
-from camon.runtime import TeamRuntime, dec, enc
+from camon.protocol import AskReply, Claim, Interrupt, Status, TeamKeys, decode, encode
+from camon.runtime import TeamRuntime
 
 GOALS = ["bed", "toilet", "sofa"]
 ROOMS = [RoomRecord(id=k, type=t, explored=0.2, centroid=(3.0 * k, 0.0))
@@ -69,16 +68,16 @@ def test_queries_that_are_not_from_a_live_robot_change_nothing():
     stray = LocalBus(net)  # any client, no robot token
     for payload in (b"", b"\x00garbage", msgspec.msgpack.encode({"asker": 1})):
         (reply,) = stray.request(TeamKeys.leader_ask(1), payload, "ask")
-        assert not reply.ok and dec(reply.payload, AskReply).kind == "error"
+        assert not reply.ok and decode(reply.payload, AskReply).kind == "error"
     # A well-formed request in the name of a robot that is not alive.
     req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
     ghost = msgspec.structs.replace(req, asker=7, status=msgspec.structs.replace(req.status, robot=7,
                                                                                record=RobotRecord(id=7)))
-    (reply,) = stray.request(TeamKeys.leader_ask(7), enc(ghost), "ask")
-    assert not reply.ok and "not a live robot" in dec(reply.payload, AskReply).reason
+    (reply,) = stray.request(TeamKeys.leader_ask(7), encode(ghost), "ask")
+    assert not reply.ok and "not a live robot" in decode(reply.payload, AskReply).reason
     # Robot 1's ask on a key that names another robot: the key is who asks.
-    (reply,) = stray.request(TeamKeys.leader_ask(0), enc(req), "ask")
-    assert not reply.ok and "must come from the robot it names" in dec(reply.payload, AskReply).reason
+    (reply,) = stray.request(TeamKeys.leader_ask(0), encode(req), "ask")
+    assert not reply.ok and "must come from the robot it names" in decode(reply.payload, AskReply).reason
     assert r0.lead.leading and r0.lead.epoch == 2 and r0.stats.handoffs == 0
     assert r0.stats.malformed["ask"] == 3 and r0.stats.dropped["ask_not_from_asker"] == 1
 
@@ -107,12 +106,12 @@ def test_claims_and_interrupts_on_another_robots_key_change_nothing():
     r0.maybe_bootstrap()
     stray = LocalBus(net)
     # Robot 1's claim at an epoch of its own, but put on robot 2's key.
-    stray.publish(TeamKeys.claim(2), enc(Claim(holder=1, epoch=4, state=r0.lead.state)), "claim")
+    stray.publish(TeamKeys.claim(2), encode(Claim(holder=1, epoch=4, state=r0.lead.state)), "claim")
     assert r0.lead.leading and r2.lead.holder == 0 and r2.lead.epoch == 3
     assert r2.stats.dropped["claim_not_from_holder"] == 1
     # An interrupt signed by the leader, put on robot 1's key.
-    stray.publish(TeamKeys.interrupt(2, 1), enc(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
+    stray.publish(TeamKeys.interrupt(2, 1), encode(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
     assert r2._pending_interrupt is None and r2.stats.dropped["interrupt_not_from_sender"] == 1
     # The same interrupt on the leader's own key is taken.
-    stray.publish(TeamKeys.interrupt(2, 0), enc(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
+    stray.publish(TeamKeys.interrupt(2, 0), encode(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
     assert r2._pending_interrupt is not None

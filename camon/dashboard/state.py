@@ -20,12 +20,20 @@ import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
-import msgspec
 import numpy as np
 
-from camon.leadership import EPOCH_MAX, Claim, Interrupt
-from camon.protocol import Frame, Keys, MalformedMessage, Score, decode, wire_kind
-from camon.runtime import Telemetry, dec
+from camon.protocol import (
+    EPOCH_MAX,
+    Claim,
+    Frame,
+    Interrupt,
+    Keys,
+    MalformedMessage,
+    Score,
+    Telemetry,
+    decode,
+    wire_kind,
+)
 
 # Bucket bounds in ms for the latency histograms (Prometheus `le`).
 LATENCY_BUCKETS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0, 5000.0)
@@ -157,17 +165,17 @@ class TeamView:
                 r.wire_bytes[kind] += len(payload)
             try:
                 if kind == "telemetry":
-                    t = dec(payload, Telemetry)
+                    t = decode(payload, Telemetry)
                     if t.robot != rid:
                         raise ValueError(f"telemetry for robot {t.robot} on {key}")
                     self._on_telemetry(t, now)
                 elif kind == "claim":
-                    c = dec(payload, Claim)
+                    c = decode(payload, Claim)
                     if c.holder != rid:
                         raise ValueError(f"claim for robot {c.holder} on {key}")
                     self._on_claim(c, now)
                 elif kind == "interrupt":
-                    it = dec(payload, Interrupt)
+                    it = decode(payload, Interrupt)
                     self.conversation.append({"t": now, "speaker": f"leader (robot {it.by})",
                                               "to": it.robot, "kind": "interrupt",
                                               "text": f"Robot {it.robot}: go to room {it.room}. {it.thoughts}"})
@@ -178,7 +186,7 @@ class TeamView:
                     self.frame = f.jpeg
                     self.frame_geometry = {"x0": f.x0, "y0": f.y0, "px_per_m": f.px_per_m, "margin": f.margin,
                                            "width": f.width, "height": f.height, "round": f.round}
-            except (msgspec.DecodeError, msgspec.ValidationError, MalformedMessage, ValueError, TypeError):
+            except (MalformedMessage, ValueError, TypeError):
                 self.malformed[kind] += 1
 
     def _on_telemetry(self, t: Telemetry, now: float) -> None:

@@ -7,45 +7,16 @@ msgspec Structs so that the runtime can carry them over Zenoh unchanged.
 
 from __future__ import annotations
 
-from typing import Literal
-
 import msgspec
+
+from camon.protocol.records import Option, Proposal, Response, RobotRecord, RoomRecord
+
+__all__ = ["Coordination", "Directive", "LeaderContext", "MemberContext", "Option", "Progress", "Proposal",
+           "Response", "RobotRecord", "RoomRecord", "Turn", "to_builtins"]
 
 
 class _S(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
     pass
-
-
-class RoomRecord(_S):
-    """What the team knows of one room (S: the recorded states of rooms)."""
-
-    id: int
-    type: str  # the room-type guess: living_room, kitchen, ..., or "unknown"
-    description: str = ""
-    explored: float = 0.0  # share of the room's floor seen, 0..1
-    objects: list[str] = []  # categories seen in it
-    centroid: tuple[float, float] = (0.0, 0.0)
-    explored_by: list[int] = []  # robots that have been in it
-
-
-class RobotRecord(_S):
-    """What the team knows of one robot."""
-
-    id: int
-    position: tuple[float, float] = (0.0, 0.0)
-    room: int | None = None  # the room it stands in
-    target: int | None = None  # the room it is heading to
-    locks: list[str] = []  # goals it has locked for itself
-    alive: bool = True
-
-
-class Option(_S):
-    """One optional action A_i: a room the robot may go to."""
-
-    room: int
-    type: str
-    description: str = ""
-    distance: float = 0.0  # metres along the robot's own map
 
 
 class Turn(_S):
@@ -77,23 +48,6 @@ class MemberContext(_S):
 
     def others_locks(self) -> set[str]:
         return {g for r in self.robots if r.id != self.agent and r.alive for g in r.locks}
-
-
-class Proposal(_S):
-    """Ps_i: the member's answer."""
-
-    locks: list[str]
-    action: int  # a room id among the options
-    thoughts: str = ""
-
-
-class Response(_S):
-    """The leader's answer to the asker."""
-
-    action: int
-    stance: Literal["support", "oppose"]
-    locks: list[str]
-    thoughts: str = ""
 
 
 class Directive(_S):

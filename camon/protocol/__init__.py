@@ -1,0 +1,44 @@
+"""The wire: every message of the simulator and the team, the key space, and
+the one codec (`encode`, `decode`, which checks the schema version). The
+simulator, the dashboard and the launcher depend on this package, not on the
+robot."""
+
+from camon.protocol.codec import SCHEMA_VERSION, MalformedMessage, Message, Record, decode, encode
+from camon.protocol.keys import Keys, TeamKeys, wire_kind
+from camon.protocol.records import Option, Proposal, Response, RobotRecord, RoomRecord
+from camon.protocol.sim import (
+    HOUSE_SIZES,
+    Action,
+    ActionName,
+    Clock,
+    EpisodeInfo,
+    EpisodeRequest,
+    ErrorReply,
+    Frame,
+    HouseSize,
+    Observation,
+    RobotScore,
+    RoomInfo,
+    Score,
+)
+from camon.protocol.team import (
+    EPOCH_MAX,
+    AskReply,
+    AskRequest,
+    Claim,
+    ClaimWhy,
+    GlobalState,
+    Interrupt,
+    Status,
+    Telemetry,
+    epoch_for,
+    lock_violations,
+)
+
+__all__ = [
+    "EPOCH_MAX", "HOUSE_SIZES", "SCHEMA_VERSION", "Action", "ActionName", "AskReply", "AskRequest", "Claim",
+    "ClaimWhy", "Clock", "EpisodeInfo", "EpisodeRequest", "ErrorReply", "Frame", "GlobalState", "HouseSize",
+    "Interrupt", "Keys", "MalformedMessage", "Message", "Observation", "Option", "Proposal", "Record", "Response",
+    "RobotRecord", "RobotScore", "RoomInfo", "RoomRecord", "Score", "Status", "TeamKeys", "Telemetry", "decode",
+    "encode", "epoch_for", "lock_violations", "wire_kind",
+]

@@ -1,0 +1,57 @@
+"""The parts of the team's messages: rooms, robots, options, a proposal and
+the leader's response (the planners build their prompts from the same ones)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from camon.protocol.codec import Record
+
+
+class RoomRecord(Record):
+    """What the team knows of one room (S: the recorded states of rooms)."""
+
+    id: int
+    type: str  # the room-type guess: living_room, kitchen, ..., or "unknown"
+    description: str = ""
+    explored: float = 0.0  # share of the room's floor seen, 0..1
+    objects: list[str] = []  # categories seen in it
+    centroid: tuple[float, float] = (0.0, 0.0)
+    explored_by: list[int] = []  # robots that have been in it
+
+
+class RobotRecord(Record):
+    """What the team knows of one robot."""
+
+    id: int
+    position: tuple[float, float] = (0.0, 0.0)
+    room: int | None = None  # the room it stands in
+    target: int | None = None  # the room it is heading to
+    locks: list[str] = []  # goals it has locked for itself
+    alive: bool = True
+
+
+class Option(Record):
+    """One optional action A_i: a room the robot may go to."""
+
+    room: int
+    type: str
+    description: str = ""
+    distance: float = 0.0  # metres along the robot's own map
+
+
+class Proposal(Record):
+    """Ps_i: the member's answer."""
+
+    locks: list[str]
+    action: int  # a room id among the options
+    thoughts: str = ""
+
+
+class Response(Record):
+    """The leader's answer to the asker."""
+
+    action: int
+    stance: Literal["support", "oppose"]
+    locks: list[str]
+    thoughts: str = ""
