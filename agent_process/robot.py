@@ -1,214 +1,284 @@
-"""The full CAMON robot as a process: the robot's loop (camon.agent) over the
-simulator's Zenoh keys, and its team over the bus (camon.runtime)."""
+"""One robot process's loop, with a pluggable policy: observations from
+agent/<id>/obs, an action for each on agent/<id>/act, all over the bus on
+the process's one asyncio loop.
+
+The episode's parameters (goals, budget, seed, team size, camera) come from
+the simulator's `EpisodeInfo`, so `camon-agent --id N --connect EP` is all a
+host needs. `CamonPolicy` is the full robot (map, rooms, planner, and its team
+through the leadership runtime); `MaplessPolicy` wraps the map-less test
+policies (random-walk, scripted).
+"""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import os
-import queue
-import threading
-import time
+from collections import Counter
+from typing import Protocol
 
-import zenoh
-
-from camon.agent import Agent, AgentObservation
-from camon.bus import ZenohBus
-from camon.describe import Describer
-from camon.perception.mapping import CameraModel
-from camon.planning import Planner
-from camon.planning.log import ConversationLog
-from camon.protocol import Action, Keys, MalformedMessage, Observation, TeamKeys, decode, encode
-from camon.runtime import TeamRuntime
-from camon.simclient import SimClient, SimError
+from camon.bus import Bus
+from camon.bus.simclient import SimClient, SimError
+from camon.protocol import (
+    Action,
+    EpisodeInfo,
+    MalformedMessage,
+    Observation,
+    Score,
+    TeamKeys,
+    decode,
+    encode,
+    robot_seed,
+)
 
 log = logging.getLogger("camon.agent")
-TELEMETRY_EVERY = 5
-BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exist
 SIM_GONE_S = 3.0  # the simulator's token gone this long while teammates' stay: it is gone for good
-SIM_GONE = "sim-gone"
-THREAD_DIED = "thread-died"
-FAULT_ENV = "CAMON_FAULT"  # test hook: "bus-thread@STEP" kills this robot's bus thread at that step
+FAULT_ENV = "CAMON_FAULT"  # test hook: "task[:ROBOT]@STEP" makes an internal task of a robot die at that step
 
 
-class InjectedFault(BaseException):
-    """Raised on purpose by CAMON_FAULT, past every `except Exception` of the bus."""
+class InjectedFault(RuntimeError):
+    """Raised on purpose by CAMON_FAULT."""
 
 
-def _fault_step(robot: int) -> int | None:
-    """The step of a CAMON_FAULT=bus-thread[:ROBOT]@STEP meant for this robot."""
-    spec = os.environ.get(FAULT_ENV, "")
-    what, _, at = spec.partition("@")
+def fault_step(robot: int) -> int | None:
+    """The step of a CAMON_FAULT=task[:ROBOT]@STEP meant for this robot."""
+    what, _, at = os.environ.get(FAULT_ENV, "").partition("@")
     name, _, rid = what.partition(":")
-    if name != "bus-thread" or not at.isdigit() or (rid and rid != str(robot)):
+    if name != "task" or not at.isdigit() or (rid and rid != str(robot)):
         return None
     return int(at)
 
 
-class CamonRobot:
-    def __init__(self, session: zenoh.Session, keys: Keys, args):
-        self.session = session
-        self.keys = keys
-        self.args = args
-        self.id = args.id
-        self.sim = SimClient(session, keys)
-        self.events: queue.SimpleQueue = queue.SimpleQueue()
+class Policy(Protocol):
+    """What the loop needs from a robot's brain."""
 
-    def _planner(self) -> Planner:
-        convo = ConversationLog(self.args.conversation) if self.args.conversation else None
-        if self.args.planner == "openai":
-            from camon.chat import ChatClient
+    def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None: ...
 
-            chat = ChatClient(self.args.llm_base_url, self.args.llm_model)
-            return Planner.from_name("openai", robot=self.id, chat=chat, log=convo)
-        return Planner.from_name("commonsense", robot=self.id, log=convo)
+    async def act(self, obs: Observation) -> str: ...
 
-    def _describer(self) -> Describer:
-        if self.args.describer == "openai":
-            from camon.chat import ChatClient
+    def on_score(self, score: Score) -> None: ...
 
-            return Describer("openai", ChatClient(self.args.llm_base_url, self.args.llm_model))
-        return Describer("semantic")
+    def teammates_alive(self) -> int:
+        """How many teammates this robot sees alive (-1: it does not watch them)."""
+        ...
 
-    def run(self, stop) -> int:
-        s = self.session
-        put = self.events.put
-        sub = s.declare_subscriber(self.keys.obs(self.id), zenoh.handlers.Callback(
-            lambda smp: put(smp.payload.to_bytes()), None, indirect=False))
-        act_pub = s.declare_publisher(self.keys.act(self.id), congestion_control=zenoh.CongestionControl.BLOCK)
-        bus = ZenohBus(s, self.keys.root)
-        token = bus.token(f"alive/agent/{self.id}")
-        team = agent = watch = None
-        # A robot whose internal thread dies (the bus's server or a
-        # subscriber's dispatcher) cannot serve its team any more: it says
-        # so, with the traceback, and exits non-zero instead of going on half alive.
-        hook = threading.excepthook
+    def drop(self, reason: str) -> None:
+        """Count an observation the loop refused (reported in telemetry)."""
+        ...
 
-        def on_thread_death(a: threading.ExceptHookArgs) -> None:
-            name = a.thread.name if a.thread is not None else "?"
-            log.critical("internal thread %s died", name, exc_info=(a.exc_type, a.exc_value, a.exc_traceback))
-            put((THREAD_DIED, name))
+    def end_episode(self) -> None: ...
 
-        threading.excepthook = on_thread_death
-        fault_at = _fault_step(self.id)
+    def close(self) -> None: ...
+
+
+class RobotLoop:
+    def __init__(self, bus: Bus, robot: int, policy: Policy, *, wait_s: float = 120.0, obs_timeout_s: float = 120.0,
+                 stay: bool = False):
+        self.bus = bus
+        self.id = robot
+        self.policy = policy
+        self.wait_s = wait_s
+        self.obs_timeout_s = obs_timeout_s
+        self.stay = stay
+        self.sim = SimClient(bus)
+        self.dropped: Counter[str] = Counter()
+        self.events: asyncio.Queue = asyncio.Queue()
+
+    def _forward(self, sub, tag: str) -> asyncio.Task:
+        async def run() -> None:
+            async for item in sub:
+                self.events.put_nowait((tag, item))
+
+        return self.supervise(asyncio.get_running_loop().create_task(run(), name=f"forward-{tag}"))
+
+    def supervise(self, task: asyncio.Task) -> asyncio.Task:
+        """A task of this robot that must not die quietly: if it ends with an
+        error, the robot says so with the traceback and exits non-zero
+        rather than going on half alive (its team would wait on it)."""
+        def done(t: asyncio.Task) -> None:
+            if not t.cancelled() and t.exception() is not None:
+                log.critical("internal task %s died", t.get_name(), exc_info=t.exception())
+                self.events.put_nowait(("died", t.get_name()))
+
+        task.add_done_callback(done)
+        return task
+
+    async def run(self, stop: asyncio.Event) -> int:
+        bus, loop = self.bus, asyncio.get_running_loop()
+        subs = [bus.subscribe(TeamKeys.obs(self.id), "obs"), bus.subscribe(TeamKeys.SCORE, "score"),
+                bus.watch(TeamKeys.ALIVE_SIM)]
+        token = bus.token(TeamKeys.alive_agent(self.id))
+        tasks = [self._forward(subs[0], "obs"), self._forward(subs[1], "score"), self._forward(subs[2], "sim")]
+        tasks.append(loop.create_task(self._stop_on(stop)))
         try:
-            try:
-                info = self.sim.wait_for_episode(self.args.wait, stop)
-            except SimError as e:
-                if stop.is_set():
-                    return 0
-                log.error("%s", e)
-                return 1
-            first = None
-            try:
-                first = self.sim.observe(self.id)
-                self.events.put(first)
-            except SimError as e:
-                log.warning("no first observation yet: %s", e)
-            # The image size follows `camon-sim --width/--height`.
-            cam = CameraModel(width=first.width, height=first.height) if first is not None else CameraModel()
-            planner = self._planner()
-            team = TeamRuntime(bus, self.id, info.goals, info.agents, self.args.organization, planner)
-            agent = Agent(self.id, info.goals, planner=planner, team=team, camera=cam, max_steps=info.max_steps,
-                          seed=self.args.seed, describer=self._describer())
-            team.attach(agent)
-            log.info("episode %d: goals %s, %d robots, organization %s", info.episode, info.goals, info.agents,
-                     self.args.organization)
-            # The first observation comes from a query to the simulator; from
-            # then on only the next step (or the same again) is taken.
-            last_step = first.step - 1 if first is not None else -1
-            last_act: bytes | None = None
-            last_obs_at = time.monotonic()
-            sim_gone_at: float | None = None
-            teammate_seen_at = 0.0
-            watch = bus.watch_alive("alive/sim", lambda _k, present: put((SIM_GONE, present)))
-            while not stop.is_set():
-                now = time.monotonic()
-                # (An independent robot watches no teammates: it falls back on --obs-timeout.)
-                if team.org != "independent" and len(team.alive()) > 1:
-                    teammate_seen_at = now
-                if sim_gone_at is not None and now - sim_gone_at > SIM_GONE_S and \
-                        teammate_seen_at > sim_gone_at + 1.0:
-                    # Teammates stayed in sight after the simulator's token
-                    # went, so this is no cut link of ours (a lost router
-                    # takes every token at once).
-                    log.error("the simulator's liveliness token is gone (%.0f s) while teammates are alive: "
-                              "the simulator is gone; giving up at step %d", SIM_GONE_S, last_step)
-                    return 1
-                try:
-                    item = self.events.get(timeout=0.2)
-                except queue.Empty:
-                    if time.monotonic() - last_obs_at > self.args.obs_timeout:
-                        log.error("no observation for %.0f s at step %d: the simulator or the router is gone; "
-                                  "giving up", self.args.obs_timeout, last_step)
-                        return 1
-                    continue
-                if isinstance(item, tuple) and item[0] == SIM_GONE:
-                    sim_gone_at = None if item[1] else (sim_gone_at or time.monotonic())
-                    continue
-                if isinstance(item, tuple) and item[0] == THREAD_DIED:
-                    log.error("internal thread %s died at step %d (traceback above): giving up", item[1],
-                              last_step)
-                    return 1
-                last_obs_at = time.monotonic()
-                try:
-                    obs = item if isinstance(item, Observation) else decode(item, Observation)
-                    aobs = AgentObservation.from_wire(obs)
-                except MalformedMessage as e:
-                    log.warning("dropped a malformed observation: %s", e)
-                    continue
-                if obs.episode != info.episode or obs.robot != self.id:
-                    continue
-                if last_step >= 0 and obs.step not in (last_step, last_step + 1):
-                    # Not the next observation for this robot (another client's
-                    # put on our key, or a stale one): it must not move the
-                    # robot's step or end its episode.
-                    team.stats.dropped["obs_not_next"] += 1
-                    if team.stats.dropped["obs_not_next"] <= 3:
-                        log.warning("dropped an observation of step %d (at step %d)", obs.step, last_step)
-                    continue
-                if obs.done:  # the last one may repeat the step of a found call
-                    break
-                if obs.step < last_step:
-                    continue
-                if obs.step == last_step:
-                    # The simulator sends an observation again when this robot
-                    # comes back after losing its link: the action it sent
-                    # meanwhile may be lost, so send it again (a duplicate is
-                    # dropped there, counted, and changes nothing).
-                    if last_act is not None:
-                        act_pub.put(last_act)
-                        log.info("observation %d again: action sent again", obs.step)
-                    continue
-                last_step = obs.step
-                if obs.step == fault_at:
-                    bus.later(_die)
-                team.apply_pending(agent)
-                if obs.step == BOOTSTRAP_STEP:
-                    team.maybe_bootstrap()
-                action = agent.act(aobs)
-                last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action))
-                act_pub.put(last_act)
-                if obs.step % TELEMETRY_EVERY == 0:
-                    bus.publish(TeamKeys.telemetry(self.id), encode(team.telemetry(agent)), "telemetry")
-            if team is not None and agent is not None:
-                bus.publish(TeamKeys.telemetry(self.id), encode(team.telemetry(agent, done=True)), "telemetry")
-                time.sleep(0.2)  # let the last report leave before the session closes
-            log.info("episode over for me at step %d: found %s", agent.step if agent else -1,
-                     sorted(agent.my_found) if agent else [])
-            return 0
+            return await self._episodes(stop)
         finally:
-            threading.excepthook = hook
-            if team is not None:
-                team.close()
-            if watch is not None:
-                bus.undeclare(watch)
-            if agent is not None:
-                agent.close()
-            bus.undeclare(token)
-            bus.close()
-            sub.undeclare()
-            act_pub.undeclare()
+            for t in tasks:
+                t.cancel()
+            for s in subs:
+                s.close()
+            token.close()
+            self.policy.close()
+
+    def _drop(self, reason: str, what: str, *args) -> None:
+        self.dropped[reason] += 1
+        self.policy.drop(reason)
+        if self.dropped[reason] <= 3:
+            log.warning("dropped (%s): " + what, reason, *args)
+
+    async def _stop_on(self, stop: asyncio.Event) -> None:
+        await stop.wait()
+        self.events.put_nowait(("stop", None))
+
+    async def _episodes(self, stop: asyncio.Event) -> int:
+        try:
+            info = await self.sim.wait_for_episode(self.wait_s, stop)
+        except SimError as e:
+            if stop.is_set():
+                return 0
+            log.error("%s", e)
+            return 1
+        while True:
+            rc = await self._episode(info)
+            if rc is not None:
+                return rc
+            try:  # --stay: the next episode
+                info = await self.sim.wait_for_episode(self.wait_s, stop)
+            except SimError as e:
+                return 0 if stop.is_set() else (log.error("%s", e) or 1)
+
+    async def _episode(self, info: EpisodeInfo) -> int | None:
+        """One episode; an exit code, or None to wait for the next one (--stay)."""
+        first = None
+        try:
+            first = await self.sim.observe(self.id)
+            self.events.put_nowait(("obs", first))
+        except SimError as e:
+            log.warning("no first observation yet: %s", e)
+        self.policy.new_episode(info, first)
+        log.info("episode %d: goals %s, %d robots", info.episode, info.goals, info.agents)
+        # The first observation comes from a query; from then on only the
+        # next step (or the same again) is taken.
+        last_step = first.step - 1 if first is not None else -1
+        last_act: bytes | None = None
+        loop = asyncio.get_running_loop()
+        last_obs_at = loop.time()
+        sim_gone_at: float | None = None
+        teammate_seen_at = 0.0
+        fault_at = fault_step(self.id)
+        while True:
+            now = loop.time()
+            if self.policy.teammates_alive() > 0:
+                teammate_seen_at = now
+            if sim_gone_at is not None and now - sim_gone_at > SIM_GONE_S and teammate_seen_at > sim_gone_at + 1.0:
+                # Teammates stayed in sight after the simulator's token went,
+                # so this is no cut link of ours (a lost router takes every
+                # token at once).
+                log.error("the simulator's liveliness token is gone (%.0f s) while teammates are alive: the "
+                          "simulator is gone; giving up at step %d", SIM_GONE_S, last_step)
+                return 1
+            try:
+                tag, item = await asyncio.wait_for(self.events.get(), 0.2)
+            except TimeoutError:
+                if loop.time() - last_obs_at > self.obs_timeout_s:
+                    log.error("no observation for %.0f s at step %d: the simulator or the router is gone; giving up",
+                              self.obs_timeout_s, last_step)
+                    return 1
+                continue
+            if tag == "stop":
+                return 0
+            if tag == "died":
+                log.error("internal task %s died at step %d (traceback above): giving up", item, last_step)
+                return 1
+            if tag == "sim":
+                sim_gone_at = None if item.present else (sim_gone_at or loop.time())
+                continue
+            if tag == "score":
+                try:
+                    score = decode(item.payload, Score)
+                except MalformedMessage:
+                    self.dropped["malformed_score"] += 1
+                    continue
+                if score.episode == info.episode:
+                    self.policy.on_score(score)
+                continue
+            last_obs_at = loop.time()
+            try:
+                obs = item if isinstance(item, Observation) else decode(item.payload, Observation)
+                obs.arrays()
+            except MalformedMessage as e:
+                self._drop("malformed_obs", "a malformed observation: %s", e)
+                continue
+            if obs.robot != self.id or obs.episode < info.episode:
+                continue
+            if obs.episode > info.episode:
+                self.policy.end_episode()
+                return None if self.stay else 0
+            if last_step >= 0 and obs.step not in (last_step, last_step + 1):
+                # Not the next observation for this robot (another client's put
+                # on our key, or a stale one): it must not move the robot's
+                # step or end its episode.
+                self._drop("obs_not_next", "an observation of step %d (at step %d)", obs.step, last_step)
+                continue
+            if obs.done:  # the last one may repeat the step of a found call
+                self.policy.end_episode()
+                log.info("episode %d over for me at step %d", obs.episode, obs.step)
+                return None if self.stay else 0
+            if obs.step < last_step:
+                continue
+            if obs.step == last_step:
+                # The simulator sends an observation again when this robot
+                # comes back after losing its link: the action it sent
+                # meanwhile may be lost, so send it again (a duplicate is
+                # dropped there, counted, and changes nothing).
+                if last_act is not None:
+                    self.bus.put(TeamKeys.act(self.id), last_act, "act")
+                    log.info("observation %d again: action sent again", obs.step)
+                continue
+            last_step = obs.step
+            if obs.step == fault_at:
+                self.supervise(loop.create_task(_die(), name="injected-fault"))
+            action = await self.policy.act(obs)
+            last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action))
+            self.bus.put(TeamKeys.act(self.id), last_act, "act")
 
 
-def _die() -> None:
+async def _die() -> None:
     raise InjectedFault(f"{FAULT_ENV} asked for it")
+
+
+class MaplessPolicy:
+    """random-walk or scripted: the current frame only, no team."""
+
+    def __init__(self, make, robot: int, seed: int | None = None):
+        self._make = make
+        self.id = robot
+        self.seed = seed
+        self.inner = None
+
+    def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None:
+        self.inner = self._make(robot_seed(self.seed if self.seed is not None else info.seed, self.id))
+        if hasattr(self.inner, "set_goals"):
+            self.inner.set_goals(info.goals)
+
+    async def act(self, obs: Observation) -> str:
+        _rgb, depth, semantic, _ = obs.arrays()
+        if obs.found and obs.found_category and hasattr(self.inner, "found"):
+            self.inner.found.add(obs.found_category)
+        return self.inner.act(depth, semantic, obs.collided)
+
+    def on_score(self, score: Score) -> None:
+        if hasattr(self.inner, "found"):
+            self.inner.found.update(score.found)
+
+    def teammates_alive(self) -> int:
+        return -1
+
+    def drop(self, reason: str) -> None:
+        pass  # no telemetry: the loop's own counter is all there is
+
+    def end_episode(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass

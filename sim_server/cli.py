@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import asyncio
 import logging
 import os
 import sys
 
-from camon.proc import LOG_LEVELS, setup_logging, stop_on_signals
-from camon.protocol import HOUSE_SIZES, EpisodeRequest, Keys
-from camon.zconf import ConfigError, make_config, open_session
+from camon.bus.zconf import ConfigError, add_zenoh_args, config_from_args, open_session
+from camon.protocol import HOUSE_SIZES, Camera, EpisodeRequest, Keys
+from camon.tools.proc import LOG_LEVELS, setup_logging, signal_event, stop_on_signals
 
 log = logging.getLogger("camon.sim")
 
@@ -17,13 +18,8 @@ log = logging.getLogger("camon.sim")
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="camon-sim", description="The CAMON MuJoCo simulator server (Zenoh).")
     p.add_argument("--team", default="default", help="team name: keys live under camon/<team>/ (default: default)")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="Zenoh endpoint to connect to (repeatable)")
-    p.add_argument("--mode", default="router", choices=("router", "peer", "client"),
-                   help="Zenoh mode (default router: robots in client mode can connect straight to the simulator)")
-    p.add_argument("--config", metavar="FILE", help="Zenoh JSON5 configuration file (options here override it)")
+    # Default router: robots in client mode can connect straight to the simulator.
+    add_zenoh_args(p, modes=("router", "peer", "client"), default_mode="router", what="a router")
     p.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
     p.add_argument("--width", type=int, default=320, help="camera width in pixels (default 320)")
     p.add_argument("--height", type=int, default=240, help="camera height in pixels (default 240)")
@@ -40,7 +36,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="house size for --seed and --render-house: small, medium (default) or large")
     p.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     p.add_argument("--render-house", metavar="FILE.png", help="draw the house of --seed to a PNG and exit")
-    p.add_argument("--lease-ms", type=int, help="Zenoh link lease: how soon a hung robot is noticed")
     p.add_argument("--log-level", default="info", choices=LOG_LEVELS)
     return p
 
@@ -65,14 +60,13 @@ def main(argv: list[str] | None = None) -> int:
               f"{len(house.doors)} doors, {len(house.objects)} objects")
         return 0
 
-    from sim_server.server import SimServer
     from sim_server.world import WorldConfig
 
     try:
         keys = Keys(args.team)
         config = WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
-                             width=args.width, height=args.height)
-        conf = make_config(args.mode, args.listen, args.connect, args.config, lease_ms=args.lease_ms)
+                             camera=Camera(width=args.width, height=args.height))
+        conf = config_from_args(args)
     except (ConfigError, ValueError) as e:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 2
@@ -82,24 +76,36 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 1
+    try:
+        return asyncio.run(_serve(session, keys, config, args, stop))
+    finally:
+        session.close()
+        log.info("simulator stopped")
+
+
+async def _serve(session, keys: Keys, config, args, thread_stop) -> int:
+    from camon.bus import ZenohBus
+    from sim_server.server import SimServer
+
+    stop = signal_event(thread_stop)
+    bus = ZenohBus(session, keys.root)
     server = None
     try:
-        server = SimServer(session, keys, config, clock=args.clock, frame_hz=args.frame_hz,
+        server = SimServer(bus, keys.team, config, clock=args.clock, frame_hz=args.frame_hz,
                            join_timeout_s=args.join_timeout, rejoin_grace_s=args.rejoin_grace,
                            operator_token=os.environ.get("CAMON_OPERATOR_TOKEN"))
         server.start()
         if args.seed is not None:
             server.reset(EpisodeRequest(op="reset", seed=args.seed, agents=args.agents, goals=args.goals,
                                         max_steps=args.max_steps, house=args.house))
-        server.run(stop)
+        await server.run(stop)
     except ValueError as e:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 2
     finally:
         if server is not None:
             server.close()
-        session.close()
-        log.info("simulator stopped")
+        bus.close()
     return 0
 
 

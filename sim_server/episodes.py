@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from camon.categories import HM3D_CATEGORIES
+from camon.protocol.categories import HM3D_CATEGORIES
 from sim_server.geometry import Rect, points_to_rects_distance, rects_array
 from sim_server.houses import ROBOT_RADIUS, House
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from camon.categories import ROOM_TYPES
-from camon.protocol import HOUSE_SIZES
+from camon.protocol import HOUSE_SIZES, ROBOT_RADIUS
+from camon.protocol.categories import ROOM_TYPES
 from sim_server.geometry import (
     GridSpec,
     Rect,
@@ -30,7 +30,6 @@ from sim_server.geometry import (
     traversable_grid,
 )
 
-ROBOT_RADIUS = 0.18
 WALL_HEIGHT = 2.5
 MIN_ROOM_SIDE = 2.6
 DOOR_MIN, DOOR_MAX = 0.9, 1.2

@@ -13,6 +13,7 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
+from camon.protocol import ROBOT_RADIUS
 from sim_server.houses import House
 
 _ROOM_TINT = {
@@ -75,7 +76,7 @@ class PlanView:
             self._base = img.copy()
         return img
 
-    def with_robots(self, poses: Iterable[tuple[int, float, float, float]], radius: float = 0.18,
+    def with_robots(self, poses: Iterable[tuple[int, float, float, float]], radius: float = ROBOT_RADIUS,
                     goals_found: Iterable[int] = ()) -> np.ndarray:
         img = self.base()
         for inst in goals_found:

@@ -1,8 +1,9 @@
-"""The simulator as a Zenoh service (DESIGN section 2).
+"""The simulator as a Zenoh service.
 
-One thread owns the World: Zenoh callbacks only put events on a queue (they
-run on Zenoh's own threads, which must never block), and the main loop
-decodes, validates, steps, renders and publishes.
+One asyncio loop owns the World; everything comes and goes over the bus
+(camon.bus): actions and liveliness as subscriptions, resets, infos and
+observe queries as served requests, observations, scores and frames as puts.
+The loop decodes, validates, steps, renders and publishes.
 
 Clocks:
 - lockstep: a round is stepped when every live robot that still has steps has
@@ -13,16 +14,15 @@ Clocks:
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import logging
-import queue
-import threading
 import time
 from collections import Counter
 
 import cv2
-import zenoh
 
+from camon.bus import Bus
 from camon.protocol import (
     Action,
     EpisodeInfo,
@@ -35,6 +35,7 @@ from camon.protocol import (
     RobotScore,
     RoomInfo,
     Score,
+    TeamKeys,
     decode,
     encode,
 )
@@ -56,13 +57,13 @@ def to_wire(episode: int, o: WorldObservation) -> Observation:
 
 
 class SimServer:
-    def __init__(self, session: zenoh.Session, keys: Keys, config: WorldConfig | None = None,
+    def __init__(self, bus: Bus, team: str = "default", config: WorldConfig | None = None,
                  clock: str = "lockstep", frame_hz: float = 2.0, join_timeout_s: float = 60.0,
                  rejoin_grace_s: float = 20.0, operator_token: str | None = None):
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
-        self.session = session
-        self.keys = keys
+        self.bus = bus
+        self.team = team
         # With a token, only the operator who knows it resets an episode:
         # another client's reset is refused, and the episode goes on.
         self.operator_token = operator_token or None
@@ -79,11 +80,11 @@ class SimServer:
         self.round = 0
         self.dropped: Counter[str] = Counter()
         self.present: set[int] = set()  # robots whose liveliness token is there
+        self.left: set[int] = set()  # robots whose token went (and has not come back)
         self.seen: set[int] = set()
         self.pending: dict[int, str] = {}
-        self._events: queue.SimpleQueue = queue.SimpleQueue()
-        self._entities: list = []
-        self._obs_pub: dict[int, zenoh.Publisher] = {}
+        self._handles: list = []
+        self._subs: list = []
         self._plan: PlanView | None = None
         self._last_frame = 0.0
         self._reset_at = 0.0
@@ -93,53 +94,45 @@ class SimServer:
     # ------------------------------------------------------------- wiring
 
     def start(self) -> None:
-        s = self.session
-        put = self._events.put
-        cb = zenoh.handlers.Callback
-        self._entities.append(
-            s.declare_queryable(self.keys.episode, cb(lambda q: put(("query", q)), None, indirect=False)))
+        """Declare the simulator's keys (inside the loop)."""
+        bus = self.bus
         # Resets and observations on keys of their own: under access control
         # only the operator may query sim/reset, robot N only agent/N/observe.
-        self._entities.append(
-            s.declare_queryable(self.keys.reset, cb(lambda q: put(("query", q)), None, indirect=False)))
-        self._entities.append(
-            s.declare_queryable(self.keys.observe(), cb(lambda q: put(("query", q)), None, indirect=False)))
-        self._entities.append(s.declare_subscriber(self.keys.act(), cb(
-            lambda smp: put(("act", smp.payload.to_bytes(), str(smp.key_expr))), None, indirect=False)))
-        self._entities.append(s.liveliness().declare_subscriber(self.keys.alive_agent(), cb(
-            lambda smp: put(("alive", str(smp.key_expr), smp.kind == zenoh.SampleKind.PUT)), None, indirect=False),
-            history=True))
-        self._score_pub = s.declare_publisher(self.keys.score, congestion_control=zenoh.CongestionControl.BLOCK)
-        self._frame_pub = s.declare_publisher(self.keys.frame)
-        self._token = s.liveliness().declare_token(self.keys.alive_sim)
-        log.info("simulator serving team %r (clock %s)", self.keys.team, self.clock)
+        self._handles = [bus.serve(TeamKeys.EPISODE, self._serve_query, "episode"),
+                         bus.serve(TeamKeys.RESET, self._serve_query, "reset"),
+                         bus.serve(TeamKeys.observe("*"), self._serve_query, "observe"),
+                         bus.token(TeamKeys.ALIVE_SIM)]
+        self._subs = [bus.subscribe(TeamKeys.act("*"), "act"), bus.watch(TeamKeys.ALIVE_AGENTS)]
+        log.info("simulator serving team %r (clock %s)", self.team, self.clock)
 
     def close(self) -> None:
-        for e in self._entities:
-            try:
-                e.undeclare()
-            except Exception:  # already gone with the session
-                pass
-        self._entities.clear()
+        for h in self._handles + self._subs:
+            h.close()
+        self._handles, self._subs = [], []
         self.world.close()
 
     # ------------------------------------------------------------- loop
 
-    def run(self, stop: threading.Event) -> None:
-        while not stop.is_set():
-            try:
-                event = self._events.get(timeout=0.1)
-            except queue.Empty:
+    async def run(self, stop: asyncio.Event) -> None:
+        acts, alive = self._subs
+        loop = asyncio.get_running_loop()
+        tasks = [loop.create_task(self._consume(acts, lambda s: self._on_act(s.payload, s.key), "act")),
+                 loop.create_task(self._consume(alive, lambda p: self._on_alive(p.key, p.present), "alive"))]
+        try:
+            while not stop.is_set():
                 self._tick()
-                continue
-            kind = event[0]
+                try:
+                    await asyncio.wait_for(stop.wait(), 0.1)
+                except TimeoutError:
+                    pass
+        finally:
+            for t in tasks:
+                t.cancel()
+
+    async def _consume(self, sub, handle, kind: str) -> None:
+        async for item in sub:
             try:
-                if kind == "query":
-                    self._on_query(event[1])
-                elif kind == "act":
-                    self._on_act(event[1], event[2])
-                elif kind == "alive":
-                    self._on_alive(event[1], event[2])
+                handle(item)
             except Exception:  # one bad event must never stop the simulator
                 log.exception("error handling %s event", kind)
                 self.dropped["error"] += 1
@@ -172,46 +165,39 @@ class SimServer:
 
     # ------------------------------------------------------------- queries
 
-    def _on_query(self, query: zenoh.Query) -> None:
-        with query:
-            payload = query.payload
-            try:
-                if payload is None:
-                    raise MalformedMessage("empty sim/episode query: send an EpisodeRequest")
-                req = decode(payload.to_bytes(), EpisodeRequest)
-            except MalformedMessage as e:
-                self._warn("malformed_query", "%s", e)
-                query.reply_err(encode(ErrorReply(error=str(e))))
-                return
-            key = str(query.key_expr)
-            try:
-                if key == self.keys.reset:
-                    if req.op != "reset":
-                        raise ValueError(f"{key} takes resets only")
-                elif key.endswith("/observe"):
-                    if req.op != "observe" or Keys.robot_of(key) != req.robot:
-                        self._warn("foreign_observe", "an observe query for robot %s on %s", req.robot, key)
-                        raise ValueError(f"{key} takes the observe of its own robot only")
-                elif req.op != "info":
-                    raise ValueError(f"{key} answers info only: resets go to {self.keys.reset}, observations "
-                                     f"to {self.keys.observe()}")
-                if req.op == "reset":
-                    if self.operator_token is not None and not hmac.compare_digest(req.token, self.operator_token):
-                        self._warn("foreign_reset", "a reset without the operator's token")
-                        raise ValueError("a reset needs the operator's token (CAMON_OPERATOR_TOKEN of camon-sim)")
-                    reply = self.reset(req)
-                elif req.op == "info":
-                    if self.world.house is None:
-                        raise ValueError("no episode yet: send a reset first")
-                    reply = self.info()
-                else:
-                    if self.world.house is None:
-                        raise ValueError("no episode yet: send a reset first")
-                    reply = to_wire(self.episode, self.world.observation(req.robot))
-            except ValueError as e:
-                query.reply_err(encode(ErrorReply(error=str(e))))
-                return
-            query.reply(query.key_expr, encode(reply))
+    async def _serve_query(self, key: str, payload: bytes) -> tuple[bool, bytes]:
+        try:
+            req = decode(payload, EpisodeRequest)
+        except MalformedMessage as e:
+            self._warn("malformed_query", "%s", e)
+            return False, encode(ErrorReply(error=f"send an EpisodeRequest on {key}: {e}"))
+        try:
+            if key == TeamKeys.RESET:
+                if req.op != "reset":
+                    raise ValueError(f"{key} takes resets only")
+            elif key.endswith("/observe"):
+                if req.op != "observe" or Keys.robot_of(key) != req.robot:
+                    self._warn("foreign_observe", "an observe query for robot %s on %s", req.robot, key)
+                    raise ValueError(f"{key} takes the observe of its own robot only")
+            elif req.op != "info":
+                raise ValueError(f"{key} answers info only: resets go to {TeamKeys.RESET}, observations to "
+                                 f"{TeamKeys.observe('<id>')}")
+            if req.op == "reset":
+                if self.operator_token is not None and not hmac.compare_digest(req.token, self.operator_token):
+                    self._warn("foreign_reset", "a reset without the operator's token")
+                    raise ValueError("a reset needs the operator's token (CAMON_OPERATOR_TOKEN of camon-sim)")
+                reply = self.reset(req)
+            elif self.world.house is None:
+                raise ValueError("no episode yet: send a reset first")
+            elif req.op == "info":
+                reply = self.info()
+            elif req.robot not in self.world.robots:
+                raise ValueError(f"robot {req.robot} is not in episode {self.episode}")
+            else:
+                reply = to_wire(self.episode, self.world.observation(req.robot))
+        except ValueError as e:
+            return False, encode(ErrorReply(error=str(e)))
+        return True, encode(reply)
 
     def info(self) -> EpisodeInfo:
         w = self.world
@@ -220,7 +206,7 @@ class SimServer:
             max_steps=w.config.max_steps, clock=self.clock, done=w.done, round=self.round,
             bounds=w.house.bounds.as_tuple(),
             rooms=[RoomInfo(id=r.id, type=r.type, rect=r.rect.as_tuple()) for r in w.house.rooms],
-            house=w.config.house,
+            house=w.config.house, camera=w.config.camera,
         )
 
     def reset(self, req: EpisodeRequest) -> EpisodeInfo:
@@ -263,6 +249,7 @@ class SimServer:
             return
         if present:
             self.present.add(rid)
+            self.left.discard(rid)
             self.seen.add(rid)
             self._all_gone_at = None
             if self.world.house is not None and rid in self.world.robots:
@@ -271,6 +258,7 @@ class SimServer:
                 self._publish_obs(self.world.observation(rid))
         else:
             self.present.discard(rid)
+            self.left.add(rid)
             self.pending.pop(rid, None)
             if self.world.house is not None and rid in self.world.robots:
                 log.warning("robot %d is gone", rid)
@@ -299,6 +287,12 @@ class SimServer:
             return
         if act.step != robot.steps:
             self._warn("out_of_order", "robot %d sent step %d, expected %d", act.robot, act.step, robot.steps)
+            return
+        if act.robot in self.left:
+            # Its token is gone: an action still on its way from a robot that
+            # left (or that lost its link) must not bring it back into the
+            # episode; its token coming back does.
+            self._warn("gone", "action of robot %d, whose token is gone", act.robot)
             return
         if not robot.alive:
             w.revive(act.robot)
@@ -337,11 +331,7 @@ class SimServer:
     # ------------------------------------------------------------- publishing
 
     def _publish_obs(self, o: WorldObservation) -> None:
-        pub = self._obs_pub.get(o.robot)
-        if pub is None:
-            pub = self._obs_pub[o.robot] = self.session.declare_publisher(
-                self.keys.obs(o.robot), congestion_control=zenoh.CongestionControl.BLOCK)
-        pub.put(encode(to_wire(self.episode, o)))
+        self.bus.put(TeamKeys.obs(o.robot), encode(to_wire(self.episode, o)), "obs")
 
     def _episode_done(self) -> bool:
         w = self.world
@@ -366,7 +356,7 @@ class SimServer:
                                alive=r.alive, x=r.pose.x, y=r.pose.y, yaw=r.pose.yaw) for r in w.robots.values()],
             dropped=dict(self.dropped),
         )
-        self._score_pub.put(encode(score))
+        self.bus.put(TeamKeys.SCORE, encode(score), "score")
         if done and not self._final_sent:
             self._final_sent = True
             log.info("episode %d done after %d rounds: %s", self.episode, self.round, score.metrics)
@@ -380,5 +370,6 @@ class SimServer:
         ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
         if ok:
             p, b = self._plan, w.house.bounds
-            self._frame_pub.put(encode(Frame(episode=self.episode, round=self.round, jpeg=jpeg.tobytes(),
-                                             x0=b.x0, y0=b.y0, px_per_m=p.s, margin=p.m, width=p.w, height=p.h)))
+            self.bus.put(TeamKeys.FRAME, encode(Frame(episode=self.episode, round=self.round, jpeg=jpeg.tobytes(),
+                                                      x0=b.x0, y0=b.y0, px_per_m=p.s, margin=p.m, width=p.w,
+                                                      height=p.h)), "frame")

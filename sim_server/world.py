@@ -11,23 +11,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from xml.sax.saxutils import quoteattr
 
 import mujoco
 import numpy as np
 
-from camon.categories import CATEGORY_ID, FLOOR, ROBOT, VOID, WALL
+from camon.protocol import Camera
+from camon.protocol.categories import VOID
 from sim_server.episodes import EpisodePlan, EpisodeSamplingError, sample_episode
 from sim_server.geometry import points_to_rects_distance
 from sim_server.houses import (
     HOUSE_SIZES,
     ROBOT_RADIUS,
-    WALL_HEIGHT,
     House,
     HouseGenerationError,
     HouseObject,
     generate_house,
 )
+from sim_server.mjcf import build_mjcf
 from sim_server.oracle import Oracle
 from sim_server.render import CameraRenderer
 from sim_server.scoring import EpisodeScorer, StepEvent
@@ -49,12 +49,7 @@ class WorldConfig:
     num_robots: int = 3
     num_goals: int = 3
     max_steps: int = 500
-    width: int = 320
-    height: int = 240
-    hfov_deg: float = 79.0
-    camera_height: float = 0.88
-    depth_min: float = 0.5
-    depth_max: float = 5.0
+    camera: Camera = Camera()
     house: str = "small"
 
     def __post_init__(self) -> None:
@@ -66,8 +61,9 @@ class WorldConfig:
             raise ValueError(f"num_goals must be 1..8, got {self.num_goals}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps must be positive, got {self.max_steps}")
-        if not (16 <= self.width <= 2048 and 16 <= self.height <= 2048):
-            raise ValueError(f"image size {self.width}x{self.height} out of range")
+        c = self.camera
+        if not (16 <= c.width <= 2048 and 16 <= c.height <= 2048):
+            raise ValueError(f"image size {c.width}x{c.height} out of range")
 
 
 @dataclass(frozen=True)
@@ -90,7 +86,7 @@ class Observation:
 
     depth is in metres along the optical axis; readings beyond depth_max are
     saturated to depth_max, readings nearer than depth_min are 0 (no return).
-    semantic holds category ids (camon.categories), instance the object
+    semantic holds category ids (camon.protocol.categories), instance the object
     instance ids (0: not an object).
     """
 
@@ -131,68 +127,6 @@ def _yaw_quat(yaw: float) -> np.ndarray:
 
 def _norm_angle(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
-
-
-def build_mjcf(house: House, config: WorldConfig) -> tuple[str, list[tuple[int, int]]]:
-    """The MJCF of a house with robots, and per geom its (category, instance)
-    in declaration order (which is MuJoCo's geom id order)."""
-    fovy = math.degrees(2 * math.atan(math.tan(math.radians(config.hfov_deg) / 2) * config.height / config.width))
-    b = house.bounds
-    extent = 10.0
-    lines = [
-        '<mujoco model="camon_house">',
-        f'<statistic extent="{extent}" center="{b.cx:.3f} {b.cy:.3f} 1"/>',
-        '<visual>',
-        '<quality offsamples="0" shadowsize="0"/>',
-        f'<global offwidth="{max(config.width, 64)}" offheight="{max(config.height, 64)}"/>',
-        # near/far are fractions of the extent: 5 cm and 40 m.
-        '<map znear="0.005" zfar="4"/>',
-        '<headlight ambient="0.45 0.45 0.45" diffuse="0.35 0.35 0.35" specular="0 0 0"/>',
-        '</visual>',
-        '<worldbody>',
-        '<light directional="true" castshadow="false" dir="0.3 0.2 -1" diffuse="0.5 0.5 0.5"/>',
-    ]
-    labels: list[tuple[int, int]] = []
-
-    def geom(name: str, shape: str, pos, size, rgba, cat: int, inst: int) -> None:
-        p = " ".join(f"{v:.4f}" for v in pos)
-        s = " ".join(f"{v:.4f}" for v in size)
-        c = " ".join(f"{v:.3f}" for v in rgba)
-        lines.append(f'<geom name={quoteattr(name)} type="{shape}" pos="{p}" size="{s}" rgba="{c}" '
-                     f'contype="0" conaffinity="0"/>')
-        labels.append((cat, inst))
-
-    floor_tints = {"bathroom": (0.82, 0.84, 0.86), "kitchen": (0.78, 0.76, 0.70), "hallway": (0.70, 0.66, 0.60)}
-    for room in house.rooms:
-        r = room.rect
-        tint = floor_tints.get(room.type, (0.62, 0.50, 0.38))
-        geom(f"floor_{room.id}", "box", (r.cx, r.cy, -0.01), (r.w / 2, r.h / 2, 0.01), (*tint, 1), FLOOR, 0)
-    for i, w in enumerate(house.walls):
-        geom(f"wall_{i}", "box", (w.cx, w.cy, WALL_HEIGHT / 2), (w.w / 2, w.h / 2, WALL_HEIGHT / 2),
-             (0.88, 0.86, 0.80, 1), WALL, 0)
-    for obj in house.objects:
-        cid = CATEGORY_ID[obj.category]
-        for k, p in enumerate(obj.parts):
-            if p.shape == "cylinder":
-                geom(f"obj{obj.instance}_{obj.category}_{k}", "cylinder", (p.x, p.y, p.z), (p.hx, p.hz), p.rgba,
-                     cid, obj.instance)
-            else:
-                geom(f"obj{obj.instance}_{obj.category}_{k}", "box", (p.x, p.y, p.z), (p.hx, p.hy, p.hz), p.rgba,
-                     cid, obj.instance)
-    for rid in range(config.num_robots):
-        hue = (rid * 0.61803) % 1.0
-        rgba = (0.3 + 0.6 * hue, 0.35, 0.9 - 0.6 * hue, 1)
-        lines.append(f'<body name="robot{rid}" mocap="true" pos="0 0 0">')
-        lines.append(f'<geom name="robot{rid}_body" type="cylinder" pos="0 0 0.3" size="{ROBOT_RADIUS} 0.3" '
-                     f'rgba="{rgba[0]:.3f} {rgba[1]:.3f} {rgba[2]:.3f} 1" contype="0" conaffinity="0"/>')
-        labels.append((ROBOT, 0))
-        # MuJoCo cameras look along their -z with +y up: x right = world -y,
-        # y up = world +z, so yaw 0 looks along world +x.
-        lines.append(f'<camera name="cam{rid}" pos="0 0 {config.camera_height}" xyaxes="0 -1 0 0 0 1" '
-                     f'fovy="{fovy:.4f}"/>')
-        lines.append('</body>')
-    lines += ['</worldbody>', '</mujoco>']
-    return "\n".join(lines), labels
 
 
 class World:
@@ -249,8 +183,7 @@ class World:
         self.plan = plans[-1]
         self.goals = list(self.plan.goals) if goals is None else self._check_goals(house, goals)
         rebuild = self._model is None or not same_house or \
-            cfg.num_robots != self.config.num_robots or cfg.width != self.config.width or \
-            cfg.height != self.config.height
+            cfg.num_robots != self.config.num_robots or cfg.camera != self.config.camera
         self.config = cfg
         self.house = house
         self.seed = seed
@@ -275,7 +208,8 @@ class World:
         cats = np.array([c for c, _ in labels], np.uint8)
         insts = np.array([i for _, i in labels], np.uint16)
         assert self._model.ngeom == len(labels)
-        self._renderer = CameraRenderer(self._model, self.config.width, self.config.height, cats, insts)
+        cam = self.config.camera
+        self._renderer = CameraRenderer(self._model, cam.width, cam.height, cats, insts)
 
     @staticmethod
     def _check_goals(house: House, goals: list[str]) -> list[str]:
@@ -430,7 +364,8 @@ class World:
     def _observe(self, rid: int, collided: bool = False, found: FoundResult | None = None) -> Observation:
         rgb, depth, sem, inst = self.render(rid)
         cfg = self.config
-        depth = np.where(depth < cfg.depth_min, 0.0, np.minimum(depth, cfg.depth_max)).astype(np.float32)
+        cam = cfg.camera
+        depth = np.where(depth < cam.depth_min, 0.0, np.minimum(depth, cam.depth_max)).astype(np.float32)
         robot = self.robots[rid]
         robot.last_instance = inst
         obs = Observation(rid, robot.steps, robot.pose, rgb, depth, sem, inst, collided, found, self.robot_done(rid))

@@ -7,8 +7,8 @@ import sys
 
 import pytest
 
-from camon.procgroup import ProcessGroup
-from camon.zconf import free_port
+from camon.bus.zconf import free_port
+from camon.tools.procgroup import ProcessGroup
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

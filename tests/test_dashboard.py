@@ -20,11 +20,11 @@ import pytest
 import uvicorn
 from prometheus_client.parser import text_string_to_metric_families
 
-from camon.dashboard.app import make_app
-from camon.dashboard.state import TeamView
+from camon.bus.zconf import free_port
 from camon.planning import RoomRecord
 from camon.protocol import Claim, Frame, GlobalState, Interrupt, RobotScore, Score, Telemetry, encode
-from camon.zconf import free_port
+from camon.tools.dashboard.app import make_app
+from camon.tools.dashboard.state import TeamView
 
 ROOT = "camon/t"
 ARTIFACTS = Path(__file__).resolve().parent.parent / "artifacts"
@@ -229,7 +229,7 @@ def _check_routes(client: httpx.Client) -> None:
 
 def test_bad_dashboard_arguments_exit_2():
     for args in (["--port", "0"], ["--team", "a/b"], ["--connect", "nonsense"]):
-        r = subprocess.run([sys.executable, "-m", "camon.dashboard", *args], capture_output=True, text=True,
+        r = subprocess.run([sys.executable, "-m", "camon.tools.dashboard", *args], capture_output=True, text=True,
                            timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert "camon dashboard:" in r.stderr
@@ -270,7 +270,7 @@ def test_the_page_in_chromium_during_a_run_with_a_killed_leader(tmp_path):
     b = _browser()
     port = free_port()
     out = tmp_path / "r.json"
-    cmd = [sys.executable, "-m", "camon.cli", "run", "--agents", "3", "--seed", "4", "--goals", "5",
+    cmd = [sys.executable, "-m", "camon.tools.cli", "run", "--agents", "3", "--seed", "4", "--goals", "5",
            "--max-steps", "400", "--team", f"dash{os.getpid()}", "--dashboard", str(port), "--dashboard-linger", "6",
            "--chaos", "kill-leader@60", "--quiet", "--out", str(out), "--log-dir", str(tmp_path / "logs")]
     run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)

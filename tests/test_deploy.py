@@ -21,13 +21,13 @@ def test_router_arguments():
     for args, why in ((["router"], "give --listen"), (["router", "--listen", "nonsense"], "invalid Zenoh endpoint"),
                       (["router", "--listen", "tcp/127.0.0.1:1", "--lease-ms", "5"], "at least 200"),
                       (["router", "--config", "/nonexistent.json5"], "cannot load Zenoh config")):
-        r = subprocess.run([sys.executable, "-m", "camon.cli", *args], capture_output=True, text=True, timeout=60)
+        r = subprocess.run([sys.executable, "-m", "camon.tools.cli", *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert why in r.stderr, (args, r.stderr)
 
 
 def test_deploy_configs_load():
-    from camon.zconf import make_config
+    from camon.bus.zconf import make_config
 
     for name in ("deploy/router.json5", "deploy/agent.json5"):
         make_config("client", config_file=name)
@@ -82,7 +82,7 @@ def secure(tmp_path) -> Path:
 
 def _client(secure: Path, identity: str | None, endpoint: str, password: str | None = None):
     """A session config as `identity` (alpha-robot-1, beta-operator, ...) would have it (None: TLS, no user)."""
-    from camon.zconf import make_config
+    from camon.bus.zconf import make_config
 
     if identity is None:
         conf = make_config("client", connect=[endpoint])
@@ -135,8 +135,8 @@ def _robot0_forgeries(episode: int):
 def test_secure_episode_over_tls_with_a_user_per_robot_and_access_control(procs, secure):
     import zenoh
 
+    from camon.bus.zconf import ConfigError, free_port, open_session
     from camon.protocol import EpisodeInfo, EpisodeRequest, decode, encode
-    from camon.zconf import ConfigError, free_port, open_session
 
     port = free_port()
     tls = f"tls/127.0.0.1:{port}"
@@ -268,15 +268,15 @@ def test_robots_see_the_simulator_go_and_exit_within_seconds(procs, endpoint, tm
 
 
 @pytest.mark.slow
-def test_a_robot_whose_internal_thread_dies_exits_with_the_traceback(procs, endpoint, tmp_path):
-    """Robot 1's bus thread (its queryables' answers) dies at step 20: robot 1
-    exits 1 with the traceback instead of staying half alive; robot 0 finishes."""
+def test_a_robot_whose_internal_task_dies_exits_with_the_traceback(procs, endpoint, tmp_path):
+    """An internal task of robot 1 dies at step 20: robot 1 exits 1 with the
+    traceback instead of staying half alive; robot 0 finishes."""
     start_router(procs, endpoint)
     watch = ScoreWatch([endpoint], "dies")
     try:
         start_sim(procs, endpoint, "dies", agents=2, max_steps=150)
         start_agent(procs, 0, endpoint, "dies")
-        start_agent(procs, 1, endpoint, "dies", env={"CAMON_FAULT": "bus-thread:1@20"})
+        start_agent(procs, 1, endpoint, "dies", env={"CAMON_FAULT": "task:1@20"})
         assert procs.wait("agent1", 120) == 1
         final = watch.until(lambda s: s.done, timeout=240, group=procs)
     finally:
@@ -284,5 +284,5 @@ def test_a_robot_whose_internal_thread_dies_exits_with_the_traceback(procs, endp
     assert procs.wait("agent0", 30) == 0
     assert final.robots[1].steps < final.robots[0].steps
     log = (tmp_path / "logs" / "agent1.log").read_text()
-    assert "internal thread bus-server died" in log and "Traceback" in log and "InjectedFault" in log, log[-2000:]
+    assert "internal task injected-fault died" in log and "Traceback" in log and "InjectedFault" in log, log[-2000:]
     assert "giving up" in log

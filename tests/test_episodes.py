@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from camon.protocol import Camera
 from sim_server.houses import HOUSE_SIZES, generate_house
 from sim_server.oracle import GridGraph
 from sim_server.world import TURN_ANGLE, World, WorldConfig
@@ -63,7 +64,7 @@ def test_no_goal_in_any_start_panorama(size):
 @pytest.mark.slow
 def test_exact_l_star_is_never_below_the_chained_one_and_zero_only_at_the_start():
     ratios = []
-    with World(WorldConfig(num_robots=3, num_goals=GOALS, house="medium", width=32, height=24)) as world:
+    with World(WorldConfig(num_robots=3, num_goals=GOALS, house="medium", camera=Camera(width=32, height=24))) as world:
         for s in SEEDS:
             world.reset(s)
             goals = frozenset(world.goals)

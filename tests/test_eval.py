@@ -16,7 +16,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from camon.evaluate import EvalConfig, aggregate, episode_name, markdown, run_eval
+from camon.tools.evaluate import EvalConfig, aggregate, episode_name, markdown, run_eval
 
 
 def _episode(progress: float, messages: int, mpc: float | None) -> dict:
@@ -84,7 +84,7 @@ def test_a_failed_episode_is_recorded_and_retried(tmp_path):
 
 def test_bad_arguments_exit_2(tmp_path):
     for args in (["--organizations", "camon,nope"], ["--agents", "0"], ["--seeds", "5-1"], ["--goals", "0"]):
-        r = subprocess.run([sys.executable, "-m", "camon.cli", "eval", "--out", str(tmp_path), *args],
+        r = subprocess.run([sys.executable, "-m", "camon.tools.cli", "eval", "--out", str(tmp_path), *args],
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert "eval" in r.stderr
@@ -93,7 +93,7 @@ def test_bad_arguments_exit_2(tmp_path):
 @pytest.mark.slow
 def test_two_organizations_two_sizes_three_seeds_interrupted_and_resumed(tmp_path):
     out = tmp_path / "ev"
-    cmd = [sys.executable, "-m", "camon.cli", "eval", "--organizations", "camon,broadcast", "--agents", "2,3",
+    cmd = [sys.executable, "-m", "camon.tools.cli", "eval", "--organizations", "camon,broadcast", "--agents", "2,3",
            "--seeds", "0-2", "--max-steps", "40", "--out", str(out)]
     eps = out / "episodes"
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)

@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from camon.categories import HM3D_CATEGORIES, OBJECT_CATEGORIES
+from camon.protocol.categories import HM3D_CATEGORIES, OBJECT_CATEGORIES
 from sim_server.episodes import sample_episode
 from sim_server.houses import HOUSE_SIZES, ROBOT_RADIUS, generate_house
 

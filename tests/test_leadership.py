@@ -7,19 +7,22 @@ import asyncio
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from camon.leadership import (
+from camon.planning.commonsense import CommonsensePlanner
+from camon.planning.prompts import validate_coordination
+from camon.protocol import (
     AskReply,
     Claim,
     GlobalState,
     Interrupt,
-    Leadership,
+    Option,
+    Proposal,
+    RobotRecord,
+    RoomRecord,
     Status,
     lock_violations,
-    merge_status,
 )
-from camon.planning.commonsense import CommonsensePlanner
-from camon.planning.prompts import validate_coordination
-from camon.planning.state import Option, Proposal, RobotRecord, RoomRecord
+from camon.team.leadership import Leadership
+from camon.team.merge import merge_status
 
 GOALS = ["bed", "toilet", "sofa"]
 TYPES = ["bedroom", "bathroom", "living_room", "kitchen"]
@@ -172,7 +175,7 @@ def test_recovery_through_the_chain():
     # Robot 1 resumes from the state it handed over and serves at a higher epoch.
     ctx, refusal, state = robots[1].serve(req, alive, recovering=True)
     assert refusal is None
-    reply, _ = robots[1].grant(req, ctx, state, coordinate(ctx), recovering=True)
+    reply, _ = robots[1].grant(req, ctx, state, coordinate(ctx))
     # Epochs so far: 4 (robot 0), 5 (1), 6 (2); the next of robot 3 is 7.
     assert reply.epoch == 7 and reply.holder == 3
     assert robots[3].on_reply(reply).epoch == 7
@@ -281,7 +284,7 @@ def test_invariants_under_random_interleavings(n, evs):
             if refusal is not None:
                 assert refusal.kind in ("redirect", "error")
                 continue
-            reply, _ = server.grant(req, ctx, state, coordinate(ctx), recovering=target == "agent")
+            reply, _ = server.grant(req, ctx, state, coordinate(ctx))
             assert isinstance(reply, AskReply)
             states.append(reply.state)
             pending.append(("reply", me, reply))

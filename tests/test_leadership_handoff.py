@@ -10,17 +10,19 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from camon.leadership import (
+from camon.protocol import (
     EPOCH_MAX,
     AskReply,
     Claim,
     GlobalState,
-    Leadership,
-    Timing,
+    MalformedMessage,
+    Option,
+    Proposal,
+    decode,
     epoch_for,
     lock_violations,
 )
-from camon.planning.state import Option, Proposal
+from camon.team.leadership import Leadership, Timing
 from tests.test_leadership import GOALS, ask, boot, coordinate, status, team
 
 CONFIRM = Timing().confirm_s
@@ -133,9 +135,9 @@ def test_a_claim_for_a_ghost_or_with_a_broken_state_changes_nothing():
 
 def test_a_claim_of_another_schema_version_does_not_decode():
     data = msgspec.msgpack.encode({"v": 2, "holder": 1, "epoch": 3})
-    with pytest.raises(msgspec.ValidationError, match="schema version"):
-        msgspec.msgpack.decode(data, type=Claim)
-    assert msgspec.msgpack.decode(msgspec.msgpack.encode({"holder": 1, "epoch": 3}), type=Claim).v == 1
+    with pytest.raises(MalformedMessage, match="schema version"):
+        decode(data, Claim)
+    assert decode(msgspec.msgpack.encode({"holder": 1, "epoch": 3}), Claim).v == 1
 
 
 def test_a_forged_claim_in_a_live_robots_name_is_refuted_above_it():
@@ -238,7 +240,7 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
             if refusal.kind == "redirect":
                 m.on_redirect(refusal)
             return False
-        reply, _ = robots[who].grant(req, ctx, state, coordinate(ctx), recovering=target == "agent", now=now)
+        reply, _ = robots[who].grant(req, ctx, state, coordinate(ctx), now=now)
         states.append(reply.state)
         pending.append(("reply", me, reply))
         return True

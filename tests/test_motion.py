@@ -1,14 +1,16 @@
 """Motion on small hand-made grids with known answers, the robot's loop on
 real episodes, and its trajectories."""
 
+import asyncio
 import math
 
 import networkx as nx
 import numpy as np
 import pytest
 
-from camon.agent import Agent, AgentObservation, Assignment, IndependentTeam
-from camon.motion import (
+from camon.planning import Option
+from camon.robot.agent import Agent, AgentObservation
+from camon.robot.motion import (
     PlanGrid,
     StuckDetector,
     cost_field,
@@ -19,9 +21,9 @@ from camon.motion import (
     nearest_room_point,
     next_action,
 )
-from camon.perception.mapping import SemanticMap
-from camon.planning import Option
-from camon.solo import run_solo
+from camon.robot.perception.mapping import SemanticMap
+from camon.robot.team_link import Assignment, IndependentTeam
+from sim_server.inprocess import run_solo
 from sim_server.world import World, WorldConfig
 
 
@@ -85,7 +87,7 @@ def test_cost_field_keeps_off_walls():
     g = grid_of(["#" * 30] + ["." * 30] * 9 + ["#" * 30])
     import cv2
 
-    from camon.motion import ROBOT_RADIUS
+    from camon.robot.motion import ROBOT_RADIUS
 
     free = g.traversable.astype(np.uint8)
     g.clearance = cv2.distanceTransform(free, cv2.DIST_L2, 5) * g.res
@@ -165,12 +167,11 @@ def test_the_robot_calls_found_only_within_reach(world, dist, calls):
         agent.step = 20  # past the start panorama
         obs = AgentObservation.from_world(o)
         obs.step = 20
-        action = agent.act(obs)
+        action = asyncio.run(agent.act(obs))
         assert (action == "found") is calls, (dist, action, agent.mode)
         if calls:
             res = world.step({0: action})
             assert res.observations[0].found.success
-        agent.close()
         return
     pytest.fail("no seed with a pose seeing a goal")
 
@@ -246,7 +247,7 @@ class _Answers(IndependentTeam):
         super().__init__()
         self.room, self.asked = room, 0
 
-    def decide(self, agent, ctx, proposal):
+    async def decide(self, agent, ctx, proposal):
         self.asked += 1
         return Assignment(self.room, [], "leader", "")
 
@@ -260,13 +261,13 @@ def _agent_with_options(team, rooms=(3, 5)):
 def test_an_answer_naming_a_room_not_offered_is_replaced_by_the_own_proposal():
     team = _Answers(room=9)  # 9: not among the rooms this robot offered
     a = _agent_with_options(team)
-    a._decide_room()
+    asyncio.run(a._decide_room())
     assert team.asked == 1
     assert a.target_room in (3, 5)  # its own proposal, one of the offered rooms
     assert a.stats.unusable_assignments == 1
     ok = _Answers(room=5)
     b = _agent_with_options(ok)
-    b._decide_room()
+    asyncio.run(b._decide_room())
     assert b.target_room == 5 and b.stats.unusable_assignments == 0
 
 
@@ -277,14 +278,14 @@ def test_a_decision_with_nothing_to_go_for_is_not_asked_again_every_step():
     a.rooms.rooms.clear()  # room 7 is offered but not (any longer) in the map
     for step in range(20):
         a.step = step
-        a._room_action()
+        asyncio.run(a._room_action())
     assert team.asked == 3  # steps 0, 8 and 16, not 20 times
 
 
 def test_an_interrupt_to_a_room_already_searched_is_ignored_and_counted():
     import numpy as np
 
-    from camon.perception.rooms import Room
+    from camon.robot.perception.rooms import Room
 
     a = Agent(0, ["bed"])
     a.rooms.rooms[4] = Room(id=4, mask=np.zeros((1, 1), bool), explored=0.95)  # searched

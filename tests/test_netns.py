@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-from camon.procgroup import python_cmd
+from camon.tools.procgroup import python_cmd
 from tests.helpers.team import prefix, start_agent, start_router, start_sim
 
 SUBNET = "10.88.0"
@@ -116,7 +116,7 @@ def _until(q: queue.SimpleQueue, pred, timeout: float, what: str) -> dict:
 
 @pytest.mark.slow
 def test_episode_across_namespaces_with_a_robot_cut_off_and_back(hosts, procs):
-    team = "netns"
+    team = "default"  # the robots are started with only --id and --connect
     hosts.add("r", 1)
     hosts.add("s", 2)
     hosts.add("w", 3)  # the score watcher: a host of its own too
@@ -128,8 +128,12 @@ def test_episode_across_namespaces_with_a_robot_cut_off_and_back(hosts, procs):
         "tests.helpers.watch_score", "--connect", router, "--team", team, "--seconds", "400"), capture=True)
     scores = _lines(watcher)
     start_sim(procs, router, team, seed=4, goals=8, max_steps=400, ns=hosts.ns["s"])
-    for i in range(3):
-        start_agent(procs, i, router, team, ns=hosts.ns[f"a{i}"])
+    # Robots 0 and 1 as a host needs them: `camon-agent --id N --connect EP`, the
+    # rest from the simulator's episode. Robot 2, the one cut off, also gets a
+    # short link lease, so that its session loses the router and reconnects.
+    for i in range(2):
+        start_agent(procs, i, router, team, ns=hosts.ns[f"a{i}"], minimal=True)
+    start_agent(procs, 2, router, team, ns=hosts.ns["a2"], minimal=True, args=["--lease-ms", "1000"])
 
     first = _until(scores, lambda s: s["round"] >= 25 and all(s["alive"]), 180, "three robots stepping")
     assert not first["done"]

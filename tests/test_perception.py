@@ -9,12 +9,12 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from camon.describe import Describer, jpeg_data_url, semantic_description
-from camon.perception.mapping import DetectionNoise, SemanticMap
-from camon.perception.panorama import RoomViews
-from camon.perception.rooms import RoomSegmenter, guess_room_type
-from camon.perception.topology import Topology, skeleton_graph
-from camon.perception.tour import record_tour, score_tour
+from camon.robot.describe import Describer, jpeg_data_url, semantic_description
+from camon.robot.perception.mapping import DetectionNoise, SemanticMap
+from camon.robot.perception.panorama import RoomViews
+from camon.robot.perception.rooms import RoomSegmenter, guess_room_type
+from camon.robot.perception.topology import Topology, skeleton_graph
+from camon.robot.perception.tour import record_tour, score_tour
 from sim_server.world import World, WorldConfig
 
 
@@ -69,7 +69,7 @@ def test_the_map_grows_as_the_robot_sees_farther(world):
     explored_before = smap.explored.copy()
     # Go to the far end of the house: the arrays grow, old cells keep their place.
     far = max(world.house.rooms, key=lambda rm: math.dist((rm.interior.cx, rm.interior.cy), (o.pose.x, o.pose.y)))
-    from camon.perception.tour import _free_near
+    from camon.robot.perception.tour import _free_near
 
     fx, fy = _free_near(world, far.interior.cx, far.interior.cy)
     spin(world, smap, fx, fy)
@@ -230,7 +230,7 @@ def test_twenty_seeds_against_the_ground_truth(world):
 
 
 def test_openai_describer_over_http(world):
-    from camon.chat import ChatClient
+    from camon.planning.chat import ChatClient
     from tests.helpers.chat_server import ChatServer
 
     world.reset(seed=4)

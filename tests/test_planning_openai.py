@@ -10,8 +10,8 @@ import sys
 
 import pytest
 
-from camon.chat import ChatClient, ChatHTTPError
 from camon.planning import Planner
+from camon.planning.chat import ChatClient, ChatHTTPError
 from camon.planning.examples import leader_context, member_context
 from camon.planning.log import ConversationLog, read_log
 from camon.planning.state import Proposal
@@ -107,7 +107,7 @@ def test_not_a_chat_completion(tmp_path):
 
 
 def test_nothing_listening(tmp_path):
-    from camon.zconf import free_port
+    from camon.bus.zconf import free_port
 
     chat = ChatClient(f"http://127.0.0.1:{free_port()}/v1", "m", timeout_s=1.0, max_retries=1, backoff_s=0.01)
     p = Planner.from_name("openai", chat=chat)

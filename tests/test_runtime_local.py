@@ -1,5 +1,6 @@
-"""The team runtime over the in-process bus: bootstrap, handoff, claims,
-interrupt plumbing, and queries that must change nothing."""
+"""The team runtime over the in-process bus, on one asyncio loop as in a
+robot process: bootstrap, handoff, claims, interrupt plumbing, and queries
+that must change nothing."""
 
 import asyncio
 
@@ -8,7 +9,7 @@ import msgspec
 from camon.bus import LocalBus
 from camon.planning import MemberContext, Option, Planner, Progress, Proposal, RobotRecord, RoomRecord
 from camon.protocol import AskReply, Claim, Interrupt, Status, TeamKeys, decode, encode
-from camon.runtime import TeamRuntime
+from camon.team import TeamRuntime
 
 GOALS = ["bed", "toilet", "sofa"]
 ROOMS = [RoomRecord(id=k, type=t, explored=0.2, centroid=(3.0 * k, 0.0))
@@ -21,97 +22,137 @@ class Scratch:
         self.history = []
 
 
-def team(n, org="camon"):
+async def team(n, org="camon"):
     net = LocalBus.Net()
     rts = []
     for i in range(n):
         bus = LocalBus(net)
-        bus.token(f"alive/agent/{i}")
+        token = bus.token(TeamKeys.alive_agent(i))
         rt = TeamRuntime(bus, i, GOALS, n, org, Planner(robot=i))
+        rt.token = token
         rt.status = (lambda i=i: Status(robot=i, record=RobotRecord(id=i, position=(float(i), 0.0)), rooms=ROOMS,
                                         steps=5, max_steps=100))
+        rt.start()
         rts.append(rt)
+    await net.settle()
     return net, rts
 
 
-def decide(rt, locks=("bed",)):
+async def decide(rt, net, locks=("bed",)):
     ctx = MemberContext(agent=rt.me, goals=GOALS, progress=Progress(steps=5, max_steps=100), rooms=ROOMS,
                         robots=[RobotRecord(id=rt.me)], options=OPTIONS)
-    proposal = asyncio.run(rt.planner.propose(ctx))
-    return rt.decide(Scratch(), ctx, proposal)
+    proposal = await rt.planner.propose(ctx)
+    a = await rt.decide(Scratch(), ctx, proposal)
+    await net.settle()
+    return a
+
+
+def run(coro):
+    return asyncio.run(coro)
 
 
 def test_bootstrap_and_handoff_over_the_bus():
-    net, (r0, r1, r2) = team(3)
-    r0.maybe_bootstrap()
-    assert r0.lead.leading and r0.lead.epoch == 3  # epoch e is robot (e mod 3)'s
-    assert r1.lead.holder == 0 and r2.lead.holder == 0  # the claim reached them
-    a = decide(r1)
-    assert a.source == "leader" and a.room in {o.room for o in OPTIONS}
-    assert r1.lead.leading and r1.lead.epoch == 4 and not r0.lead.leading
-    assert r2.lead.holder == 1 and r2.lead.epoch == 4
-    # Robot 1's claim confirmed the grant: robot 0 holds nothing pending.
-    assert not r0.lead.handing_over
-    # The leader's queryable moved with the role.
-    leaders = [s for s in net.servers if s[0] == TeamKeys.LEADER_ASKS]
-    assert len(leaders) == 1 and leaders[0][3] is r1.bus.stats
-    # Robot 2 asks the new holder; robot 1's lock on bed is kept from robot 2.
-    b = decide(r2, locks=("bed",))
-    assert b.source == "leader" and "bed" not in b.locks
-    assert r2.lead.epoch == 5 and r0.lead.holder == 2
-    assert r1.stats.handoffs == 1 and r0.stats.handoffs == 1
+    async def go():
+        net, (r0, r1, r2) = await team(3)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        assert r0.lead.leading and r0.lead.epoch == 3  # epoch e is robot (e mod 3)'s
+        assert r1.lead.holder == 0 and r2.lead.holder == 0  # the claim reached them
+        a = await decide(r1, net)
+        assert a.source == "leader" and a.room in {o.room for o in OPTIONS}
+        assert r1.lead.leading and r1.lead.epoch == 4 and not r0.lead.leading
+        assert r2.lead.holder == 1 and r2.lead.epoch == 4
+        # Robot 1's claim confirmed the grant: robot 0 holds nothing pending.
+        assert not r0.lead.handing_over
+        # The leader's queryable moved with the role.
+        leaders = [s for s in net.servers if s[0] == TeamKeys.LEADER_ASKS]
+        assert len(leaders) == 1 and leaders[0][3] is r1.bus.stats
+        # Robot 2 asks the new holder; robot 1's lock on bed is kept from robot 2.
+        b = await decide(r2, net, locks=("bed",))
+        assert b.source == "leader" and "bed" not in b.locks
+        assert r2.lead.epoch == 5 and r0.lead.holder == 2
+        assert r1.stats.handoffs == 1 and r0.stats.handoffs == 1
+
+    run(go())
 
 
 def test_queries_that_are_not_from_a_live_robot_change_nothing():
-    net, (r0, r1) = team(2)
-    r0.maybe_bootstrap()
-    stray = LocalBus(net)  # any client, no robot token
-    for payload in (b"", b"\x00garbage", msgspec.msgpack.encode({"asker": 1})):
-        (reply,) = stray.request(TeamKeys.leader_ask(1), payload, "ask")
-        assert not reply.ok and decode(reply.payload, AskReply).kind == "error"
-    # A well-formed request in the name of a robot that is not alive.
-    req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
-    ghost = msgspec.structs.replace(req, asker=7, status=msgspec.structs.replace(req.status, robot=7,
-                                                                               record=RobotRecord(id=7)))
-    (reply,) = stray.request(TeamKeys.leader_ask(7), encode(ghost), "ask")
-    assert not reply.ok and "not a live robot" in decode(reply.payload, AskReply).reason
-    # Robot 1's ask on a key that names another robot: the key is who asks.
-    (reply,) = stray.request(TeamKeys.leader_ask(0), encode(req), "ask")
-    assert not reply.ok and "must come from the robot it names" in decode(reply.payload, AskReply).reason
-    assert r0.lead.leading and r0.lead.epoch == 2 and r0.stats.handoffs == 0
-    assert r0.stats.malformed["ask"] == 3 and r0.stats.dropped["ask_not_from_asker"] == 1
+    async def go():
+        net, (r0, r1) = await team(2)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        stray = LocalBus(net)  # any client, no robot token
+        for payload in (b"", b"\x00garbage", msgspec.msgpack.encode({"asker": 1})):
+            (reply,) = await stray.request(TeamKeys.leader_ask(1), payload, "ask")
+            assert not reply.ok and decode(reply.payload, AskReply).kind == "error"
+        # A well-formed request in the name of a robot that is not alive.
+        req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
+        ghost = msgspec.structs.replace(req, asker=7, status=msgspec.structs.replace(req.status, robot=7,
+                                                                                   record=RobotRecord(id=7)))
+        (reply,) = await stray.request(TeamKeys.leader_ask(7), encode(ghost), "ask")
+        assert not reply.ok and "not a live robot" in decode(reply.payload, AskReply).reason
+        # Robot 1's ask on a key that names another robot: the key is who asks.
+        (reply,) = await stray.request(TeamKeys.leader_ask(0), encode(req), "ask")
+        assert not reply.ok and "must come from the robot it names" in decode(reply.payload, AskReply).reason
+        assert r0.lead.leading and r0.lead.epoch == 2 and r0.stats.handoffs == 0
+        assert r0.stats.malformed["ask"] == 3 and r0.stats.dropped["ask_not_from_asker"] == 1
+
+    run(go())
 
 
 def test_broadcast_asks_everyone_and_fixed_leader_keeps_the_lead():
-    net, rts = team(4, "broadcast")
-    before = sum(rt.bus.stats.sent["broadcast_ask"] for rt in rts)
-    a = decide(rts[2])
-    assert a.source == "leader"
-    assert sum(rt.bus.stats.sent["broadcast_ask"] for rt in rts) - before == 3  # N - 1 asks
-    net, rts = team(3, "fixed-leader")
-    a = decide(rts[1])
-    assert a.source == "leader" and rts[0].lead.leading and not rts[1].lead.leading
+    async def go():
+        net, rts = await team(4, "broadcast")
+        before = sum(rt.bus.stats.sent["broadcast_ask"] for rt in rts)
+        a = await decide(rts[2], net)
+        assert a.source == "leader"
+        assert sum(rt.bus.stats.sent["broadcast_ask"] for rt in rts) - before == 3  # N - 1 asks
+        net, rts = await team(3, "fixed-leader")
+        a = await decide(rts[1], net)
+        assert a.source == "leader" and rts[0].lead.leading and not rts[1].lead.leading
+
+    run(go())
 
 
 def test_no_leader_left_falls_back_to_the_proposal():
-    net, (r0, r1) = team(2, "fixed-leader")
-    r0.bus.undeclare(("tok", "alive/agent/0"))
-    net.servers.clear()
-    a = decide(r1)
-    assert a.source == "fallback" and r1.stats.fallbacks["no_leader"] == 1
+    async def go():
+        net, (r0, r1) = await team(2, "fixed-leader")
+        net.servers.clear()
+        a = await decide(r1, net)
+        assert a.source == "fallback" and r1.stats.fallbacks["no_leader"] == 1
+
+    run(go())
+
+
+def test_a_dead_teammate_is_seen_at_once_through_the_watch():
+    async def go():
+        net, (r0, r1) = await team(2)
+        assert r1.alive() == {0, 1}
+        r0.token.close()  # robot 0 is gone
+        await net.settle()
+        assert r1.alive() == {1}
+
+    run(go())
 
 
 def test_claims_and_interrupts_on_another_robots_key_change_nothing():
-    net, (r0, r1, r2) = team(3)
-    r0.maybe_bootstrap()
-    stray = LocalBus(net)
-    # Robot 1's claim at an epoch of its own, but put on robot 2's key.
-    stray.publish(TeamKeys.claim(2), encode(Claim(holder=1, epoch=4, state=r0.lead.state)), "claim")
-    assert r0.lead.leading and r2.lead.holder == 0 and r2.lead.epoch == 3
-    assert r2.stats.dropped["claim_not_from_holder"] == 1
-    # An interrupt signed by the leader, put on robot 1's key.
-    stray.publish(TeamKeys.interrupt(2, 1), encode(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
-    assert r2._pending_interrupt is None and r2.stats.dropped["interrupt_not_from_sender"] == 1
-    # The same interrupt on the leader's own key is taken.
-    stray.publish(TeamKeys.interrupt(2, 0), encode(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
-    assert r2._pending_interrupt is not None
+    async def go():
+        net, (r0, r1, r2) = await team(3)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        stray = LocalBus(net)
+        # Robot 1's claim at an epoch of its own, but put on robot 2's key.
+        stray.put(TeamKeys.claim(2), encode(Claim(holder=1, epoch=4, state=r0.lead.state)), "claim")
+        await net.settle()
+        assert r0.lead.leading and r2.lead.holder == 0 and r2.lead.epoch == 3
+        assert r2.stats.dropped["claim_not_from_holder"] == 1
+        # An interrupt signed by the leader, put on robot 1's key.
+        stray.put(TeamKeys.interrupt(2, 1), encode(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
+        await net.settle()
+        assert r2._pending_interrupt is None and r2.stats.dropped["interrupt_not_from_sender"] == 1
+        # The same interrupt on the leader's own key is taken.
+        stray.put(TeamKeys.interrupt(2, 0), encode(Interrupt(epoch=3, by=0, robot=2, room=1)), "interrupt")
+        await net.settle()
+        assert r2._pending_interrupt is not None
+
+    run(go())

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from camon.categories import CATEGORY_ID, FLOOR, WALL
+from camon.protocol import Camera
+from camon.protocol.categories import CATEGORY_ID, FLOOR, WALL
 from sim_server.world import FORWARD_STEP, TURN_ANGLE, InvalidAction, World, WorldConfig
 
 
@@ -49,7 +50,7 @@ def test_semantic_and_instance_agree(world):
 
 def test_deterministic_by_seed():
     def run():
-        with World(WorldConfig(num_robots=2, width=64, height=48)) as w:
+        with World(WorldConfig(num_robots=2, camera=Camera(width=64, height=48))) as w:
             w.reset(seed=11)
             rng = np.random.default_rng(0)
             out = []
@@ -103,7 +104,7 @@ def test_robots_collide_with_each_other(world):
     o = world.step({0: "forward"}).observations[0]
     assert o.collided
     # The other robot shows up in the camera as class `robot`.
-    from camon.categories import ROBOT
+    from camon.protocol.categories import ROBOT
 
     assert (o.semantic == ROBOT).sum() > 100
 
@@ -166,7 +167,7 @@ def test_found_needs_the_object_in_view():
 
 
 def test_bad_actions_and_config():
-    with World(WorldConfig(num_robots=1, width=32, height=24)) as w:
+    with World(WorldConfig(num_robots=1, camera=Camera(width=32, height=24))) as w:
         with pytest.raises(RuntimeError):
             w.step({0: "forward"})
         w.reset(seed=0)
@@ -181,7 +182,7 @@ def test_bad_actions_and_config():
 
 
 def test_budget_ends_the_episode():
-    with World(WorldConfig(num_robots=2, max_steps=5, width=32, height=24)) as w:
+    with World(WorldConfig(num_robots=2, max_steps=5, camera=Camera(width=32, height=24))) as w:
         w.reset(seed=2)
         for _ in range(5):
             res = w.step({0: "left", 1: "left"})
@@ -191,7 +192,7 @@ def test_budget_ends_the_episode():
 
 
 def test_retired_robot_does_not_block_the_end():
-    with World(WorldConfig(num_robots=2, max_steps=3, width=32, height=24)) as w:
+    with World(WorldConfig(num_robots=2, max_steps=3, camera=Camera(width=32, height=24))) as w:
         w.reset(seed=2)
         w.retire(1)
         for _ in range(3):

@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
-from camon.chat import ChatClient, ChatError
+from camon.planning.chat import ChatClient, ChatError
 from camon.planning.commonsense import CommonsensePlanner
 from camon.planning.log import ConversationLog
 from camon.planning.openai import OpenAIBackend
@@ -70,16 +70,6 @@ class PlannerStats:
                 "prompt_tokens": self.prompt_tokens, "completion_tokens": self.completion_tokens}
 
 
-def drive(coro):
-    """Run a coroutine that never suspends to its end, without an event loop."""
-    try:
-        coro.send(None)
-    except StopIteration as done:
-        return done.value
-    coro.close()
-    raise RuntimeError("drive() was given a coroutine that waits on something; run it on an event loop")
-
-
 class Planner:
     """One robot's planner: a backend, the commonsense fallback, counters and the log."""
 
@@ -105,18 +95,6 @@ class Planner:
     @property
     def name(self) -> str:
         return self.backend.name
-
-    @property
-    def synchronous(self) -> bool:
-        """True when a call never waits on I/O (the commonsense backend): the
-        caller may `drive` it without an event loop, which saves the loop's
-        scheduling on the leader's critical path."""
-        return isinstance(self.backend, CommonsensePlanner)
-
-    def run(self, coro, loop):
-        """The result of one of this planner's calls: driven directly when it
-        cannot suspend, otherwise on `loop`."""
-        return drive(coro) if self.synchronous else loop.run_until_complete(coro)
 
     async def propose(self, ctx: MemberContext) -> Decision[Proposal]:
         return await self._call("proposal", ctx, member_prompt)

@@ -4,7 +4,7 @@ answer's schema, with the answer validated against the options."""
 
 from __future__ import annotations
 
-from camon.chat import ChatClient
+from camon.planning.chat import ChatClient
 from camon.planning.prompts import (
     InvalidAnswer,
     coordination_schema,

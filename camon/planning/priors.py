@@ -4,7 +4,7 @@ category the simulator places has a row; "unknown" rooms get the mean."""
 
 from __future__ import annotations
 
-from camon.categories import OBJECT_CATEGORIES, ROOM_TYPES
+from camon.protocol.categories import OBJECT_CATEGORIES, ROOM_TYPES
 
 _TABLE: dict[str, dict[str, float]] = {
     #                living  kitchen dining  bedroom bath    office  hallway

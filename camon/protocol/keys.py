@@ -70,8 +70,30 @@ class Keys:
 
 
 class TeamKeys:
+    EPISODE = "sim/episode"
+    RESET = "sim/reset"
+    SCORE = "sim/score"
+    FRAME = "sim/frame"
+    ALIVE_SIM = "alive/sim"
+    ALIVE_AGENTS = "alive/agent/*"
     CLAIMS = "leader/claim/*"
     LEADER_ASKS = "leader/ask/*"
+
+    @staticmethod
+    def alive_agent(robot: int | str) -> str:
+        return f"alive/agent/{robot}"
+
+    @staticmethod
+    def obs(robot: int | str) -> str:
+        return f"agent/{robot}/obs"
+
+    @staticmethod
+    def act(robot: int | str) -> str:
+        return f"agent/{robot}/act"
+
+    @staticmethod
+    def observe(robot: int | str) -> str:
+        return f"agent/{robot}/observe"
 
     @staticmethod
     def claim(holder: int) -> str:

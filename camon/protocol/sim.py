@@ -7,6 +7,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from camon.protocol.codec import MalformedMessage, Message
+from camon.protocol.settings import Camera
 
 ActionName = Literal["forward", "left", "right", "found", "noop"]
 Clock = Literal["lockstep", "realtime"]
@@ -47,6 +48,7 @@ class EpisodeInfo(Message):
     bounds: tuple[float, float, float, float]
     rooms: list[RoomInfo]
     house: HouseSize = "small"
+    camera: Camera | None = None  # the robots' camera (their images' size, field of view, depth range)
 
 
 class ErrorReply(Message):

@@ -13,10 +13,10 @@ import time
 
 import numpy as np
 import zenoh
+from rawsim import RawSim  # this folder: the helpers run as scripts
 
+from camon.bus.zconf import make_config, open_session
 from camon.protocol import Action, Keys, Observation, decode, encode
-from camon.simclient import SimClient
-from camon.zconf import make_config, open_session
 
 PATTERN = ("forward", "forward", "left", "forward", "right", "forward", "left", "left")
 
@@ -56,7 +56,7 @@ def main() -> int:
     report: dict = {"errors": [], "steps": {}, "poses": {}}
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     with open_session(make_config("client", connect=[args.connect]), wait_s=60) as session:
-        sim = SimClient(session, keys)
+        sim = RawSim(session, keys)
         sim.wait_for_sim(60)
         cb = zenoh.handlers.Callback
         subs = [session.declare_subscriber(keys.obs(r), cb(lambda s: inbox.put(s.payload.to_bytes()), None,

@@ -12,10 +12,10 @@ import time
 
 import msgspec
 import zenoh
+from rawsim import RawSim  # this folder: the helpers run as scripts
 
+from camon.bus.zconf import make_config, open_session
 from camon.protocol import Action, ErrorReply, Keys, Observation, Score, decode, encode
-from camon.simclient import SimClient
-from camon.zconf import make_config, open_session
 
 
 def main() -> int:
@@ -29,7 +29,7 @@ def main() -> int:
     obs_q: queue.SimpleQueue = queue.SimpleQueue()
     scores: list[Score] = []
     with open_session(make_config("client", connect=[args.connect]), wait_s=60) as s:
-        sim = SimClient(s, keys)
+        sim = RawSim(s, keys)
         sim.wait_for_sim(60)
         # Queries with garbage: each must get an error reply, not silence.
         for payload in (os.urandom(64), b"", b"\xc1", msgspec.msgpack.encode({"op": "explode"}),

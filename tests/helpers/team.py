@@ -10,9 +10,9 @@ from collections.abc import Sequence
 
 import zenoh
 
-from camon.procgroup import ProcessGroup, python_cmd
+from camon.bus.zconf import make_config, open_session
 from camon.protocol import Keys, MalformedMessage, Score, decode
-from camon.zconf import make_config, open_session
+from camon.tools.procgroup import ProcessGroup, python_cmd
 
 
 def prefix(ns: str | None) -> list[str]:
@@ -22,7 +22,7 @@ def prefix(ns: str | None) -> list[str]:
 def start_router(group: ProcessGroup, listen: str, *, ns: str | None = None, config: str | None = None,
                  cwd: str | None = None, lease_ms: int = 1000, name: str = "router"):
     extra = ["--config", config] if config else []
-    return group.spawn(name, prefix(ns) + python_cmd("camon.cli", "router", "--listen", listen,
+    return group.spawn(name, prefix(ns) + python_cmd("camon.tools.cli", "router", "--listen", listen,
                                                      "--lease-ms", str(lease_ms), *extra), cwd=cwd)
 
 
@@ -38,10 +38,15 @@ def start_sim(group: ProcessGroup, connect: str, team: str, *, seed: int = 4, ag
 
 def start_agent(group: ProcessGroup, rid: int, connect: str, team: str, *, ns: str | None = None,
                 config: str | None = None, cwd: str | None = None, lease_ms: int = 1000, args: Sequence[str] = (),
-                env: dict[str, str] | None = None):
+                env: dict[str, str] | None = None, minimal: bool = False):
+    """`camon-agent` as a host would start it; with `minimal`, only `--id` and
+    `--connect` (team `default`, the episode's parameters from the simulator)."""
+    if minimal:
+        return group.spawn(f"agent{rid}", prefix(ns) + python_cmd(
+            "agent_process.main", "--id", str(rid), "--connect", connect, *args), cwd=cwd, env=env)
     extra = (["--config", config] if config else []) + list(args)
     return group.spawn(f"agent{rid}", prefix(ns) + python_cmd(
-        "agent_process.main", "--id", str(rid), "--connect", connect, "--team", team, "--seed", "4",
+        "agent_process.main", "--id", str(rid), "--connect", connect, "--team", team,
         "--lease-ms", str(lease_ms), *extra), cwd=cwd, env=env)
 
 

@@ -14,8 +14,8 @@ import time
 
 import zenoh
 
+from camon.bus.zconf import make_config, open_session
 from camon.protocol import Keys, MalformedMessage, Score, decode
-from camon.zconf import make_config, open_session
 
 
 def main() -> int:

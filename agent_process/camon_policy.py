@@ -1,0 +1,90 @@
+"""The full CAMON robot as a policy of the robot loop: the agent (map,
+rooms, planner) and its team over the bus (camon.team)."""
+
+from __future__ import annotations
+
+import logging
+
+from camon.bus import Bus
+from camon.planning import Planner
+from camon.planning.log import ConversationLog
+from camon.protocol import Camera, EpisodeInfo, Observation, Organization, Score, TeamKeys, encode, robot_seed
+from camon.robot.agent import Agent, AgentObservation
+from camon.robot.describe import Describer
+from camon.team import TeamRuntime
+
+log = logging.getLogger("camon.agent")
+TELEMETRY_EVERY = 5
+BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exist
+
+
+class CamonPolicy:
+    def __init__(self, bus: Bus, robot: int, args, supervise=None):
+        self.bus = bus
+        self.id = robot
+        self.args = args
+        self.supervise = supervise
+        self.team: TeamRuntime | None = None
+        self.agent: Agent | None = None
+        self.report = None  # the last episode's final telemetry
+
+    def _planner(self) -> Planner:
+        a = self.args
+        convo = ConversationLog(a.conversation) if a.conversation else None
+        if a.planner == "openai":
+            from camon.planning.chat import ChatClient
+
+            return Planner.from_name("openai", robot=self.id, chat=ChatClient(a.llm_base_url, a.llm_model), log=convo)
+        return Planner.from_name("commonsense", robot=self.id, log=convo)
+
+    def _describer(self) -> Describer:
+        if self.args.describer == "openai":
+            from camon.planning.chat import ChatClient
+
+            return Describer("openai", ChatClient(self.args.llm_base_url, self.args.llm_model))
+        return Describer("semantic")
+
+    def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None:
+        self.close()
+        cam = info.camera or Camera()  # the simulator's (`camon-sim --width/--height`)
+        planner = self._planner()
+        self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.args.organization, planner)
+        self.team.start(self.supervise)
+        seed = robot_seed(self.args.seed if self.args.seed is not None else info.seed, self.id)
+        self.agent = Agent(self.id, info.goals, planner=planner, team=self.team, camera=cam,
+                           max_steps=info.max_steps, seed=seed, describer=self._describer())
+        self.team.attach(self.agent)
+        log.info("organization %s, planner %s", self.args.organization, planner.name)
+
+    async def act(self, obs: Observation) -> str:
+        team, agent = self.team, self.agent
+        team.apply_pending(agent)
+        if obs.step == BOOTSTRAP_STEP:
+            await team.maybe_bootstrap()
+        action = await agent.act(AgentObservation.from_wire(obs))
+        if obs.step % TELEMETRY_EVERY == 0:
+            self.bus.put(TeamKeys.telemetry(self.id), encode(team.telemetry(agent)), "telemetry")
+        return action
+
+    def on_score(self, score: Score) -> None:
+        pass
+
+    def teammates_alive(self) -> int:
+        if self.team is None or self.team.org == Organization.INDEPENDENT:
+            return -1  # an independent robot watches no teammates: it falls back on --obs-timeout
+        return len(self.team.alive()) - 1
+
+    def drop(self, reason: str) -> None:
+        if self.team is not None:
+            self.team.stats.dropped[reason] += 1
+
+    def end_episode(self) -> None:
+        if self.team is not None and self.agent is not None:
+            self.report = self.team.telemetry(self.agent, done=True)  # the episode's last word, kept
+            self.bus.put(TeamKeys.telemetry(self.id), encode(self.report), "telemetry")
+            log.info("found %s", sorted(self.agent.my_found))
+
+    def close(self) -> None:
+        if self.team is not None:
+            self.team.close()
+        self.team = self.agent = None

@@ -1,0 +1,180 @@
+"""The one transport every process talks through: put, subscribe (an async
+iterator), request, serve, liveliness. `ZenohBus` runs it over a Zenoh
+session; `LocalBus` in one process, for tests, with the same robots
+unchanged. Both count every message and byte by kind, and time every request.
+
+Each process runs one asyncio event loop and everything here is called from
+it. Zenoh delivers samples, queries and replies on its own threads, where
+nothing may block or call Zenoh: there a callback only appends to the
+bridge's list, and the first item of a batch schedules one drain in the loop
+(never one `call_soon_threadsafe` per sample). Queries are answered by a
+task and always dropped after the reply, so no asker waits for its timeout.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections import Counter, defaultdict
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Generic, NamedTuple, Protocol, TypeVar
+
+log = logging.getLogger("camon.bus")
+
+T = TypeVar("T")
+
+
+class Sample(NamedTuple):
+    key: str  # relative to the team root
+    payload: bytes
+
+
+class Presence(NamedTuple):
+    key: str  # a liveliness token's key, relative to the team root
+    present: bool
+
+
+@dataclass
+class Reply:
+    ok: bool
+    payload: bytes
+    key: str = ""
+
+
+# A query's handler: (key asked, payload) -> (ok, reply); a reply of None
+# means no reply from here (the query ends without one).
+Answer = tuple[bool, bytes | None]
+Server = Callable[[str, bytes], Awaitable[Answer]]
+
+
+@dataclass
+class BusStats:
+    sent: Counter = field(default_factory=Counter)  # messages by kind
+    sent_bytes: Counter = field(default_factory=Counter)
+    received: Counter = field(default_factory=Counter)
+    received_bytes: Counter = field(default_factory=Counter)
+    request_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    serve_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))  # handler time
+
+    def out(self, kind: str, n: int) -> None:
+        self.sent[kind] += 1
+        self.sent_bytes[kind] += n
+
+    def inc(self, kind: str, n: int) -> None:
+        self.received[kind] += 1
+        self.received_bytes[kind] += n
+
+
+_END = object()
+
+
+class Subscription(Generic[T]):
+    """What a subscription or a liveliness watch delivers, in order: `async
+    for item in sub`, or `await sub.get(timeout)`. Ends when closed."""
+
+    def __init__(self, closer: Callable[[], None] | None = None):
+        self._q: asyncio.Queue = asyncio.Queue()
+        self._closer = closer
+        self.closed = False
+
+    def push(self, item: T) -> None:  # in the loop
+        if not self.closed:
+            self._q.put_nowait(item)
+
+    def pending(self) -> int:
+        return self._q.qsize()
+
+    def __aiter__(self) -> Subscription[T]:
+        return self
+
+    async def __anext__(self) -> T:
+        item = await self._q.get()
+        if item is _END:
+            self._q.put_nowait(_END)  # every later reader ends too
+            raise StopAsyncIteration
+        return item
+
+    async def get(self, timeout: float | None = None) -> T | None:
+        """The next item, or None after `timeout` seconds or once closed."""
+        try:
+            item = await asyncio.wait_for(self._q.get(), timeout)
+        except TimeoutError:
+            return None
+        if item is _END:
+            self._q.put_nowait(_END)
+            return None
+        return item
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        if self._closer is not None:
+            try:
+                self._closer()
+            except Exception:  # already gone with the session
+                pass
+        self._q.put_nowait(_END)
+
+
+class Handle:
+    """A declared queryable or liveliness token: `close()` undeclares it."""
+
+    def __init__(self, closer: Callable[[], None]):
+        self._closer = closer
+        self.closed = False
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            try:
+                self._closer()
+            except Exception:  # already gone with the session
+                pass
+
+
+class Bus(Protocol):
+    """The transport. Keys are relative to the team root (camon/<team>/)."""
+
+    stats: BusStats
+
+    def put(self, key: str, payload: bytes, kind: str) -> None: ...
+
+    def subscribe(self, key: str, kind: str) -> Subscription[Sample]: ...
+
+    async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
+                      abandon: Callable[[], bool] | None = None) -> list[Reply]:
+        """Replies to a get. With `abandon`, a get that is still waiting ends
+        as soon as abandon() says so (checked every 20 ms while no reply comes)."""
+        ...
+
+    def serve(self, key: str, server: Server, kind: str) -> Handle: ...
+
+    def token(self, key: str) -> Handle: ...
+
+    def watch(self, pattern: str) -> Subscription[Presence]:
+        """Liveliness tokens matching, those already there first, then changes."""
+        ...
+
+    async def alive(self, pattern: str, timeout: float = 1.0) -> list[str]: ...
+
+    def close(self) -> None: ...
+
+
+def concrete(asked: str, served: str) -> str:
+    """The key a reply goes out on: the asked key with each `*` part filled
+    from the served key (`agent/*/status/0` served as `agent/1/status/*` is
+    answered on `agent/1/status/0`), so that the reply names its replier
+    and stays within the keys access control lets it answer on."""
+    a, s = asked.split("/"), served.split("/")
+    if len(a) != len(s) or "**" in a or "**" in s:
+        return asked
+    return "/".join(y if x == "*" else x for x, y in zip(a, s, strict=True))
+
+
+from camon.bus.local import LocalBus  # noqa: E402 - the implementations build on what is above
+from camon.bus.zenoh import ZenohBus  # noqa: E402
+
+__all__ = ["Answer", "Bus", "BusStats", "Handle", "LocalBus", "Presence", "Reply", "Sample", "Server", "Subscription",
+           "ZenohBus", "concrete"]

@@ -1,0 +1,118 @@
+"""The bus in one process, for tests: the same robots, no network."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+
+from camon.bus import BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
+
+
+class LocalBus:
+    """All robots of a test in one process and one loop: exact, no network.
+    Puts are delivered to the subscriptions' queues at once; `await
+    net.settle()` lets every consumer run until nothing is left to deliver."""
+
+    class Net:
+        def __init__(self):
+            self.subs: list[tuple[str, Subscription, str, BusStats]] = []
+            self.servers: list[tuple[str, Server, str, BusStats]] = []
+            self.tokens: dict[str, int] = {}
+            self.watches: list[tuple[str, Subscription]] = []
+
+        async def settle(self, rounds: int = 50) -> None:
+            for _ in range(rounds):
+                await asyncio.sleep(0)
+                if not any(s.pending() for _, s, _, _ in self.subs) and \
+                        not any(w.pending() for _, w in self.watches):
+                    await asyncio.sleep(0)
+                    return
+
+    def __init__(self, net: LocalBus.Net | None = None):
+        self.net = net or LocalBus.Net()
+        self.stats = BusStats()
+
+    @staticmethod
+    def _intersects(a: str, b: str) -> bool:
+        """Whether two key expressions share a key (`*` a part, `**` a tail)."""
+        pa, pb = a.split("/"), b.split("/")
+        for i, (x, y) in enumerate(zip(pa, pb, strict=False)):
+            if "**" in (x, y):
+                return True
+            if x != y and "*" not in (x, y):
+                return False
+            if i == min(len(pa), len(pb)) - 1 and len(pa) != len(pb):
+                rest = (pa if len(pa) > len(pb) else pb)[i + 1:]
+                return rest == ["**"]
+        return len(pa) == len(pb)
+
+    def put(self, key: str, payload: bytes, kind: str) -> None:
+        self.stats.out(kind, len(payload))
+        for pattern, sub, k, st in list(self.net.subs):
+            if self._intersects(pattern, key):
+                st.inc(k, len(payload))
+                sub.push(Sample(key, payload))
+
+    def subscribe(self, key: str, kind: str) -> Subscription[Sample]:
+        sub: Subscription[Sample] = Subscription()
+        entry = (key, sub, kind, self.stats)
+        self.net.subs.append(entry)
+        sub._closer = lambda: self.net.subs.remove(entry) if entry in self.net.subs else None
+        return sub
+
+    async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
+                      abandon: Callable[[], bool] | None = None) -> list[Reply]:
+        t0 = time.perf_counter()
+        self.stats.out(kind, len(payload))
+        out = []
+        for pattern, server, k, st in list(self.net.servers):
+            if self._intersects(pattern, key):
+                st.inc(k, len(payload))
+                ok, data = await server(key, payload)
+                if data is not None:
+                    out.append(Reply(ok, data, concrete(key, pattern)))
+                    self.stats.inc(kind + "_reply", len(data))
+        self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
+        return out
+
+    def serve(self, key: str, server: Server, kind: str) -> Handle:
+        entry = (key, server, kind, self.stats)
+        self.net.servers.append(entry)
+        return Handle(lambda: self.net.servers.remove(entry) if entry in self.net.servers else None)
+
+    def token(self, key: str) -> Handle:
+        self.net.tokens[key] = self.net.tokens.get(key, 0) + 1
+        if self.net.tokens[key] == 1:
+            self._notify(key, True)
+
+        def gone() -> None:
+            n = self.net.tokens.get(key, 0) - 1
+            if n <= 0:
+                self.net.tokens.pop(key, None)
+                self._notify(key, False)
+            else:
+                self.net.tokens[key] = n
+
+        return Handle(gone)
+
+    def _notify(self, key: str, present: bool) -> None:
+        for pattern, sub in list(self.net.watches):
+            if self._intersects(pattern, key):
+                sub.push(Presence(key, present))
+
+    def watch(self, pattern: str) -> Subscription[Presence]:
+        sub: Subscription[Presence] = Subscription()
+        entry = (pattern, sub)
+        self.net.watches.append(entry)
+        sub._closer = lambda: self.net.watches.remove(entry) if entry in self.net.watches else None
+        for key in list(self.net.tokens):
+            if self._intersects(pattern, key):
+                sub.push(Presence(key, True))
+        return sub
+
+    async def alive(self, pattern: str, timeout: float = 1.0) -> list[str]:
+        return [t for t in self.net.tokens if self._intersects(pattern, t)]
+
+    def close(self) -> None:
+        pass

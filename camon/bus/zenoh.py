@@ -1,0 +1,219 @@
+"""The bus over a Zenoh session: Zenoh's callback threads bridged into the
+process's asyncio loop in batches. With the Zenoh configuration (`zconf`), the
+only module of the runtime that imports zenoh."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+from camon.bus import BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
+
+log = logging.getLogger("camon.bus")
+
+
+class _Bridge:
+    """Zenoh's threads to the loop, in batches."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop):
+        self._loop = loop
+        self._items: list[tuple[Callable, tuple]] = []
+        self._lock = threading.Lock()
+        self._scheduled = False
+        self.batches = 0
+        self.items = 0
+
+    def push(self, fn: Callable, *args) -> None:  # any thread
+        with self._lock:
+            self._items.append((fn, args))
+            if self._scheduled:
+                return
+            self._scheduled = True
+        try:
+            self._loop.call_soon_threadsafe(self._drain)
+        except RuntimeError:  # the loop is closed: the process is ending
+            pass
+
+    def _drain(self) -> None:  # the loop
+        with self._lock:
+            items, self._items = self._items, []
+            self._scheduled = False
+        self.batches += 1
+        self.items += len(items)
+        for fn, args in items:
+            try:
+                fn(*args)
+            except Exception:  # a bad delivery must not stop the others
+                log.exception("delivery failed")
+
+
+class ZenohBus:
+    """The bus over a Zenoh session; build it inside the process's running loop."""
+
+    def __init__(self, session, root: str):
+        import zenoh
+
+        self._z = zenoh
+        self.session = session
+        self.root = root.rstrip("/")
+        self.stats = BusStats()
+        self._loop = asyncio.get_running_loop()
+        self.bridge = _Bridge(self._loop)
+        self._pubs: dict[str, object] = {}
+        self._open: list[Subscription | Handle] = []
+        self._tasks: set[asyncio.Task] = set()
+
+    def _k(self, key: str) -> str:
+        return f"{self.root}/{key}"
+
+    def _rel(self, key: str) -> str:
+        return key[len(self.root) + 1:] if key.startswith(self.root + "/") else key
+
+    def _cb(self, fn: Callable, drop: Callable | None = None):
+        return self._z.handlers.Callback(fn, drop, indirect=False)
+
+    def put(self, key: str, payload: bytes, kind: str) -> None:
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.session.declare_publisher(
+                self._k(key), congestion_control=self._z.CongestionControl.BLOCK)
+        pub.put(payload)
+        self.stats.out(kind, len(payload))
+
+    def subscribe(self, key: str, kind: str) -> Subscription[Sample]:
+        sub: Subscription[Sample] = Subscription()
+        stats, push, rel = self.stats, self.bridge.push, self._rel
+
+        def deliver(k: str, data: bytes) -> None:  # the loop
+            stats.inc(kind, len(data))
+            sub.push(Sample(rel(k), data))
+
+        def on_sample(s) -> None:  # Zenoh's thread: hand over, nothing else
+            push(deliver, str(s.key_expr), s.payload.to_bytes())
+
+        z = self.session.declare_subscriber(self._k(key), self._cb(on_sample))
+        sub._closer = z.undeclare
+        self._open.append(sub)
+        return sub
+
+    async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
+                      abandon: Callable[[], bool] | None = None) -> list[Reply]:
+        t0 = time.perf_counter()
+        self.stats.out(kind, len(payload))
+        inbox: Subscription[Reply] = Subscription()
+        push, rel = self.bridge.push, self._rel
+
+        def on_reply(r) -> None:  # Zenoh's thread
+            if r.ok is not None:
+                push(inbox.push, Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr))))
+            else:
+                push(inbox.push, Reply(False, r.err.payload.to_bytes()))
+
+        self.session.get(self._k(key), payload=payload, timeout=timeout,
+                         handler=self._cb(on_reply, lambda: push(inbox.close)))
+        out = await _collect(inbox, abandon, self.stats, kind)
+        self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
+        return out
+
+    def serve(self, key: str, server: Server, kind: str) -> Handle:
+        push = self.bridge.push
+
+        def on_query(q) -> None:  # Zenoh's thread
+            push(self._on_query, q, q.payload.to_bytes() if q.payload is not None else b"", server, kind, key)
+
+        z = self.session.declare_queryable(self._k(key), self._cb(on_query))
+        h = Handle(z.undeclare)
+        self._open.append(h)
+        return h
+
+    def _on_query(self, q, data: bytes, server: Server, kind: str, served: str) -> None:  # the loop
+        self.stats.inc(kind, len(data))
+        task = self._loop.create_task(self._answer(q, data, server, kind, served))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _answer(self, q, data: bytes, server: Server, kind: str, served: str) -> None:
+        t0 = time.perf_counter()
+        asked = self._rel(str(q.key_expr))
+        try:
+            try:
+                ok, reply = await server(asked, data)
+            except Exception as e:  # a bad request gets an error reply, never a crash
+                log.exception("serving %s failed", asked)
+                ok, reply = False, f"server error: {e}".encode()
+            self.stats.serve_ms[kind].append((time.perf_counter() - t0) * 1000)
+            if reply is not None:
+                if ok:
+                    q.reply(self._k(concrete(asked, served)), reply)
+                else:
+                    q.reply_err(reply)
+                self.stats.out(kind + "_reply", len(reply))
+        finally:
+            q.drop()  # the asker never waits for its timeout
+
+    def token(self, key: str) -> Handle:
+        t = self.session.liveliness().declare_token(self._k(key))
+        h = Handle(t.undeclare)
+        self._open.append(h)
+        return h
+
+    def watch(self, pattern: str) -> Subscription[Presence]:
+        sub: Subscription[Presence] = Subscription()
+        push, rel, put_kind = self.bridge.push, self._rel, self._z.SampleKind.PUT
+
+        def cb(s) -> None:  # Zenoh's thread
+            push(sub.push, Presence(rel(str(s.key_expr)), s.kind == put_kind))
+
+        z = self.session.liveliness().declare_subscriber(self._k(pattern), self._cb(cb), history=True)
+        sub._closer = z.undeclare
+        self._open.append(sub)
+        return sub
+
+    async def alive(self, pattern: str, timeout: float = 1.0) -> list[str]:
+        inbox: Subscription[Reply] = Subscription()
+        push, rel = self.bridge.push, self._rel
+
+        def on_reply(r) -> None:
+            if r.ok is not None:
+                push(inbox.push, Reply(True, b"", rel(str(r.ok.key_expr))))
+
+        self.session.liveliness().get(self._k(pattern), timeout=timeout,
+                                      handler=self._cb(on_reply, lambda: push(inbox.close)))
+        return [r.key for r in await _collect(inbox, None, None, "")]
+
+    def close(self) -> None:
+        for h in self._open:
+            h.close()
+        self._open.clear()
+        for p in self._pubs.values():
+            try:
+                p.undeclare()
+            except Exception:
+                pass
+        self._pubs.clear()
+        for t in list(self._tasks):
+            t.cancel()
+
+
+async def _collect(inbox: Subscription[Reply], abandon: Callable[[], bool] | None, stats: BusStats | None,
+                   kind: str) -> list[Reply]:
+    out: list[Reply] = []
+    while True:
+        if abandon is None:
+            r = await inbox.get()
+        else:
+            r = await inbox.get(0.02)
+            if r is None and not inbox.closed:
+                if abandon():
+                    if stats is not None:
+                        stats.inc(kind + "_abandoned", 0)
+                    return out
+                continue
+        if r is None:
+            return out
+        out.append(r)
+        if stats is not None:
+            stats.inc(kind + "_reply", len(r.payload))

@@ -1,9 +1,0 @@
-"""The live dashboard: `camon dashboard` and `camon run --dashboard`.
-
-`state.TeamView` turns what crosses the wire into figures; `app` serves them
-as a web page, JSON and Prometheus metrics.
-"""
-
-from camon.dashboard.state import TeamView
-
-__all__ = ["TeamView"]

@@ -1,0 +1,250 @@
+"""One robot's loop (docs/architecture.md): observe, map, topology, rooms, act in
+the room, decide, move.
+
+The loop never imports zenoh: it sees observations and answers actions, and
+talks to its team through the narrow `Team` interface, so it runs in-process
+over the simulator's Python API (here, with `IndependentTeam`) and over Zenoh
+in the distributed runtime. Decisions come from a `Planner` (proposal), and
+the team turns a proposal into an assignment (alone: as proposed; with a
+leader: as the leader says).
+
+The Agent is split along the paper's lines: exploration (`explore`), room
+search with the panorama (`rooms`), goal approach (`goal`) and the team
+link (`team_link`), each a mixin of the one class.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from camon.planning import Planner
+from camon.protocol import Camera
+from camon.robot.describe import Describer, RoomDescription
+from camon.robot.explore import Exploration
+from camon.robot.goal import GoalApproach
+from camon.robot.motion import (
+    PlanGrid,
+    StuckDetector,
+    escape_plan,
+)
+from camon.robot.perception.mapping import SemanticMap
+from camon.robot.perception.rooms import RoomSegmenter
+from camon.robot.perception.topology import Topology
+from camon.robot.rooms import RoomSearch
+from camon.robot.team_link import IndependentTeam, Team, TeamLink
+from camon.robot.tuning import PANORAMA_TURNS, ROOMS_EVERY
+
+log = logging.getLogger("camon.agent")
+
+
+
+@dataclass
+class AgentObservation:
+    step: int
+    x: float
+    y: float
+    yaw: float
+    rgb: np.ndarray | None
+    depth: np.ndarray
+    semantic: np.ndarray
+    instance: np.ndarray
+    collided: bool = False
+    found: bool | None = None
+    found_category: str | None = None
+    done: bool = False
+
+    @classmethod
+    def from_world(cls, o) -> AgentObservation:
+        f = o.found
+        return cls(o.step, o.pose.x, o.pose.y, o.pose.yaw, o.rgb, o.depth, o.semantic, o.instance, o.collided,
+                   None if f is None else f.success, None if f is None else f.category, o.done)
+
+    @classmethod
+    def from_wire(cls, o) -> AgentObservation:
+        rgb, depth, sem, inst = o.arrays()
+        return cls(o.step, o.x, o.y, o.yaw, rgb, depth, sem, inst, o.collided, o.found, o.found_category, o.done)
+
+
+@dataclass
+class TrajectoryStep:
+    step: int
+    x: float
+    y: float
+    yaw: float
+    action: str
+    mode: str
+    collided: bool
+
+
+@dataclass
+class AgentStats:
+    decisions: int = 0
+    panoramas: int = 0
+    escapes: int = 0
+    found_calls: int = 0
+    failed_found: int = 0
+    unusable_assignments: int = 0  # a team answer naming a room this robot had not offered
+    ignored_interrupts: int = 0  # an interrupt sending it to a room it has searched
+    motion_ms: list[float] = field(default_factory=list)
+
+
+class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
+    """One robot. `explorer` is "camon" (rooms, planner, team) or "greedy"
+    (nearest frontier, no language, no team)."""
+
+    def __init__(self, robot_id: int, goals: list[str], *, planner: Planner | None = None, team: Team | None = None,
+                 camera: Camera | None = None, explorer: str = "camon", max_steps: int = 1000, seed: int = 0,
+                 describer: Describer | None = None):
+        if explorer not in ("camon", "greedy"):
+            raise ValueError(f"explorer must be camon or greedy, got {explorer!r}")
+        self.id = robot_id
+        self.goals = list(goals)
+        self.planner = planner or Planner(robot=robot_id)
+        self.team = team or IndependentTeam()
+        self.explorer = explorer
+        self.max_steps = max_steps
+        self.map = SemanticMap(camera)
+        self.topology = Topology()
+        self.rooms = RoomSegmenter()
+        self.collisions = np.zeros((0, 0), bool)
+        self._coll_origin = (0, 0)
+        self.my_found: set[str] = set()
+        self.rejected: dict[int, int] = {}  # instance -> failed `found`s
+        self.locks: list[str] = []
+        self.target_room: int | None = None
+        self.done_rooms: set[int] = set()
+        self.panorama_rooms: set[int] = set()
+        # A vision model's description of a room, written from the last frame
+        # of its panorama (`--describer openai`); the semantic one otherwise.
+        self.describer = describer if describer is not None and describer.backend != "semantic" else None
+        self.room_notes: dict[int, RoomDescription] = {}
+        self.history: list = []
+        self.queue: list[tuple[str, str]] = []  # (action, mode) scripted next actions
+        self.stuck = StuckDetector()
+        self.rng = np.random.default_rng(seed)  # the robot's own seed (camon.protocol.robot_seed)
+        self.trajectory: list[TrajectoryStep] = []
+        self.stats = AgentStats()
+        self.mode = "start"
+        self.last_action = "noop"
+        self.step = 0
+        self.pose = (0.0, 0.0, 0.0)
+        self._frontier: tuple[float, float] | None = None
+        self._midterm: tuple[float, float] | None = None
+        self._fails: dict[tuple, int] = {}
+        self._recent: deque = deque(maxlen=40)
+        self._wander: tuple[float, float] | None = None
+        self._wander_since = 0
+        self._grid_key: tuple | None = None
+        self._grid_cache: PlanGrid | None = None
+        self._coll_marks = 0
+        self._bad_frontiers: list[tuple[float, float]] = []
+        self._midterm_since = 0
+        self._midterm_for: tuple[float, float] | None = None
+        self._frontier_since = 0
+        self._labels = np.zeros((0, 0), np.int32)
+        self._last_rooms = -ROOMS_EVERY
+        self._no_decision_until = 0
+        self._last_obs: AgentObservation | None = None
+
+    async def act(self, obs: AgentObservation) -> str:
+        """The action for an observation; awaits only when the robot consults
+        its planner and its team (or describes a room)."""
+        self.step = obs.step
+        self.pose = (obs.x, obs.y, obs.yaw)
+        self._last_obs = obs
+        self.map.update(obs.depth, obs.x, obs.y, obs.yaw, obs.semantic, obs.instance)
+        self._sync_collisions()
+        if obs.collided and self.last_action == "forward":
+            self._mark_collision(obs.x, obs.y, obs.yaw)
+        if obs.found is not None:
+            self._on_found(obs)
+        self.topology.update(self.map)
+        if self.explorer == "camon" and (self.step - self._last_rooms >= ROOMS_EVERY or not self.rooms.rooms):
+            self._update_rooms()
+        # Turning in place counts as trying to move, except when looking
+        # around or claiming a goal on purpose.
+        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start")
+        if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
+            self.stats.escapes += 1
+            self.stuck.reset()
+            grid = self._grid()
+            self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, obs.x, obs.y, obs.yaw)]
+            self._frontier = None
+        if trying:
+            self._recent.append((obs.x, obs.y))
+            if len(self._recent) == self._recent.maxlen:
+                xs, ys = zip(*self._recent, strict=True)
+                if max(xs) - min(xs) < 1.0 and max(ys) - min(ys) < 1.0:
+                    # Busy but going nowhere (a loop between two waypoints,
+                    # a target that cannot be reached): give the target up.
+                    self._give_up(self._target_key(self.mode))
+                    self._recent.clear()
+        action, mode = await self._decide_action(obs)
+        self.mode = mode
+        self.last_action = action
+        self.trajectory.append(TrajectoryStep(obs.step, obs.x, obs.y, obs.yaw, action, mode, obs.collided))
+        return action
+
+    async def _decide_action(self, obs: AgentObservation) -> tuple[str, str]:
+        if self.queue:
+            return self.queue.pop(0)
+        if self.mode == "panorama" and self.describer is not None:
+            await self._describe_here(obs)
+        if self.step == 0 or (self.explorer == "camon" and self._new_room_here()):
+            self.stats.panoramas += 1
+            self.queue = [("left", "panorama")] * (PANORAMA_TURNS - 1)
+            return "left", "panorama"
+        t0 = time.perf_counter()
+        try:
+            act = await self._plan_action(obs)
+            if act[0] == "blocked":
+                # The same target blocking us again and again is given up.
+                key = self._target_key(act[1])
+                self._fails[key] = self._fails.get(key, 0) + 1
+                if self._fails[key] >= 3:
+                    self._give_up(key)
+                self.stats.escapes += 1
+                grid = self._grid()
+                self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, *self.pose)]
+                self._frontier = self._midterm = None
+                return self.queue.pop(0)
+            return act
+        finally:
+            self.stats.motion_ms.append((time.perf_counter() - t0) * 1000)
+
+    def _target_key(self, mode: str) -> tuple:
+        if mode == "goto_object":
+            return ("object", self._goal_instance())
+        if mode in ("goto_room", "explore_room"):
+            return ("room", self.target_room)
+        f = self._frontier
+        return ("frontier", None if f is None else (round(f[0], 1), round(f[1], 1)))
+
+    def _give_up(self, key: tuple) -> None:
+        kind, what = key
+        if kind == "object" and what is not None:
+            self.rejected[what] = 2
+        elif kind == "room" and what is not None:
+            self.done_rooms.add(what)
+            self.target_room = None
+        elif kind == "frontier" and what is not None:
+            self._bad_frontiers.append(what)
+            self._frontier = None
+
+    async def _plan_action(self, obs: AgentObservation) -> tuple[str, str]:
+        act = self._goal_action(obs)
+        if act is not None:
+            return act
+        if self.explorer == "camon":
+            act = await self._room_action()
+            if act is not None:
+                return act
+        act = self._frontier_action()
+        if act[0] == "noop":
+            return self._wander_action()
+        return act

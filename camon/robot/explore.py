@@ -1,0 +1,156 @@
+"""Exploration: frontiers, wandering when nothing is left, and collisions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from camon.robot.motion import (
+    PlanGrid,
+    Step,
+    build_grid,
+    cost_field,
+    distance_field,
+    escape_plan,
+    frontier_targets,
+    next_action,
+)
+from camon.robot.tuning import ROOM_DONE
+
+
+class Exploration:
+    """Exploring: frontiers, wandering, collisions. A mixin of `Agent`: it works on the
+    robot's map, rooms and state that `Agent.__init__` sets up."""
+
+    def _wander_action(self) -> tuple[str, str]:
+        """Nothing left to search that we know of: forgive the targets given
+        up on, and meanwhile walk to a far part of the known floor, which
+        shows the map from new angles. A robot is never idle."""
+        self._bad_frontiers.clear()
+        self._fails.clear()
+        self.done_rooms = {r.id for r in self.rooms.rooms.values() if r.explored >= ROOM_DONE}
+        grid = self._grid()
+        if self._wander is None or math.dist(self._wander, self.pose[:2]) < 0.5 or self.step - self._wander_since > 60:
+            cells = np.argwhere(grid.traversable)
+            if len(cells) == 0:
+                return "left", "wander"
+            pick = cells[self.rng.integers(len(cells), size=min(len(cells), 50))]
+            far = max(pick, key=lambda rc: math.dist(grid.world(*rc), self.pose[:2]))
+            self._wander, self._wander_since = grid.world(*far), self.step
+        step = self._go(grid, self._wander)
+        if not step.reachable or step.reached or step.action == "noop":
+            # Hemmed in where the planner sees no way: step to the open side.
+            self._wander = None
+            self.queue = [(a, "wander") for a in escape_plan(self.rng, grid, *self.pose)]
+            return self.queue.pop(0)
+        return step.action, "wander"
+
+    def _frontier_action(self, within: int | None = None) -> tuple[str, str]:
+        x, y, yaw = self.pose
+        grid = self._grid()
+        if self._frontier is not None and within is None and self.step - self._frontier_since < 40:
+            step = self._go(grid, self._frontier)
+            if step.reachable and not step.reached:
+                return step.action, "frontier"
+        targets = frontier_targets(self.map)
+        if within is not None:
+            targets = [t for t in targets if self._in_room(t[0], t[1], within)]
+        if not targets:
+            return "noop", "idle"
+        dist = distance_field(grid.traversable, self._here(grid), grid.res)
+        best, best_cost = None, math.inf
+        for tx, ty, size in targets:
+            tr, tc = grid.cell(tx, ty)
+            d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
+            if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self._bad_frontiers):
+                continue
+            cost = d - 0.02 * min(size, 100)
+            if cost < best_cost:
+                best, best_cost = (tx, ty), cost
+        if best is None:
+            return "noop", "idle"
+        self._frontier, self._frontier_since = best, self.step
+        step = self._go(grid, best)
+        if not step.reachable or step.reached:
+            self._frontier = None
+            return ("left", "frontier") if not step.reached else ("noop", "idle")
+        return step.action, "frontier"
+
+    def _go(self, grid: PlanGrid, point: tuple[float, float]):
+        """Towards the traversable cells nearest the point (within 0.6 m)."""
+        h, w = grid.traversable.shape
+        r, c = grid.cell(*point)
+        r = min(max(r, 0), h - 1)
+        c = min(max(c, 0), w - 1)
+        goal = np.zeros((h, w), bool)
+        for k in (1, 3, 6):
+            goal[:] = False
+            goal[max(0, r - k):r + k + 1, max(0, c - k):c + k + 1] = True
+            goal &= grid.traversable
+            if goal.any():
+                break
+        if not goal.any():
+            return Step("noop", reachable=False)
+        return self._follow(next_action(grid, cost_field(grid, goal), *self.pose, tolerance_m=0.3), None)
+
+    def _grid(self, extra: list[tuple[float, float]] = ()) -> PlanGrid:
+        """The planning grid of this step (built once per step and target)."""
+        key = (self.step, self.map.version, int(self._coll_marks), tuple(extra))
+        if self._grid_key != key:
+            self._grid_cache = build_grid(self.map, self.collisions, extra=list(extra))
+            self._grid_key = key
+        return self._grid_cache
+
+    def _follow(self, step: Step, mode: str | None) -> Step:
+        """Queue the actions a step commits to (a turn round a corner, then
+        the step forward)."""
+        if step.then:
+            self.queue = [(a, mode or "corner") for a in step.then]
+        return step
+
+    def _here(self, grid: PlanGrid) -> np.ndarray:
+        """Planning cells to measure distances from: the traversable ones
+        within 0.3 m of the robot, or its own cell when it stands closer to
+        an obstacle than the planning clearance."""
+        x, y, _ = self.pose
+        r, c = grid.cell(x, y)
+        here = np.zeros(grid.traversable.shape, bool)
+        k = int(0.3 / grid.res)
+        r0, c0 = max(0, r - k), max(0, c - k)
+        here[r0:r + k + 1, c0:c + k + 1] = True
+        here &= grid.traversable
+        if not here.any() and grid.inside(r, c):
+            here[r, c] = True
+        return here
+
+    def _in_room(self, x: float, y: float, room_id: int) -> bool:
+        r, c = self.map.world_to_cell(x, y)
+        lab = self._labels
+        r0, r1 = max(0, int(r) - 3), min(lab.shape[0], int(r) + 4)
+        c0, c1 = max(0, int(c) - 3), min(lab.shape[1], int(c) + 4)
+        return bool((lab[r0:r1, c0:c1] == room_id + 1).any()) if lab.size else False
+
+    def _sync_collisions(self) -> None:
+        """Keep the collision marks aligned with the (growing) map."""
+        if self.collisions.shape == self.map.shape:
+            return
+        grown = np.zeros(self.map.shape, bool)
+        if self.collisions.size:
+            dr = self._coll_origin[0] - self.map.origin[0]
+            dc = self._coll_origin[1] - self.map.origin[1]
+            h, w = self.collisions.shape
+            grown[dr:dr + h, dc:dc + w] = self.collisions
+        self.collisions = grown
+        self._coll_origin = self.map.origin
+
+    def _mark_collision(self, x: float, y: float, yaw: float) -> None:
+        # Something we could not see (too low, too near) is just ahead.
+        for side in (-0.1, 0.0, 0.1):
+            ax = x + 0.28 * math.cos(yaw) - side * math.sin(yaw)
+            ay = y + 0.28 * math.sin(yaw) + side * math.cos(yaw)
+            r, c = self.map.world_to_cell(ax, ay)
+            if 0 <= r < self.collisions.shape[0] and 0 <= c < self.collisions.shape[1]:
+                self.collisions[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
+        self._frontier = None
+        self._coll_marks += 1

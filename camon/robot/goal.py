@@ -1,0 +1,121 @@
+"""Goal approach: which goals remain, going for a mapped goal instance, and
+calling `found` within reach."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from camon.robot.motion import (
+    cost_field,
+    next_action,
+    turn_towards,
+)
+from camon.robot.tuning import REACH_M, VISIBLE_PX
+
+if TYPE_CHECKING:
+    from camon.robot.agent import AgentObservation
+
+log = logging.getLogger("camon.agent")
+
+
+class GoalApproach:
+    """Going for the goals: remaining ones, a mapped instance, `found` within reach. A mixin of `Agent`: it works on the
+    robot's map, rooms and state that `Agent.__init__` sets up."""
+
+    def remaining(self) -> list[str]:
+        taken = self.my_found | self.team.found()
+        others = {g for r in self.team.others() if r.alive for g in r.locks}
+        return [g for g in self.goals if g not in taken and g not in others]
+
+    def _on_found(self, obs: AgentObservation) -> None:
+        if obs.found:
+            cat = obs.found_category
+            log.info("robot %d found %s at step %d", self.id, cat, obs.step)
+            self.my_found.add(cat)
+            self.team.report_found(self, cat)
+            if cat in self.locks:
+                self.locks.remove(cat)
+        else:
+            self.stats.failed_found += 1
+            inst = self._goal_instance()
+            if inst is not None:
+                self.rejected[inst] = self.rejected.get(inst, 0) + 1
+
+    def _goal_instance(self) -> int | None:
+        best, best_d = None, math.inf
+        remaining = self.remaining()
+        x, y, _ = self.pose
+        for inst in self.map.instances.values():
+            if inst.category not in remaining or self.rejected.get(inst.instance, 0) >= 2:
+                continue
+            px, py = inst.position()
+            d = math.dist((px, py), (x, y))
+            if d < best_d:
+                best, best_d = inst.instance, d
+        return best
+
+    def _goal_action(self, obs: AgentObservation) -> tuple[str, str] | None:
+        inst_id = self._goal_instance()
+        if inst_id is None:
+            return None
+        inst = self.map.instances[inst_id]
+        cells = inst.cell_array()
+        res = self.map.res
+        wx, wy = (cells[:, 1] + 0.5) * res, (cells[:, 0] + 0.5) * res
+        x, y, yaw = self.pose
+        dists = np.hypot(wx - x, wy - y)
+        d = float(dists.min())
+        if d <= REACH_M:
+            visible = int((obs.instance == inst_id).sum()) if obs.instance is not None else 0
+            if visible >= VISIBLE_PX:
+                self.stats.found_calls += 1
+                return "found", "found"
+            near = dists <= d + 0.3
+            heading = math.atan2(float(wy[near].mean()) - y, float(wx[near].mean()) - x)
+            turn = turn_towards(yaw, heading)
+            if turn is not None:
+                return turn, "face_object"
+            # Facing it and still not in view: too near for a level camera
+            # to see a low object, or hidden. Step back and come again, twice.
+            self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
+            if d < 0.75:
+                self.queue = [("left", "back_off")] * 5 + [("forward", "back_off")] * 2
+                return "left", "back_off"
+            return None
+        grid = self._grid()
+        goal = np.zeros(grid.traversable.shape, bool)
+        rr = np.floor((wy - grid.oy) / grid.res).astype(int)
+        cc = np.floor((wx - grid.ox) / grid.res).astype(int)
+        ok = (rr >= 0) & (rr < goal.shape[0]) & (cc >= 0) & (cc < goal.shape[1])
+        goal[rr[ok], cc[ok]] = True
+        src = goal.astype(np.uint8)
+
+        def disk(radius_m: float) -> np.ndarray:
+            k = int(2 * radius_m / grid.res) | 1
+            return cv2.dilate(src, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+
+        # A ring 0.6-0.85 m from the object: near enough for `found`, far
+        # enough to have it in view.
+        target = disk(REACH_M - 0.1) & ~disk(0.6) & grid.traversable
+        if not target.any():
+            target = disk(REACH_M - 0.1) & grid.traversable
+        if not target.any():
+            self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
+            return None
+        step = self._follow(next_action(grid, cost_field(grid, target), x, y, yaw, tolerance_m=0.05), "goto_object")
+        if step.reached:
+            near = dists <= d + 0.3
+            turn = turn_towards(yaw, math.atan2(float(wy[near].mean()) - y, float(wx[near].mean()) - x))
+            if turn is not None:
+                return turn, "face_object"
+            self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
+            return None
+        if not step.reachable:
+            self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
+            return None
+        return step.action, "goto_object"

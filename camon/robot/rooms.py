@@ -1,0 +1,117 @@
+"""Room search: segmenting the map into rooms, the panorama in a new room,
+its description, and searching a target room's own frontiers."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import TYPE_CHECKING
+
+from camon.planning import RoomRecord
+from camon.robot.describe import semantic_description
+from camon.robot.motion import (
+    midterm_goal,
+    nearest_room_point,
+)
+from camon.robot.perception.rooms import Room
+from camon.robot.tuning import DECISION_BACKOFF_STEPS, ROOM_DONE
+
+if TYPE_CHECKING:
+    from camon.robot.agent import AgentObservation
+
+log = logging.getLogger("camon.agent")
+
+
+class RoomSearch:
+    """Searching rooms: segmentation, the panorama, descriptions, a target room. A mixin of `Agent`: it works on the
+    robot's map, rooms and state that `Agent.__init__` sets up."""
+
+    def _update_rooms(self) -> None:
+        self.rooms.update(self.map)
+        self._labels = self.rooms.labels(self.map)
+        self._last_rooms = self.step
+
+    async def _describe_here(self, obs: AgentObservation) -> None:
+        room = self._room_here()
+        if room is None or room.id in self.room_notes:
+            return
+        note, source = await (
+            self.describer.describe(obs.rgb, obs.semantic, list(room.categories), room.explored))
+        if source != "semantic":
+            self.room_notes[room.id] = note
+
+    def _room_type(self, room: Room) -> str:
+        note = self.room_notes.get(room.id)
+        return note.room_type if note is not None and note.room_type != "unknown" else room.type
+
+    def _room_here(self) -> Room | None:
+        return self.rooms.room_at(self.map, self.pose[0], self.pose[1])
+
+    def _new_room_here(self) -> bool:
+        room = self._room_here()
+        if room is None or room.id in self.panorama_rooms:
+            return False
+        self.panorama_rooms.add(room.id)
+        # A room first entered gets a look around, unless mostly seen already.
+        return room.explored < 0.7
+
+    def _room_done(self, room: Room | None) -> bool:
+        return room is None or room.id in self.done_rooms or room.explored >= ROOM_DONE
+
+    async def _room_action(self) -> tuple[str, str] | None:
+        rooms = self.rooms.rooms
+        target = rooms.get(self.target_room) if self.target_room is not None else None
+        if target is None or self._room_done(target):
+            if target is not None:
+                self.done_rooms.add(target.id)
+            if self.step < self._no_decision_until:
+                return None  # explore the frontiers for a while before asking again
+            target = await self._decide_room()
+            if target is None:
+                # Nothing to go for: asking again at once would ask every step.
+                self._no_decision_until = self.step + DECISION_BACKOFF_STEPS
+                return None
+        here = self._room_here()
+        x, y, yaw = self.pose
+        if here is not None and here.id == target.id:
+            # Search the room itself: its own frontiers.
+            act = self._frontier_action(within=target.id)
+            if act[0] == "noop":
+                self.done_rooms.add(target.id)
+                self.target_room = None
+                return None
+            return act[0], "explore_room"
+        point = nearest_room_point(self.topology.graph, self._labels, target.id, self.map, x, y)
+        if point is None:
+            self.done_rooms.add(target.id)
+            self.target_room = None
+            return None
+        mid = self._midterm
+        if (mid is None or self.step - self._midterm_since > 30 or math.dist(mid, (x, y)) < 0.4
+                or self._midterm_for != point):
+            mid = midterm_goal(self.topology.graph, x, y, point)
+            self._midterm, self._midterm_since, self._midterm_for = mid, self.step, point
+        grid = self._grid([point])
+        step = self._go(grid, mid)
+        if step.reached and mid != point:
+            step = self._go(grid, point)
+        if not step.reachable or step.reached:
+            if not step.reachable:
+                self.done_rooms.add(target.id)
+                self.target_room = None
+                return None
+            act = self._frontier_action(within=target.id)
+            return act if act[0] != "noop" else None
+        return step.action, "goto_room"
+
+    def describe(self, room: Room) -> str:
+        note = self.room_notes.get(room.id)
+        if note is not None and note.description:
+            return note.description
+        return semantic_description(None, room.categories, room.explored).description
+
+    def room_records(self) -> list[RoomRecord]:
+        return [RoomRecord(id=r.id, type=self._room_type(r), description=self.describe(r), explored=r.explored,
+                           objects=list(r.categories), centroid=r.centroid,
+                           explored_by=[self.id] if r.id in self.panorama_rooms else [])
+                for r in self.rooms.rooms.values()]

@@ -1,0 +1,153 @@
+"""The team link: the robot's options and state for its proposal, the
+decision its team turns it into, and the leader's interrupts."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+from camon.planning import Decision, MemberContext, Option, Progress, Proposal, RobotRecord, RoomRecord
+from camon.robot.motion import (
+    distance_field,
+    nearest_room_point,
+)
+from camon.robot.perception.rooms import Room
+
+if TYPE_CHECKING:
+    from camon.robot.agent import Agent
+
+log = logging.getLogger("camon.agent")
+
+
+@dataclass
+class Assignment:
+    """What the team made of a proposal."""
+
+    room: int | None
+    locks: list[str]
+    source: str = "self"  # self, leader, fallback
+    thoughts: str = ""
+
+
+class Team(Protocol):
+    """What a robot needs from its team."""
+
+    def found(self) -> set[str]:
+        """Goals found by anyone in the team."""
+
+    def others(self) -> list[RobotRecord]:
+        """The other robots as last known (positions, targets, locks)."""
+
+    def rooms(self) -> list[RoomRecord]:
+        """Rooms described by the others."""
+
+    async def decide(self, agent: Agent, ctx: MemberContext, proposal: Decision) -> Assignment:
+        """Turn this robot's proposal into an assignment."""
+
+    def report_found(self, agent: Agent, category: str) -> None: ...
+
+
+class IndependentTeam:
+    """No communication: a robot decides alone with its planner."""
+
+    def __init__(self):
+        self._found: set[str] = set()
+
+    def found(self) -> set[str]:
+        return self._found
+
+    def others(self) -> list[RobotRecord]:
+        return []
+
+    def rooms(self) -> list[RoomRecord]:
+        return []
+
+    async def decide(self, agent: Agent, ctx: MemberContext, proposal: Decision) -> Assignment:
+        p: Proposal = proposal.value
+        return Assignment(p.action, list(p.locks), "self", p.thoughts)
+
+    def report_found(self, agent: Agent, category: str) -> None:
+        self._found.add(category)
+
+
+class TeamLink:
+    """The link to the team: options, proposals, decisions, interrupts. A mixin of `Agent`: it works on the
+    robot's map, rooms and state that `Agent.__init__` sets up."""
+
+    def options(self) -> list[Option]:
+        """A_i: the rooms not yet searched, with geodesic distances."""
+        x, y, _ = self.pose
+        grid = self._grid()
+        dist = distance_field(grid.traversable, self._here(grid), grid.res)
+        out = []
+        for room in self.rooms.rooms.values():
+            if self._room_done(room):
+                continue
+            point = nearest_room_point(self.topology.graph, self._labels, room.id, self.map, x, y)
+            if point is None:
+                continue
+            pr, pc = grid.cell(*point)
+            d = float(dist[pr, pc]) if grid.inside(pr, pc) else math.inf
+            if not math.isfinite(d):
+                d = 2.0 * math.dist(point, (x, y))  # through unknown space, roughly
+            out.append(Option(room=room.id, type=self._room_type(room), description=self.describe(room),
+                              distance=round(d, 2)))
+        return sorted(out, key=lambda o: o.distance)
+
+    def record(self) -> RobotRecord:
+        here = self._room_here()
+        return RobotRecord(id=self.id, position=(round(self.pose[0], 3), round(self.pose[1], 3)),
+                           room=here.id if here else None, target=self.target_room, locks=list(self.locks))
+
+    def member_context(self, options: list[Option]) -> MemberContext:
+        found = sorted(self.my_found | self.team.found())
+        here = self._room_here()
+        return MemberContext(agent=self.id, goals=self.goals,
+                             progress=Progress(found=found, steps=self.step, max_steps=self.max_steps),
+                             rooms=self.room_records() + self.team.rooms(), robots=[self.record(), *self.team.others()],
+                             options=options, history=self.history[-6:],
+                             current_room=here.id if here else None)
+
+    async def _decide_room(self) -> Room | None:
+        options = self.options()
+        if not options:
+            self.target_room = None
+            return None
+        ctx = self.member_context(options)
+        proposal = await self.planner.propose(ctx)
+        assignment = await self.team.decide(self, ctx, proposal)
+        self.stats.decisions += 1
+        room = assignment.room
+        offered = {o.room for o in options}
+        if room not in offered:
+            # A room this robot has searched, cannot reach, or does not know
+            # (a team id without a local alias): it would drop it at once and
+            # ask again. It follows its own proposal instead, and counts it.
+            self.stats.unusable_assignments += 1
+            own = proposal.value.action
+            room = own if own in offered else None
+        self.target_room = room
+        self.locks = list(assignment.locks)
+        log.debug("robot %d: room %s, locks %s (%s)", self.id, assignment.room, assignment.locks, assignment.source)
+        return self.rooms.rooms.get(room) if room is not None else None
+
+    def assign(self, room: int | None, point: tuple[float, float] | None, locks: list[str]) -> None:
+        """An interrupt from the leader: a new target (the robot's own room
+        id, or a point it has not mapped as a room yet) and new locks."""
+        if room is None and point is not None:
+            here = self.rooms.room_at(self.map, *point)
+            room = here.id if here is not None else None
+        known = self.rooms.rooms.get(room) if room is not None else None
+        if known is not None and self._room_done(known):
+            # Searched already, by this robot's own map: following it would
+            # drop it at once and ask again, and the leader would answer with
+            # more interrupts. Kept to its target; counted.
+            self.stats.ignored_interrupts += 1
+            return
+        self.target_room = room
+        self.locks = list(locks)
+        self._midterm = None
+        if room is None and point is not None:
+            self._frontier, self._frontier_since = point, self.step

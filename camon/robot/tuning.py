@@ -1,0 +1,8 @@
+"""The robot's tuning constants, shared by the parts of its loop."""
+
+REACH_M = 0.95  # call `found` this near to the mapped surface (the simulator allows 1 m to the footprint)
+VISIBLE_PX = 20
+ROOM_DONE = 0.9
+ROOMS_EVERY = 10  # steps between room segmentations
+DECISION_BACKOFF_STEPS = 8  # after a decision with nothing to go for, explore this long before the next
+PANORAMA_TURNS = 12

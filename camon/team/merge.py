@@ -1,0 +1,138 @@
+"""Merging what robots report into the global state S_g, the leader's
+context from it, the coordination applied to it, and its invariants."""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+
+from camon.planning.state import Coordination, LeaderContext, Progress
+from camon.protocol import AskRequest, GlobalState, Option, Proposal, RobotRecord, RoomRecord, Status, lock_violations
+
+SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
+
+
+def merge_status(state: GlobalState, st: Status, goals: list[str]) -> GlobalState:
+    """S_g with one robot's status folded in: its record, its rooms (matched
+    to known rooms by centroid), its finds. Locks on found goals are dropped."""
+    robots = [r for r in state.robots if r.id != st.robot] + [st.record]
+    robots.sort(key=lambda r: r.id)
+    rooms = {r.id: r for r in state.rooms}
+    aliases = dict(state.aliases)
+    for room in st.rooms:
+        key = f"{st.robot}:{room.id}"
+        gid = aliases.get(key)
+        if gid is None:
+            near = [r for r in rooms.values() if math.dist(r.centroid, room.centroid) < SAME_ROOM_M]
+            gid = min(near, key=lambda r: math.dist(r.centroid, room.centroid)).id if near else \
+                max([*rooms, -1]) + 1
+            aliases[key] = gid
+        old = rooms.get(gid)
+        if old is None:
+            rooms[gid] = RoomRecord(id=gid, type=room.type, description=room.description, explored=room.explored,
+                                    objects=sorted(set(room.objects)), centroid=room.centroid,
+                                    explored_by=sorted(set(room.explored_by)))
+        else:
+            better = room.explored >= old.explored
+            rooms[gid] = RoomRecord(
+                id=gid, type=room.type if better and room.type != "unknown" else old.type,
+                description=room.description if better else old.description,
+                explored=max(old.explored, room.explored), objects=sorted(set(old.objects) | set(room.objects)),
+                centroid=old.centroid, explored_by=sorted(set(old.explored_by) | set(room.explored_by)))
+    found = sorted(set(state.found) | set(st.found))
+    locks = [(g, rid) for g, rid in state.locks if g not in found and g in goals]
+    return GlobalState(robots=robots, rooms=sorted(rooms.values(), key=lambda r: r.id), aliases=aliases,
+                       found=found, locks=locks, steps=max(state.steps, st.steps),
+                       max_steps=max(state.max_steps, st.max_steps))
+
+
+def _to_team_room(state: GlobalState, robot: int, local: int | None) -> int | None:
+    return None if local is None else state.aliases.get(f"{robot}:{local}")
+
+
+def to_local_room(state: GlobalState, robot: int, team_room: int | None) -> int | None:
+    if team_room is None:
+        return None
+    for key, gid in state.aliases.items():
+        r, _, local = key.partition(":")
+        if gid == team_room and int(r) == robot:
+            return int(local)
+    return None
+
+
+def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> LeaderContext:
+    """Pr*'s input in team-wide room ids. The asker's robot record points at
+    team rooms too, and each robot carries its current locks from S_g."""
+    held: dict[int, list[str]] = {}
+    for g, rid in state.locks:
+        held.setdefault(rid, []).append(g)
+    robots = []
+    for r in state.robots:
+        target = _to_team_room(state, r.id, r.target) if r.id == req.asker else r.target
+        room = _to_team_room(state, r.id, r.room) if r.id == req.asker else r.room
+        robots.append(RobotRecord(id=r.id, position=r.position, room=room, target=target,
+                                  locks=sorted(held.get(r.id, [])), alive=r.alive))
+    options = []
+    seen = set()
+    for o in req.options:
+        gid = _to_team_room(state, req.asker, o.room)
+        if gid is None or gid in seen:
+            continue
+        seen.add(gid)
+        options.append(Option(room=gid, type=o.type, description=o.description, distance=o.distance))
+    prop = req.proposal
+    action = _to_team_room(state, req.asker, prop.action)
+    proposal = Proposal(locks=prop.locks, action=action if action is not None else (options[0].room if options
+                                                                                    else -1),
+                        thoughts=prop.thoughts)
+    return LeaderContext(asker=req.asker, proposal=proposal, goals=goals,
+                         progress=Progress(found=list(state.found), steps=state.steps, max_steps=state.max_steps),
+                         rooms=list(state.rooms), robots=robots, asker_options=options)
+
+
+def apply_coordination(state: GlobalState, ctx: LeaderContext, c: Coordination) -> GlobalState:
+    """S_g after the leader's decision: targets and locks as decided."""
+    locks = {g: rid for g, rid in state.locks}
+    for g in [g for g, rid in locks.items() if rid == ctx.asker]:
+        del locks[g]
+    for g in c.response.locks:
+        locks[g] = ctx.asker
+    targets = {ctx.asker: c.response.action}
+    for d in c.others:
+        if d.interrupt:
+            for g in [g for g, rid in locks.items() if rid == d.robot]:
+                del locks[g]
+            for g in d.locks:
+                locks[g] = d.robot
+            targets[d.robot] = d.action
+    robots = []
+    for r in state.robots:
+        if r.id in targets:
+            r = msgspec.structs.replace(r, target=targets[r.id])
+        if not r.alive:
+            for g in [g for g, rid in locks.items() if rid == r.id]:
+                del locks[g]
+        robots.append(r)
+    return msgspec.structs.replace(state, robots=robots, locks=sorted(locks.items()))
+
+
+# ------------------------------------------------------------------ the machine
+
+
+def mark_alive(state: GlobalState, alive: set[int]) -> GlobalState:
+    robots = [msgspec.structs.replace(r, alive=r.id in alive) for r in state.robots]
+    locks = [(g, rid) for g, rid in state.locks if rid in alive]
+    return msgspec.structs.replace(state, robots=robots, locks=locks)
+
+
+def state_problem(state: GlobalState, goals: list[str]) -> str | None:
+    """What is wrong with a state from the wire (None: nothing)."""
+    double, on_found = lock_violations(state)
+    if double or on_found:
+        return "locks"
+    if any(g not in goals for g, _ in state.locks) or any(g not in goals for g in state.found):
+        return "goals"
+    if any(rid < 0 for _, rid in state.locks):
+        return "locks"
+    return None

@@ -1,0 +1,267 @@
+"""`camon bench`: figures printed beside the limit they are compared against,
+measured in the same run. `--json` prints one list of rows
+{"figure", "value", "unit", "limit", "ratio", "params"}."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sys
+import time
+
+from camon.bus import ZenohBus
+from camon.bus.simclient import SimClient, next_score
+from camon.bus.zconf import free_port, make_config, open_session
+from camon.protocol import TeamKeys
+from camon.tools.benchpeer import ASK_GAP_S
+from camon.tools.procgroup import ProcessGroup, python_cmd
+
+
+def row(figure: str, value: float, unit: str, limit: float | None, params: dict) -> dict:
+    return {"figure": figure, "value": round(value, 3), "unit": unit,
+            "limit": None if limit is None else round(limit, 3),
+            "ratio": None if not limit else round(value / limit, 3), "params": params}
+
+
+def served_rate(robots: int, seed: int, rounds: int, width: int, height: int, warmup: int = 10) -> float:
+    """Robot-steps per second that camon-sim delivers over Zenoh (lockstep) to
+    `robots` client processes that answer each observation at once."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    team = f"bench{robots}"
+    total = rounds + warmup
+    with ProcessGroup() as group:
+        group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", team, "--width", str(width),
+                                      "--height", str(height), "--log-level", "warning"))
+        for i in range(robots):
+            group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
+                                                "--team", team, "--policy", "scripted", "--log-level", "warning"))
+        with open_session(make_config("client", connect=[endpoint]), wait_s=60.0) as session:
+            start, end = asyncio.run(_served(session, team, robots, seed, total, warmup))
+    if start is None or end is None or end[0] <= start[0]:
+        raise RuntimeError("the served episode produced no measurable rounds")
+    return (end[1] - start[1]) / (end[0] - start[0])
+
+
+
+async def _served(session, team: str, robots: int, seed: int, total: int, warmup: int):
+    """(time, robot-steps) at the first measured round and at the last."""
+    bus = ZenohBus(session, f"camon/{team}")
+    try:
+        sim = SimClient(bus)
+        await sim.wait_for_sim(60)
+        # Every robot must be up before the reset, or the first rounds
+        # would run with fewer robots than asked.
+        deadline = time.monotonic() + 60
+        while len(await bus.alive(TeamKeys.ALIVE_AGENTS)) < robots:
+            if time.monotonic() > deadline:
+                raise RuntimeError("benchmark robots did not come up")
+            await asyncio.sleep(0.1)
+        scores = bus.subscribe(TeamKeys.SCORE, "score")
+        info = await sim.reset(seed, robots, 3, total)
+        start: tuple[float, int] | None = None
+        end: tuple[float, int] | None = None
+        deadline = time.monotonic() + 30 + total * robots * 0.2
+        while time.monotonic() < deadline:
+            score = await next_score(scores, info.episode, 1.0)
+            if score is None:
+                continue
+            t = time.perf_counter()
+            steps = sum(r.steps for r in score.robots)
+            if start is None and score.round >= warmup:
+                start = (t, steps)
+            if start is not None:
+                end = (t, steps)
+            if score.done:
+                break
+        scores.close()
+        return start, end
+    finally:
+        bus.close()
+
+def bench_sim(robot_counts: list[int], seed: int, rounds: int, width: int, height: int, out=sys.stderr) -> list[dict]:
+    rows = []
+    for n in robot_counts:
+        print(f"bench sim: {n} robot(s), {rounds} rounds at {width}x{height} ...", file=out, flush=True)
+        # The limit is the better of two raw runs, one either side of the
+        # served run, so a busy moment cannot flatter the ratio.
+        raw = raw_render_rate(n, seed, rounds, width, height)
+        served = served_rate(n, seed, rounds, width, height)
+        raw = max(raw, raw_render_rate(n, seed, rounds, width, height))
+        rows.append(row("sim_steps_per_s", served, "robot-steps/s", raw,
+                        {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed,
+                         "clock": "lockstep", "limit_is": "raw in-process render loop"}))
+    return rows
+
+
+def print_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, int], float] | None = None) -> None:
+    if as_json:
+        print(json.dumps(rows))
+        return
+    print(f"{'figure':<18}{'params':<24}{'value':>12}{'limit':>12}{'ratio':>8}  target")
+    for r in rows:
+        p = r["params"]
+        desc = f"robots={p['robots']}" if "robots" in p else ""
+        target = (targets or {}).get((r["figure"], p.get("robots")))
+        t = f">= {target}" if target is not None else ""
+        flag = "" if target is None or r["ratio"] is None else ("  ok" if r["ratio"] >= target else "  BELOW")
+        print(f"{r['figure']:<18}{desc:<24}{r['value']:>12.1f}{(r['limit'] or 0):>12.1f}"
+              f"{(r['ratio'] or 0):>8.3f}  {t}{flag}")
+    print("value: robot-steps/s served over Zenoh; limit: the raw in-process render loop of the same scene")
+
+
+def print_ms_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, str], float] | None = None) -> None:
+    if as_json:
+        print(json.dumps(rows))
+        return
+    print(f"{'figure':<24}{'stat':<6}{'value ms':>10}{'limit ms':>10}{'ratio':>8}  target")
+    for r in rows:
+        stat = r["params"].get("stat", "")
+        target = (targets or {}).get((r["figure"], stat))
+        t = "" if target is None else f"< {target} ms " + ("ok" if r["value"] < target else "ABOVE")
+        print(f"{r['figure']:<24}{stat:<6}{r['value']:>10.2f}{(r['limit'] or 0):>10.2f}{(r['ratio'] or 0):>9.3f}  {t}")
+    if rows:
+        print(f"limit: {rows[0]['params']['limit_is']}, measured in the same run")
+
+
+def _raw_get_ms(endpoint: str, team: str, n: int, gap_s: float = 0.0) -> list[float]:
+    with open_session(make_config("client", connect=[endpoint]), wait_s=30) as s:
+        deadline = time.monotonic() + 30
+        while not [r for r in s.liveliness().get(f"camon/{team}/alive/bench/raw", timeout=1.0) if r.ok]:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the raw get peer did not come up")
+            time.sleep(0.05)
+        out = []
+        for i in range(n + 20):
+            if gap_s:
+                time.sleep(gap_s)
+            t0 = time.perf_counter()
+            replies = list(s.get(f"camon/{team}/bench/raw", payload=bytes(2048), timeout=2.0))
+            if i >= 20 and replies:
+                out.append((time.perf_counter() - t0) * 1000)
+        return out
+
+
+def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 150, max_steps: int = 80,
+               out=sys.stderr) -> list[dict]:
+    """The leader ask's round trip next to a raw Zenoh get between two
+    processes, measured in the same run; and messages per consultation from
+    real episodes for each organization and team size."""
+    import numpy as np
+
+    from camon.tools.launcher import RunConfig, run_episode
+
+    rows = []
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    team = "benchcomm"
+    print("bench comm: raw get and leader ask round trips between two processes ...", file=out, flush=True)
+    with ProcessGroup() as group:
+        group.spawn("router", python_cmd("camon.tools.benchpeer", "--router", "--connect", endpoint, "--team", team,
+                                         "--seconds", "600"))
+        group.spawn("raw", python_cmd("camon.tools.benchpeer", "--raw", "--connect", endpoint, "--team", team,
+                                      "--seconds", "600"))
+        hot = _raw_get_ms(endpoint, team, 300)
+        # Half the paced raw gets before the asks and half after, so that a
+        # quiet or a busy spell of this shared machine weighs on both sides.
+        raw = _raw_get_ms(endpoint, team, 150, gap_s=ASK_GAP_S)
+        procs = [group.spawn(f"robot{i}", python_cmd("camon.tools.benchpeer", "--robot", str(i), "--connect", endpoint,
+                                                     "--team", team, "--agents", "2", "--asks", str(asks)),
+                             capture=True) for i in range(2)]
+        rtts: list[float] = []
+        for p in procs:
+            stdout, _ = p.communicate(timeout=120)
+            try:
+                rtts += json.loads(stdout.strip().splitlines()[-1])["rtt_ms"]
+            except (IndexError, json.JSONDecodeError, KeyError) as e:
+                raise RuntimeError(f"a bench robot gave no report: {stdout[-500:]!r}") from e
+        raw += _raw_get_ms(endpoint, team, 150, gap_s=ASK_GAP_S)
+    if not rtts:
+        raise RuntimeError("no leader ask completed")
+    for stat, q in (("p50", 50), ("p99", 99)):
+        rows.append(row("ask_rtt_ms", float(np.percentile(rtts, q)), "ms", float(np.percentile(raw, q)),
+                        {"stat": stat, "samples": len(rtts), "planner": "commonsense", "gap_ms": ASK_GAP_S * 1000,
+                         "limit_is": f"raw Zenoh get of 2 KB between two processes, one every {ASK_GAP_S * 1000:g} ms "
+                                     "like the asks", "target_ratio": 2.0}))
+        rows.append(row("raw_get_back_to_back_ms", float(np.percentile(hot, q)), "ms", None,
+                        {"stat": stat, "samples": len(hot), "note": "the same get with no gap, for reference"}))
+    per: dict[tuple[str, int], float] = {}
+    for org in organizations:
+        for n in robot_counts:
+            print(f"bench comm: {org}, {n} robots, {max_steps} steps ...", file=out, flush=True)
+            # The workload of the first rounds (a small house, 5 goals), so figures compare across versions.
+            res = run_episode(RunConfig(agents=n, seed=4, goals=5, max_steps=max_steps, organization=org,
+                                        house="small", team=f"bc{org[:3]}{n}"), progress=False)
+            c = res["comm"]
+            per[(org, n)] = c["messages_per_consultation"] or 0.0
+            params = {"organization": org, "robots": n, "consultations": c["consultations"],
+                      "messages": c["messages"], "max_steps": max_steps}
+            rows.append(row("messages_per_consultation", per[(org, n)], "messages", None, params))
+            rows.append(row("interrupts_per_consultation", c["interrupts_per_consultation"] or 0.0, "messages",
+                            None, dict(params)))
+            rows.append(row("messages_per_remote_consultation", c["messages_per_remote_consultation"] or 0.0,
+                            "messages", None, {**params, "remote_consultations": c["remote_consultations"]}))
+    for r in rows:
+        p = r["params"]
+        if r["figure"] == "messages_per_consultation" and p["organization"] != "broadcast":
+            ref = per.get(("broadcast", p["robots"]))
+            if ref:
+                r["limit"], r["ratio"] = round(ref, 3), round(r["value"] / ref, 3)
+                p["limit_is"] = "broadcast at the same team size"
+    return rows
+
+
+def print_comm_rows(rows: list[dict], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(rows))
+        return
+    for r in rows:
+        p = r["params"]
+        if r["figure"] == "ask_rtt_ms":
+            ok = "ok" if r["ratio"] is not None and r["ratio"] <= 2.0 else "ABOVE the 2x target"
+            print(f"ask_rtt_ms {p['stat']}: {r['value']:.3f} ms, raw get at the same pace {r['limit']:.3f} ms, "
+                  f"ratio {r['ratio']:.2f} (target <= 2.0: {ok})")
+        elif r["figure"] == "raw_get_back_to_back_ms":
+            print(f"  (raw get back to back {p['stat']}: {r['value']:.3f} ms)")
+    intr = {(r["params"]["organization"], r["params"]["robots"]): r["value"] for r in rows
+            if r["figure"] == "interrupts_per_consultation"}
+    rem = {(r["params"]["organization"], r["params"]["robots"]): r for r in rows
+           if r["figure"] == "messages_per_remote_consultation"}
+    print(f"\n{'organization':<14}{'robots':>7}{'msgs/consultation':>19}{'interrupts/cons.':>18}"
+          f"{'consultations':>15}{'msgs/remote cons.':>19}{'remote':>8}")
+    for r in rows:
+        p = r["params"]
+        if r["figure"] == "messages_per_consultation":
+            rr = rem.get((p["organization"], p["robots"]))
+            print(f"{p['organization']:<14}{p['robots']:>7}{r['value']:>19.2f}"
+                  f"{intr.get((p['organization'], p['robots']), 0):>18.2f}{p['consultations']:>15}"
+                  f"{(rr['value'] if rr else 0):>19.2f}{(rr['params']['remote_consultations'] if rr else 0):>8}")
+    print("a consultation's messages: the request, the replies and the handoff's claim (the one-time bootstrap "
+          "left out); interrupts are the leader's directives to other robots; a remote consultation is one that "
+          "went to another robot (a leader deciding for itself sends nothing)")
+
+
+def inprocess(*args: str) -> str:
+    """The stdout of `python -m sim_server.inprocess ARGS` (the bare world,
+    in a process of its own: `camon` does not import the simulator)."""
+    import subprocess
+
+    r = subprocess.run([sys.executable, "-m", "sim_server.inprocess", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"sim_server.inprocess {' '.join(args)} failed: {r.stderr.strip()[-2000:]}")
+    return r.stdout.strip().splitlines()[-1]
+
+
+def raw_render_rate(robots: int, seed: int, rounds: int, width: int, height: int) -> float:
+    """Robot-steps per second of the bare in-process render loop of the same
+    scene: each round renders every robot's camera, nothing else."""
+    return float(inprocess("raw-render", "--robots", str(robots), "--seed", str(seed), "--rounds", str(rounds),
+                           "--width", str(width), "--height", str(height)))
+
+
+def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list[dict]:
+    print(f"bench motion: in-process episodes of seeds {seeds} ...", file=out, flush=True)
+    return json.loads(inprocess("bench-motion", "--seeds", ",".join(map(str, seeds)), "--max-steps", str(max_steps)))
+
+
+def bench_perception(seeds: list[int], out=sys.stderr) -> list[dict]:
+    print(f"bench perception: the tours of seeds {seeds} ...", file=out, flush=True)
+    return json.loads(inprocess("bench-perception", "--seeds", ",".join(map(str, seeds))))

@@ -1,0 +1,159 @@
+"""`camon run --chaos`: faults injected into a real episode, from the
+launcher. Kills and hangs (SIGKILL, SIGSTOP) of the leader or a member, and
+hostile but well-formed messages that another Zenoh client (the launcher's
+own session) puts on the team's keys. Each returns the entry the result JSON
+records, with what it did."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+from camon.bus import Bus
+from camon.protocol import TeamKeys
+from camon.tools.procgroup import ProcessGroup
+
+CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
+                 "forge-obs", "forge-reset", "forge-alive", "forge-garbage")
+
+
+@dataclass(frozen=True)
+class Chaos:
+    """`kill-leader@120`, `stop-leader@100` (SIGSTOP: a hang), `kill-agent:2@80`;
+    `forge-claim@60` and `forge-ask@60`: another Zenoh client (the launcher's
+    own session) forges leadership claims (an overflowing epoch, a ghost
+    holder, a live robot that never claimed), an ask in a live robot's name,
+    (`forge-obs`) a final observation for robot 0 far in the future,
+    (`forge-reset`) a reset of the episode without the operator's token,
+    (`forge-alive`) liveliness tokens for robots no team has, or
+    (`forge-garbage`) random bytes on every leader and team key."""
+
+    action: str
+    at: int  # the simulator round
+    robot: int | None = None
+
+    @classmethod
+    def parse(cls, text: str) -> Chaos:
+        what, sep, at = text.partition("@")
+        name, _, rid = what.partition(":")
+        if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (name.endswith("agent") != bool(rid)) or \
+                (rid and not rid.isdigit()):
+            raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
+                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, or forge-claim, forge-ask, forge-obs, "
+                             f"forge-reset, forge-alive, forge-garbage @ROUND")
+        return cls(name, int(at), int(rid) if rid else None)
+
+
+async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
+    """Hostile but well-formed team messages from a client that is no robot."""
+    episode = entry.pop("episode")
+    from camon.protocol import (
+        AskReply,
+        AskRequest,
+        Claim,
+        GlobalState,
+        Option,
+        Proposal,
+        RobotRecord,
+        Status,
+        decode,
+        encode,
+        epoch_for,
+    )
+
+    holder = watch.holder()
+    with watch.lock:
+        top = max((c.epoch for _, c in watch.claims), default=0)
+    if ch.action in ("forge-reset", "forge-alive", "forge-garbage"):
+        return await _forge_other(ch, watch, bus, cfg, entry)
+    if ch.action == "forge-obs":
+        # The last observation of an episode, for robot 0, far in the future.
+        from camon.protocol import Observation, encode
+
+        obs = Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=1, height=1,
+                          rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True)
+        bus.put(TeamKeys.obs(0), encode(obs), "forged_obs")
+        entry["target"] = 0
+        sys.stderr.write(f"\nchaos: forge-obs for robot 0 at round {entry['round']}\n")
+        return entry
+    victims = [r for r in range(cfg.agents) if r != holder]
+    if holder is None or not victims:
+        entry["skipped"] = "no leader yet" if holder is None else "no robot but the leader"
+        return entry
+    victim = victims[0]
+    entry["target"] = victim
+    if ch.action == "forge-claim":
+        claims = [Claim(holder=victim, epoch=2**64 - 1),  # an epoch that overflows anything signed
+                  Claim(holder=cfg.agents + 90, epoch=top + 1),  # a ghost
+                  Claim(holder=victim, epoch=epoch_for(victim, top + 2, cfg.agents), state=GlobalState())]
+        entry["forged"] = []
+        for c in claims:
+            data = encode(c)
+            with watch.lock:
+                watch.forged.add(data)
+            # On the key of the robot it names: without access control nothing
+            # on the transport stops it; the claim's own checks must.
+            bus.put(TeamKeys.claim(c.holder), data, "forged_claim")
+            entry["forged"].append({"holder": c.holder, "epoch": c.epoch})
+    else:
+        req = AskRequest(asker=victim, epoch_seen=top, proposal=Proposal(locks=[], action=0),
+                         status=Status(robot=victim, record=RobotRecord(id=victim)),
+                         options=[Option(room=0, type="unknown")])
+        kinds = []
+        for r in await bus.request(TeamKeys.leader_ask(victim), encode(req), "forged_ask", timeout=2.0):
+            try:
+                kinds.append(decode(r.payload, AskReply).kind)
+            except Exception:
+                kinds.append("not_an_answer")
+        entry["replies"] = kinds
+    sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {victim} at round {entry['round']}\n")
+    return entry
+
+
+async def _forge_other(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
+    from camon.protocol import EpisodeRequest, encode
+
+    if ch.action == "forge-reset":
+        req = EpisodeRequest(op="reset", seed=999, agents=1, goals=1, max_steps=5)
+        entry["replies"] = [("ok" if r.ok else "error")
+                            for r in await bus.request(TeamKeys.RESET, encode(req), "forged_reset", timeout=5.0)]
+    elif ch.action == "forge-alive":
+        # Held by the launcher's session to the end of the episode.
+        entry["tokens"] = [-1, cfg.agents + 5]
+        watch.held = [bus.token(TeamKeys.alive_agent(r)) for r in entry["tokens"]]
+    else:
+        rnd = random.Random(ch.at)
+        junk = [b"", b"\xc1", bytes(rnd.getrandbits(8) for _ in range(64)), b"\x93\x01\x02\x03"]
+        keys_put = [TeamKeys.claim(0), TeamKeys.interrupt(0, 1), TeamKeys.telemetry(cfg.agents + 7),
+                    TeamKeys.telemetry(0)]
+        for k in keys_put:
+            for j in junk:
+                bus.put(k, j, "forged_garbage")
+        replies = []
+        for k in (TeamKeys.leader_ask(0), TeamKeys.ask(0, 1), TeamKeys.ask(1, 0)):
+            for j in junk:
+                replies += [("ok" if r.ok else "error")
+                            for r in await bus.request(k, j, "forged_garbage", timeout=2.0)]
+        entry["puts"] = len(keys_put) * len(junk)
+        entry["replies"] = replies
+    sys.stderr.write(f"\nchaos: {ch.action} at round {entry['round']}\n")
+    return entry
+
+
+async def do_chaos(ch: Chaos, group: ProcessGroup, watch, rnd: int, bus: Bus, cfg, episode: int = 0) -> dict:
+    if ch.action.startswith("forge"):
+        return await _forge(ch, watch, bus, cfg, {"action": ch.action, "at": ch.at, "round": rnd,
+                                                  "target": None, "t": time.time(), "episode": episode})
+    target = watch.holder() if ch.action.endswith("leader") else ch.robot
+    entry = {"action": ch.action, "at": ch.at, "round": rnd, "target": target, "t": time.time()}
+    proc = group.procs.get(f"agent{target}") if target is not None else None
+    if proc is None or proc.poll() is not None:
+        entry["skipped"] = "no such live robot" if target is not None else "no leader yet"
+        return entry
+    os.kill(proc.pid, signal.SIGKILL if ch.action.startswith("kill") else signal.SIGSTOP)
+    sys.stderr.write(f"\nchaos: {ch.action} robot {target} at round {rnd}\n")
+    return entry

@@ -1,0 +1,257 @@
+"""`camon eval`: organizations x team sizes x seeds, each episode a real
+`camon run` (simulator and robot processes), plus the greedy frontier
+explorer without communication as a baseline row.
+
+Every episode's result goes to DIR/episodes/<name>.json as soon as it ends
+(the same JSON as `camon run --out`), so an interrupted evaluation resumes
+where it stopped: episodes with a result are not run again; failed ones are.
+The table and the plots are computed from those files only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl")
+GREEDY = "greedy"  # the row of the greedy explorer: each robot on its own, nothing on the wire
+
+
+@dataclass
+class EvalConfig:
+    organizations: list[str]
+    agents: list[int]
+    seeds: list[int]
+    out: str
+    goals: int = 4
+    max_steps: int = 500
+    house: str = "medium"
+    greedy: bool = True
+    planner: str = "commonsense"
+    timeout_s: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        from camon.protocol import Organization
+
+        bad = [o for o in self.organizations if o not in Organization.choices()]
+        if bad or not self.organizations:
+            raise ValueError(f"--organizations: unknown {bad or 'none given'}; choose from "
+                             f"{', '.join(Organization.choices())}")
+        if not self.agents or any(not 1 <= n <= 64 for n in self.agents):
+            raise ValueError(f"--agents: team sizes must be 1..64, got {self.agents}")
+        if not self.seeds:
+            raise ValueError("--seeds: no seeds given")
+        if not 1 <= self.goals <= 8 or self.max_steps < 1:
+            raise ValueError("--goals must be 1..8 and --max-steps positive")
+        if self.house not in ("small", "medium", "large"):
+            raise ValueError(f"--house must be small, medium or large, got {self.house!r}")
+
+    def episodes(self) -> list[tuple[str, int, int]]:
+        rows = [(o, n, s) for o in self.organizations for n in self.agents for s in self.seeds]
+        if self.greedy:
+            rows += [(GREEDY, n, s) for n in self.agents for s in self.seeds]
+        return rows
+
+
+def episode_name(org: str, agents: int, seed: int) -> str:
+    return f"{org}-{agents}r-seed{seed}"
+
+
+def _write_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def _load(path: Path) -> dict | None:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return d if isinstance(d, dict) and "metrics" in d and "error" not in d else None
+
+
+def _run_one(cfg: EvalConfig, org: str, n: int, seed: int, stop: threading.Event) -> dict:
+    if org == GREEDY:
+        from camon.tools.bench import inprocess
+
+        r = json.loads(inprocess("greedy", "--seed", str(seed), "--agents", str(n), "--goals", str(cfg.goals),
+                                 "--max-steps", str(cfg.max_steps), "--house", cfg.house))
+        return {"config": {"organization": GREEDY, "agents": n, "seed": seed, "goals": cfg.goals, "house": cfg.house,
+                           "max_steps": cfg.max_steps, "explorer": "greedy", "in_process": True},
+                "goals": r["goals"], "found": r["found"], "metrics": {**r["metrics"], "steps": r["steps"]},
+                "comm": {"messages": 0, "bytes": 0, "consultations": 0, "messages_per_consultation": None},
+                "wall_s": round(r["wall_s"], 2)}
+    from camon.tools.launcher import RunConfig, run_episode
+
+    rc = RunConfig(agents=n, seed=seed, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house, organization=org,
+                   planner=cfg.planner, team=f"eval{os.getpid()}{org[:3]}{n}s{seed}", timeout_s=cfg.timeout_s,
+                   **cfg.extra)
+    return run_episode(rc, progress=False, stop=stop)
+
+
+def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stderr,
+             runner: Callable[..., dict] = _run_one) -> dict:
+    """Run what is missing, then write DIR/table.md, DIR/table.json and the plots."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    cfg.validate()
+    stop = stop or threading.Event()
+    root = Path(cfg.out)
+    eps = root / "episodes"
+    eps.mkdir(parents=True, exist_ok=True)
+    _write_atomic(root / "config.json", asdict(cfg))
+    todo = [e for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None]
+    done_before = len(cfg.episodes()) - len(todo)
+    console = Console(file=out, highlight=False)
+    if done_before:
+        console.print(f"camon eval: {done_before} of {len(cfg.episodes())} episodes already in {eps}; "
+                      f"running the other {len(todo)}")
+    failed = 0
+    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("left"), TimeRemainingColumn())
+    with Progress(*columns, console=console, transient=False) as bar:
+        task = bar.add_task("episodes", total=len(todo))
+        for org, n, seed in todo:
+            if stop.is_set():
+                break
+            name = episode_name(org, n, seed)
+            bar.update(task, description=f"{org} {n} robots seed {seed}")
+            t0 = time.monotonic()
+            try:
+                res = runner(cfg, org, n, seed, stop)
+            except Exception as e:  # one bad episode must not lose the others
+                if stop.is_set():
+                    break
+                failed += 1
+                _write_atomic(eps / f"{name}.json", {"error": f"{type(e).__name__}: {e}", "organization": org,
+                                                     "agents": n, "seed": seed})
+                console.print(f"[red]{name} failed[/red]: {e} (run again to retry it)")
+            else:
+                _write_atomic(eps / f"{name}.json", res)
+                console.print(f"{name}: progress {res['metrics']['progress']:.2f}, "
+                              f"{res['comm'].get('messages', 0)} messages, {time.monotonic() - t0:.1f} s")
+            bar.advance(task)
+    table = write_table(cfg)
+    missing = sum(1 for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None)
+    table["missing"] = missing
+    if stop.is_set() and missing:
+        console.print(f"camon eval: interrupted with {missing} episodes to go; run the same command to resume")
+    elif failed:
+        console.print(f"camon eval: {failed} episodes failed; run the same command to retry them")
+    return table
+
+
+def _mean_sd(xs: list[float]) -> tuple[float | None, float | None]:
+    if not xs:
+        return None, None
+    return statistics.fmean(xs), (statistics.stdev(xs) if len(xs) > 1 else 0.0)
+
+
+def aggregate(cfg: EvalConfig) -> list[dict]:
+    """One row per organization and team size from the episode files."""
+    eps = Path(cfg.out) / "episodes"
+    rows = []
+    for org in [*cfg.organizations, *([GREEDY] if cfg.greedy else [])]:
+        for n in cfg.agents:
+            results = [(s, _load(eps / f"{episode_name(org, n, s)}.json")) for s in cfg.seeds]
+            got = [(s, r) for s, r in results if r is not None]
+            row = {"organization": org, "agents": n, "episodes": len(got), "seeds": [s for s, _ in got]}
+            # A metric an older result file lacks is absent from its series, never a zero.
+            series = {k: [float(r["metrics"][k]) for _, r in got if k in r["metrics"]] for k in (*METRICS, "steps")}
+            series["messages"] = [float(r["comm"].get("messages", 0)) for _, r in got]
+            series["messages_per_consultation"] = [float(r["comm"]["messages_per_consultation"]) for _, r in got
+                                                   if r["comm"].get("messages_per_consultation") is not None]
+            series["wall_s"] = [float(r.get("wall_s", 0.0)) for _, r in got]
+            for k, xs in series.items():
+                m, sd = _mean_sd(xs)
+                row[k] = None if m is None else round(m, 4)
+                row[f"{k}_sd"] = None if sd is None else round(sd, 4)
+            rows.append(row)
+    return rows
+
+
+def write_table(cfg: EvalConfig) -> dict:
+    root = Path(cfg.out)
+    rows = aggregate(cfg)
+    table = {"config": asdict(cfg), "rows": rows}
+    _write_atomic(root / "table.json", table)
+    (root / "table.md").write_text(markdown(rows, cfg))
+    table["plots"] = plot(rows, cfg, root)
+    return table
+
+
+def _cell(row: dict, k: str, digits: int) -> str:
+    if row.get(k) is None:
+        return "-"
+    return f"{row[k]:.{digits}f} ± {row[f'{k}_sd']:.{digits}f}"
+
+
+def markdown(rows: list[dict], cfg: EvalConfig) -> str:
+    lines = [f"# camon eval: {len(cfg.seeds)} seeds, {cfg.house} houses, {cfg.goals} goals, {cfg.max_steps} steps, "
+             f"planner {cfg.planner}", "",
+             "Mean ± standard deviation over seeds. `greedy`: the greedy frontier explorer, each robot on its "
+             "own with nothing on the wire (in process).", "",
+             "Metrics as defined in docs/metrics.md: PPL counts the whole path, PPL (MultiON) the path up to "
+             "the last find; makespan is in rounds, time SPL = success * T* / max(T*, makespan).", "",
+             "| organization | robots | episodes | success | progress | SPL | PPL | PPL (MultiON) | makespan | "
+             "time SPL | messages | msgs/consultation |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['organization']} | {r['agents']} | {r['episodes']} | {_cell(r, 'success', 3)} | "
+                     f"{_cell(r, 'progress', 3)} | {_cell(r, 'spl', 3)} | {_cell(r, 'ppl', 3)} | "
+                     f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
+                     f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for key, label in (("progress", "Progress"), ("ppl", "PPL"), ("makespan", "Makespan (rounds)"),
+                       ("messages", "Messages per episode")):
+        fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
+        orgs = list(dict.fromkeys(r["organization"] for r in rows))
+        sizes = sorted(set(cfg.agents))
+        # Side by side rather than on top of each other: a small shift per organization.
+        dx = 0.06 * (min(b - a for a, b in zip(sizes, sizes[1:], strict=False)) if len(sizes) > 1 else 1.0)
+        for i, org in enumerate(orgs):
+            pts = [r for r in rows if r["organization"] == org and r.get(key) is not None]
+            if not pts:
+                continue
+            shift = (i - (len(orgs) - 1) / 2) * dx
+            ax.errorbar([r["agents"] + shift for r in pts], [r[key] for r in pts],
+                        yerr=[r[f"{key}_sd"] for r in pts],
+                        marker="o", capsize=3, label=org, linestyle="--" if org == GREEDY else "-")
+        ax.set_xlabel("robots")
+        ax.set_ylabel(label)
+        ax.set_xticks(sorted(set(cfg.agents)))
+        ax.set_title(f"{label} by team size ({len(cfg.seeds)} seeds, ± 1 sd)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = root / f"{key}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(str(path))
+    return paths

@@ -1,0 +1,291 @@
+"""`camon run`: one episode on this machine, every part its own OS process.
+
+It starts `camon-sim` on a free 127.0.0.1 port and one `camon-agent` per
+robot (subprocesses, started before this process opens its own Zenoh session,
+so nothing forks a live session), resets the episode over `sim/episode`,
+follows `sim/score` to show progress, and stops everything it started on the
+way out, Ctrl-C included.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import secrets
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+
+from camon.bus import Bus, ZenohBus
+from camon.bus.simclient import SimClient, SimError, next_score
+from camon.bus.zconf import free_port, make_config, open_session
+from camon.protocol import (
+    HOUSE_SIZES,
+    Claim,
+    DescriberName,
+    Keys,
+    Organization,
+    PlannerName,
+    Score,
+    TeamKeys,
+    Telemetry,
+    decode,
+    wire_kind,
+)
+from camon.tools.chaos import Chaos, do_chaos
+from camon.tools.procgroup import ProcessGroup, python_cmd
+from camon.tools.report import result_of
+
+
+class RunError(RuntimeError):
+    """The episode could not be run (a process died, nothing answered)."""
+
+
+
+
+@dataclass
+class RunConfig:
+    agents: int = 3
+    seed: int = 1
+    goals: int = 4
+    max_steps: int = 500
+    house: str = "medium"
+    clock: str = "lockstep"
+    team: str = "default"
+    policy: str = "camon"
+    organization: str = "camon"
+    planner: str = "commonsense"
+    describer: str = "semantic"
+    chaos: list[str] = field(default_factory=list)
+    lease_ms: int | None = None
+    llm_base_url: str | None = None
+    llm_model: str | None = None
+    log_dir: str | None = None
+    timeout_s: float | None = None
+    frame_hz: float = 2.0
+    dashboard_port: int | None = None
+    dashboard_linger_s: float = 0.0
+
+    def validate(self) -> None:
+        if not 1 <= self.agents <= 64:
+            raise ValueError(f"--agents must be 1..64, got {self.agents}")
+        if self.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {self.seed}")
+        if not 1 <= self.goals <= 8:
+            raise ValueError(f"--goals must be 1..8, got {self.goals}")
+        if self.max_steps < 1:
+            raise ValueError(f"--max-steps must be positive, got {self.max_steps}")
+        if self.house not in HOUSE_SIZES:
+            raise ValueError(f"--house must be one of {', '.join(HOUSE_SIZES)}, got {self.house!r}")
+        if self.clock not in ("lockstep", "realtime"):
+            raise ValueError(f"--clock must be lockstep or realtime, got {self.clock!r}")
+        Organization.parse(self.organization)  # each a ValueError that names the choices
+        PlannerName.parse(self.planner)
+        DescriberName.parse(self.describer)
+        if "openai" in (self.planner, self.describer) and not (self.llm_base_url and self.llm_model):
+            raise ValueError("--planner openai and --describer openai need --llm-base-url and --llm-model")
+        if self.lease_ms is not None and self.lease_ms < 200:
+            raise ValueError(f"--lease-ms must be at least 200, got {self.lease_ms}")
+        for c in self.chaos:
+            ch = Chaos.parse(c)
+            if ch.robot is not None and ch.robot >= self.agents:
+                raise ValueError(f"--chaos {c!r}: there is no robot {ch.robot}")
+        if self.dashboard_port is not None and not 1 <= self.dashboard_port <= 65535:
+            raise ValueError(f"--dashboard port must be 1..65535, got {self.dashboard_port}")
+        if self.dashboard_linger_s < 0:
+            raise ValueError(f"--dashboard-linger must be >= 0, got {self.dashboard_linger_s}")
+        Keys(self.team)
+
+
+class _Progress:
+    def __init__(self, max_steps: int, stream=sys.stderr):
+        self.max_steps = max_steps
+        self.stream = stream
+        self.tty = stream.isatty()
+        self._last = -1
+
+    def show(self, score: Score) -> None:
+        steps = max((r.steps for r in score.robots), default=0)
+        tenth = steps * 10 // self.max_steps
+        text = (f"step {steps:4d}/{self.max_steps}  found {len(score.found)}/{len(score.goals)} "
+                f"({', '.join(score.found) or '-'})  robots alive {sum(r.alive for r in score.robots)}"
+                f"/{len(score.robots)}")
+        if self.tty:
+            self.stream.write("\r" + text.ljust(100))
+            self.stream.flush()
+        elif tenth != self._last or score.done:
+            self._last = tenth
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
+    def end(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+
+
+def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | None = None) -> dict:
+    """Run one episode and return the result (see `format_table`)."""
+    cfg.validate()
+    stop = stop or threading.Event()
+    log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-run-")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    t0 = time.monotonic()
+    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
+    with ProcessGroup(log_dir) as group:
+        # Only this launcher may reset the episode: the simulator wants its token.
+        token = secrets.token_hex(16)
+        group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
+                                      "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease),
+                    env={"CAMON_OPERATOR_TOKEN": token})
+        for i in range(cfg.agents):
+            extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
+                     "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
+            if "openai" in (cfg.planner, cfg.describer):
+                extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
+            group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
+                                                "--team", cfg.team, "--policy", cfg.policy, "--seed", str(cfg.seed),
+                                                *lease, *(extra if cfg.policy == "camon" else [])))
+        if cfg.dashboard_port is not None:
+            group.spawn("dashboard", python_cmd("camon.tools.dashboard", "--connect", endpoint, "--team", cfg.team,
+                                                "--port", str(cfg.dashboard_port)))
+            print(f"dashboard: http://127.0.0.1:{cfg.dashboard_port}/ (log {log_dir}/dashboard.log)",
+                  file=sys.stderr, flush=True)
+        keys = Keys(cfg.team)
+        session = open_session(make_config("client", connect=[endpoint]), wait_s=60.0, stop=stop)
+        try:
+            result = asyncio.run(_drive_on_bus(cfg, group, session, keys, log_dir, t0, progress, stop, token))
+        finally:
+            session.close()
+        if cfg.dashboard_port is not None and cfg.dashboard_linger_s > 0 and not stop.is_set():
+            print(f"dashboard stays up for {cfg.dashboard_linger_s:g} s (Ctrl-C ends it)", file=sys.stderr,
+                  flush=True)
+            stop.wait(cfg.dashboard_linger_s)
+        return result
+
+
+class _Watch:
+    """Everything the launcher sees on the wire: counts by kind, claims,
+    telemetry."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.messages: dict[str, int] = {}
+        self.bytes: dict[str, int] = {}
+        self.claims: list[tuple[float, object]] = []
+        self.telemetry: dict[int, object] = {}
+        self.asks: dict[int, list] = {}
+        self.malformed = 0
+        self.forged: set[bytes] = set()  # claims the launcher forged itself: not the team's
+        self.held: list = []  # liveliness tokens forged by --chaos forge-alive
+        self.agents = 10_000  # the team size, once known: telemetry from other ids is dropped
+
+    def on_sample(self, key: str, data: bytes) -> None:  # Zenoh's thread: count, decode, store
+        kind = wire_kind(key)
+        with self.lock:
+            self.messages[kind] = self.messages.get(kind, 0) + 1
+            self.bytes[kind] = self.bytes.get(kind, 0) + len(data)
+        try:
+            if kind == "claim":
+                with self.lock:
+                    if bytes(data) in self.forged:
+                        return
+                c = decode(data, Claim)
+                if TeamKeys.sender(key) != c.holder:
+                    raise ValueError(f"claim for robot {c.holder} on {key}")
+                with self.lock:
+                    self.claims.append((time.time(), c))
+            elif kind == "telemetry":
+                t = decode(data, Telemetry)
+                if TeamKeys.sender(key) != t.robot or \
+                        not 0 <= t.robot < self.agents:
+                    raise ValueError(f"telemetry for robot {t.robot} on {key}: not a robot of this team")
+                with self.lock:
+                    self.telemetry[t.robot] = t
+                    self.asks.setdefault(t.robot, []).extend(t.asks_new)
+        except Exception:
+            with self.lock:
+                self.malformed += 1
+
+    def holder(self) -> int | None:
+        with self.lock:
+            if not self.claims:
+                return None
+            return max(self.claims, key=lambda tc: (tc[1].epoch, tc[1].holder))[1].holder
+
+
+async def _drive_on_bus(cfg: RunConfig, group: ProcessGroup, session, keys: Keys, log_dir: str, t0: float,
+                        progress: bool, stop: threading.Event, token: str = "") -> dict:
+    bus = ZenohBus(session, keys.root)
+    try:
+        return await _drive(cfg, group, bus, log_dir, t0, progress, stop, token)
+    finally:
+        bus.close()
+
+
+async def _drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0: float, progress: bool,
+                 stop: threading.Event, token: str = "") -> dict:
+    sim = SimClient(bus)
+    deadline = time.monotonic() + 60.0
+    while not await sim.sim_alive(timeout=0.5):
+        if not group.alive("sim"):
+            raise RunError(f"the simulator exited at start: see {log_dir}/sim.log")
+        if time.monotonic() > deadline or stop.is_set():
+            raise RunError(f"the simulator did not come up within 60 s: see {log_dir}/sim.log")
+    watch = _Watch()
+    watch.agents = cfg.agents
+    scores = bus.subscribe(TeamKeys.SCORE, "score")
+    everything = bus.subscribe("**", "watch")
+
+    async def follow() -> None:
+        async for s in everything:
+            watch.on_sample(f"{bus.root}/{s.key}", s.payload)
+
+    follower = asyncio.get_running_loop().create_task(follow())
+    subs = [scores, everything]
+    try:
+        info = await sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock, house=cfg.house,
+                               token=token)
+    except SimError as e:
+        raise RunError(str(e)) from e
+    bar = _Progress(cfg.max_steps) if progress else None
+    limit = cfg.timeout_s or (180.0 + 1.0 * cfg.max_steps * max(1, cfg.agents) / 3)
+    chaos = sorted((Chaos.parse(c) for c in cfg.chaos), key=lambda c: c.at)
+    done_chaos: list[dict] = []
+    last: Score | None = None
+    try:
+        while not stop.is_set():
+            if time.monotonic() - t0 > limit:
+                raise RunError(f"the episode did not finish within {limit:.0f} s: see {log_dir}")
+            if not group.alive("sim"):
+                raise RunError(f"the simulator died mid-episode: see {log_dir}/sim.log")
+            score = await next_score(scores, info.episode, 0.5)
+            if score is None:
+                continue
+            last = score
+            while chaos and score.round >= chaos[0].at:
+                done_chaos.append(await do_chaos(chaos.pop(0), group, watch, score.round, bus, cfg, info.episode))
+            if bar:
+                bar.show(score)
+            if score.done:
+                break
+    finally:
+        if bar:
+            bar.end()
+    if last is None or not last.done:
+        follower.cancel()
+        for s in subs:
+            s.close()
+        raise RunError("interrupted before the episode ended")
+    for i in range(cfg.agents):
+        t_end = time.monotonic() + 5.0
+        while group.alive(f"agent{i}") and time.monotonic() < t_end:
+            await asyncio.sleep(0.05)  # the loop keeps reading the robots' last telemetry meanwhile
+    await asyncio.sleep(0.3)  # the robots' last telemetry
+    follower.cancel()
+    for s in subs:
+        s.close()
+    for h in watch.held:
+        h.close()
+    return result_of(cfg, info, last, group, watch, done_chaos, log_dir, t0)

@@ -1,0 +1,182 @@
+"""The result of `camon run`: the JSON it writes (metrics, communication,
+the leader timeline, chaos, invariants) and the table it prints."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict
+
+from camon.protocol import lock_violations
+
+SERVED_OUTCOMES = ("leader", "recovered", "self", "superseded", "broadcast")
+# What the result JSON carries from the simulator's score (docs/metrics.md).
+RESULT_METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "l_star", "t_star",
+                  "steps", "path_length", "collisions", "failed_found")
+
+
+def _percentiles(values: list[float]) -> dict:
+    import numpy as np
+
+    if not values:
+        return {"p50": None, "p95": None, "p99": None, "count": 0}
+    a = np.asarray(values)
+    return {"p50": round(float(np.percentile(a, 50)), 3), "p95": round(float(np.percentile(a, 95)), 3),
+            "p99": round(float(np.percentile(a, 99)), 3), "count": int(a.size)}
+
+
+TEAM_KINDS = ("ask", "ask_reply", "leader_ask", "leader_ask_reply", "recover_ask", "recover_ask_reply",
+              "direct_ask", "direct_ask_reply", "broadcast_ask", "broadcast_ask_reply", "claim", "interrupt",
+              "status_get", "status_get_reply", "status", "status_reply")
+
+
+def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0: float) -> dict:
+    """The result JSON of a finished episode, from the last score and what the watch saw."""
+
+    with watch.lock:
+        tel = dict(watch.telemetry)
+        asks = {k: list(v) for k, v in watch.asks.items()}
+        claims = list(watch.claims)
+        wire_msgs, wire_bytes = dict(watch.messages), dict(watch.bytes)
+    all_asks = [a for v in asks.values() for a in v]
+    # Team messages as each robot's bus counted them at its wire boundary
+    # (queries and replies are not seen by a subscriber).
+    sent = {}
+    sent_bytes = {}
+    for t in tel.values():
+        for k, n in t.sent.items():
+            sent[k] = sent.get(k, 0) + n
+        for k, n in t.sent_bytes.items():
+            sent_bytes[k] = sent_bytes.get(k, 0) + n
+    team_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS)
+    consultations = sum(t.asks for t in tel.values())
+    # The bootstrap (everyone's status, the first claim) is paid once, not
+    # per consultation. A consultation's own messages are the request, the
+    # replies and the handoff's claim; interrupts are the leader's directives
+    # to others and are counted on their own.
+    bootstrap = sum(n for k, n in sent.items() if k.startswith("status")) + (1 if claims else 0)
+    consult_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS and k != "interrupt"
+                       and not k.startswith("status")) - (1 if claims else 0)
+    interrupts = sent.get("interrupt", 0)
+    # A leader deciding for itself sends nothing: that is the point of the
+    # migrating lead, but it is also shown apart, per decision that did go
+    # to another robot, so that nothing hides behind free decisions.
+    remote = sum(1 for a in all_asks if a[2] != "self")
+    leaders = []
+    seen = set()
+    holders: dict[int, set] = {}
+    double = 0
+    for ts, c in sorted(claims, key=lambda tc: (tc[1].epoch, tc[0])):
+        holders.setdefault(c.epoch, set()).add(c.holder)
+        if c.state is not None:
+            d, f = lock_violations(c.state)
+            double += d + f
+        if (c.epoch, c.holder) not in seen:
+            seen.add((c.epoch, c.holder))
+            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "t": round(ts, 3),
+                            "why": c.why})
+    for entry in chaos:
+        after = sorted(a for a in all_asks if a[0] >= entry["t"])
+        entry["next_ask_ms"] = round(after[0][1], 2) if after else None
+        entry["next_ask_outcome"] = after[0][2] if after else None
+        # From the chaos to the end of the first decision the team served after it.
+        served = sorted(a[0] + a[1] / 1000 for a in all_asks
+                        if a[2] in SERVED_OUTCOMES and a[0] + a[1] / 1000 >= entry["t"])
+        entry["first_served_after_ms"] = round((served[0] - entry["t"]) * 1000, 1) if served else None
+    recoveries = sum(1 for a in all_asks if a[2] in ("recovered",))
+    fallbacks: dict[str, int] = {}
+    team_dropped: dict[str, int] = {}
+    for t in tel.values():
+        for k, n in t.fallbacks.items():
+            fallbacks[k] = fallbacks.get(k, 0) + n
+        for k, n in t.dropped.items():
+            team_dropped[k] = team_dropped.get(k, 0) + n
+    return {
+        "config": {**asdict(cfg), "log_dir": log_dir},
+        "episode": info.episode,
+        "goals": list(info.goals),
+        "found": list(last.found),
+        "metrics": {k: last.metrics[k] for k in RESULT_METRICS if k in last.metrics},
+        "comm": {
+            "messages": team_msgs, "bytes": sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
+            "consultations": consultations,
+            "messages_per_consultation": round(consult_msgs / consultations, 3) if consultations else None,
+            "interrupts_per_consultation": round(interrupts / consultations, 3) if consultations else None,
+            "remote_consultations": remote,
+            "messages_per_remote_consultation": round(consult_msgs / remote, 3) if remote else None,
+            "bootstrap_messages": bootstrap,
+            "asks": consultations, "handoffs": max(0, len(leaders) - 1),
+            "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
+            "supersessions": sum(t.supersessions for t in tel.values()),
+            "refutations": sum(t.refutations for t in tel.values()),
+            "grants_taken_back": sum(t.grants_taken_back for t in tel.values()),
+            "dropped_by_robots": team_dropped,
+            "ask_latency_ms": _percentiles([a[1] for a in all_asks]),
+            "by_kind": sent, "wire": {"messages": wire_msgs, "bytes": wire_bytes},
+            "ask_log": sorted([round(a[0], 3), round(a[1], 2), a[2], rid] for rid, v in asks.items() for a in v),
+        },
+        "leaders": leaders,
+        "agents": [{"id": r.id, "steps": r.steps, "path_length": r.path_length, "collisions": r.collisions,
+                    "found": list(tel[r.id].found) if r.id in tel else [],
+                    # Exited cleanly, or still running and still in the simulator's sight: a
+                    # SIGSTOPped robot is a running process but gone from the team.
+                    "alive": bool(group.returncode(f"agent{r.id}") == 0
+                                  or (group.alive(f"agent{r.id}") and r.alive))}
+                   for r in last.robots],
+        "chaos": chaos,
+        "invariants": {"double_locks": double,
+                       "split_brain_epochs": sum(1 for h in holders.values() if len(h) > 1)},
+        "dropped": dict(last.dropped),
+        "wall_s": round(time.monotonic() - t0, 3),
+    }
+
+
+def format_table(result: dict) -> str:
+    m = result["metrics"]
+    c = result["config"]
+    lines = [
+        f"CAMON episode: seed {c['seed']}, {c.get('house', 'small')} house, {c['agents']} robots, "
+        f"organization {c['organization']}, "
+        f"planner {c['planner']}, clock {c['clock']}",
+        f"goals: {', '.join(result['goals'])}   found: {', '.join(result['found']) or '-'}",
+        "",
+        f"{'metric':<14}{'value':>10}",
+        f"{'-' * 24}",
+    ]
+    for k in ("success", "progress", "spl", "ppl", "ppl_multion", "time_spl"):
+        if k in m:
+            lines.append(f"{k:<14}{m[k]:>10.3f}")
+    for k in ("steps", "makespan", "t_star", "collisions", "failed_found"):
+        if k in m:
+            lines.append(f"{k:<14}{int(m[k]):>10d}")
+    lines.append(f"{'path_length':<14}{m['path_length']:>9.2f}m")
+    if "l_star" in m:
+        lines.append(f"{'l_star':<14}{m['l_star']:>9.2f}m")
+    lines.append(f"{'wall time':<14}{result['wall_s']:>9.1f}s")
+    comm = result.get("comm")
+    if comm:
+        lat = comm["ask_latency_ms"]
+        lines += ["", f"{'communication':<24}", f"{'-' * 24}",
+                  f"{'messages':<14}{comm['messages']:>10d}", f"{'consultations':<14}{comm['consultations']:>10d}",
+                  f"{'  of them remote':<14}{comm.get('remote_consultations', 0):>8d}",
+                  f"{'handoffs':<14}{comm['handoffs']:>10d}", f"{'interrupts':<14}{comm['interrupts']:>10d}",
+                  f"{'recoveries':<14}{comm['recoveries']:>10d}"]
+        if lat["count"]:
+            lines.append(f"ask latency ms p50 {lat['p50']}  p95 {lat['p95']}  p99 {lat['p99']}")
+        inv = result["invariants"]
+        lines.append(f"invariants: double locks {inv['double_locks']}, split-brain epochs "
+                     f"{inv['split_brain_epochs']}")
+        for ch in result.get("chaos", []):
+            lines.append(f"chaos: {ch['action']} robot {ch['target']} at round {ch['round']}; next ask "
+                         f"{ch.get('next_ask_ms')} ms ({ch.get('next_ask_outcome')})")
+    lines += ["", f"{'robot':<7}{'steps':>7}{'path m':>9}{'collisions':>12}  goals it knows are found"]
+    for a in result["agents"]:
+        lines.append(f"{a['id']:<7}{a['steps']:>7}{a['path_length']:>9.2f}{a['collisions']:>12}  "
+                     f"{', '.join(a.get('found', [])) or '-'}{'' if a['alive'] else '  (dead)'}")
+    return "\n".join(lines)
+
+
+def write_json(result: dict, path: str) -> None:
+    with open(path, "w") as f:
+        json.dump(result, f, indent=2)
+        f.write("\n")
