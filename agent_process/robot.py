@@ -84,13 +84,6 @@ class RobotLoop:
         self.dropped: Counter[str] = Counter()
         self.events: asyncio.Queue = asyncio.Queue()
 
-    def _forward(self, sub, tag: str) -> asyncio.Task:
-        async def run() -> None:
-            async for item in sub:
-                self.events.put_nowait((tag, item))
-
-        return self.supervise(asyncio.get_running_loop().create_task(run(), name=f"forward-{tag}"))
-
     def supervise(self, task: asyncio.Task) -> asyncio.Task:
         """A task of this robot that must not die quietly: if it ends with an
         error, the robot says so with the traceback and exits non-zero
@@ -108,8 +101,9 @@ class RobotLoop:
         subs = [bus.subscribe(TeamKeys.obs(self.id), "obs"), bus.subscribe(TeamKeys.SCORE, "score"),
                 bus.watch(TeamKeys.ALIVE_SIM)]
         token = bus.token(TeamKeys.alive_agent(self.id))
-        tasks = [self._forward(subs[0], "obs"), self._forward(subs[1], "score"), self._forward(subs[2], "sim")]
-        tasks.append(loop.create_task(self._stop_on(stop)))
+        for sub, tag in zip(subs, ("obs", "score", "sim"), strict=True):
+            sub.forward_to(self.events, tag)
+        tasks = [loop.create_task(self._stop_on(stop))]
         try:
             return await self._episodes(stop)
         finally:
@@ -178,7 +172,11 @@ class RobotLoop:
                           "simulator is gone; giving up at step %d", SIM_GONE_S, last_step)
                 return 1
             try:
-                tag, item = await asyncio.wait_for(self.events.get(), 0.2)
+                if self.events.empty():
+                    async with asyncio.timeout(0.2):
+                        tag, item = await self.events.get()
+                else:
+                    tag, item = self.events.get_nowait()
             except TimeoutError:
                 if loop.time() - last_obs_at > self.obs_timeout_s:
                     log.error("no observation for %.0f s at step %d: the simulator or the router is gone; giving up",

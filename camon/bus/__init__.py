@@ -76,11 +76,26 @@ class Subscription(Generic[T]):
     def __init__(self, closer: Callable[[], None] | None = None):
         self._q: asyncio.Queue = asyncio.Queue()
         self._closer = closer
+        self._sink: tuple[asyncio.Queue, str] | None = None
         self.closed = False
 
     def push(self, item: T) -> None:  # in the loop
-        if not self.closed:
+        if self.closed:
+            return
+        if self._sink is not None:
+            self._sink[0].put_nowait((self._sink[1], item))
+        else:
             self._q.put_nowait(item)
+
+    def forward_to(self, inbox: asyncio.Queue, tag: str) -> None:
+        """From now on deliver every item as (tag, item) straight into
+        `inbox`: several subscriptions merged into one queue, with no task
+        in between (a robot's observations, its simulator's token, ...)."""
+        while not self._q.empty():
+            item = self._q.get_nowait()
+            if item is not _END:
+                inbox.put_nowait((tag, item))
+        self._sink = (inbox, tag)
 
     def pending(self) -> int:
         return self._q.qsize()
@@ -97,10 +112,17 @@ class Subscription(Generic[T]):
 
     async def get(self, timeout: float | None = None) -> T | None:
         """The next item, or None after `timeout` seconds or once closed."""
-        try:
-            item = await asyncio.wait_for(self._q.get(), timeout)
-        except TimeoutError:
-            return None
+        q = self._q
+        if q.empty():
+            # asyncio.timeout, not wait_for: no task per call (this is every
+            # observation's path in a robot, every action's in the simulator).
+            try:
+                async with asyncio.timeout(timeout):
+                    item = await q.get()
+            except TimeoutError:
+                return None
+        else:
+            item = q.get_nowait()
         if item is _END:
             self._q.put_nowait(_END)
             return None
