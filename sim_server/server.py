@@ -314,10 +314,10 @@ class SimServer:
             self._step(actions)
 
     def _step(self, actions: dict[int, str]) -> None:
-        result = self.world.step(actions)
+        # Each observation goes out as soon as it is rendered: that robot
+        # thinks while the next one renders.
+        result = self.world.step(actions, on_observation=self._publish_obs)
         self.round += 1
-        for o in result.observations.values():
-            self._publish_obs(o)
         if result.done:
             # Whoever ended the episode, every robot gets a last observation
             # (the world skips robots after the last find: they would wait).

@@ -10,6 +10,7 @@ robots by distance.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -263,9 +264,12 @@ class World:
                     best, best_d = obj, d
         return best
 
-    def step(self, actions: dict[int, str]) -> StepResult:
+    def step(self, actions: dict[int, str],
+             on_observation: Callable[[Observation], None] | None = None) -> StepResult:
         """Apply one action per robot (in id order), then observe each robot
-        that acted. Robots not in `actions` stay where they are."""
+        that acted. Robots not in `actions` stay where they are. With
+        `on_observation`, each observation is handed over as soon as it is
+        rendered (the server publishes it while it renders the next robot)."""
         if self.house is None:
             raise RuntimeError("reset() before step()")
         for rid, action in actions.items():
@@ -313,10 +317,10 @@ class World:
         done = self.done
         obs = {}
         for ev in events:
-            obs[ev.robot] = self._observe(ev.robot, collided.get(ev.robot, False), found.get(ev.robot))
-        if done:
-            for o in obs.values():
-                o.done = True
+            o = obs[ev.robot] = self._observe(ev.robot, collided.get(ev.robot, False), found.get(ev.robot))
+            o.done = o.done or done
+            if on_observation is not None:
+                on_observation(o)
         return StepResult(obs, events, done)
 
     def teleport(self, rid: int, x: float, y: float, yaw: float) -> Observation:

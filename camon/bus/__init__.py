@@ -168,7 +168,8 @@ class Bus(Protocol):
     async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
                       abandon: Callable[[], bool] | None = None) -> list[Reply]:
         """Replies to a get. With `abandon`, a get that is still waiting ends
-        as soon as abandon() says so (checked every 20 ms while no reply comes)."""
+        as soon as abandon() says so (checked every 20 ms), with the replies
+        that came by then."""
         ...
 
     def serve(self, key: str, server: Server, kind: str) -> Handle: ...

@@ -8,7 +8,7 @@ import asyncio
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 
 from camon.bus import BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
 
@@ -103,18 +103,26 @@ class ZenohBus:
                       abandon: Callable[[], bool] | None = None) -> list[Reply]:
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
-        inbox: Subscription[Reply] = Subscription()
-        push, rel = self.bridge.push, self._rel
+        # Zenoh's thread collects the replies and the loop hears once, at the
+        # end of the get: one crossing per request, whatever the replies.
+        replies: list[Reply] = []
+        done = self._loop.create_future()
+        rel = self._rel
 
         def on_reply(r) -> None:  # Zenoh's thread
             if r.ok is not None:
-                push(inbox.push, Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr))))
+                replies.append(Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr))))
             else:
-                push(inbox.push, Reply(False, r.err.payload.to_bytes()))
+                replies.append(Reply(False, r.err.payload.to_bytes()))
 
         self.session.get(self._k(key), payload=payload, timeout=timeout,
-                         handler=self._cb(on_reply, lambda: push(inbox.close)))
-        out = await _collect(inbox, abandon, self.stats, kind)
+                         handler=self._cb(on_reply, lambda: self.bridge.push(_settle, done)))
+        out = await _until_done(self._loop, done, replies, abandon)
+        if out is None:
+            out = list(replies)
+            self.stats.inc(kind + "_abandoned", 0)
+        for r in out:
+            self.stats.inc(kind + "_reply", len(r.payload))
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out
 
@@ -131,9 +139,10 @@ class ZenohBus:
 
     def _on_query(self, q, data: bytes, server: Server, kind: str, served: str) -> None:  # the loop
         self.stats.inc(kind, len(data))
-        task = self._loop.create_task(self._answer(q, data, server, kind, served))
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
+        task = _start_eagerly(self._loop, self._answer(q, data, server, kind, served))
+        if task is not None:
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
 
     async def _answer(self, q, data: bytes, server: Server, kind: str, served: str) -> None:
         t0 = time.perf_counter()
@@ -173,16 +182,18 @@ class ZenohBus:
         return sub
 
     async def alive(self, pattern: str, timeout: float = 1.0) -> list[str]:
-        inbox: Subscription[Reply] = Subscription()
-        push, rel = self.bridge.push, self._rel
+        keys: list[str] = []
+        done = self._loop.create_future()
+        rel = self._rel
 
-        def on_reply(r) -> None:
+        def on_reply(r) -> None:  # Zenoh's thread
             if r.ok is not None:
-                push(inbox.push, Reply(True, b"", rel(str(r.ok.key_expr))))
+                keys.append(rel(str(r.ok.key_expr)))
 
         self.session.liveliness().get(self._k(pattern), timeout=timeout,
-                                      handler=self._cb(on_reply, lambda: push(inbox.close)))
-        return [r.key for r in await _collect(inbox, None, None, "")]
+                                      handler=self._cb(on_reply, lambda: self.bridge.push(_settle, done)))
+        await done
+        return keys
 
     def close(self) -> None:
         for h in self._open:
@@ -198,22 +209,61 @@ class ZenohBus:
             t.cancel()
 
 
-async def _collect(inbox: Subscription[Reply], abandon: Callable[[], bool] | None, stats: BusStats | None,
-                   kind: str) -> list[Reply]:
-    out: list[Reply] = []
-    while True:
-        if abandon is None:
-            r = await inbox.get()
-        else:
-            r = await inbox.get(0.02)
-            if r is None and not inbox.closed:
-                if abandon():
-                    if stats is not None:
-                        stats.inc(kind + "_abandoned", 0)
-                    return out
-                continue
-        if r is None:
-            return out
-        out.append(r)
-        if stats is not None:
-            stats.inc(kind + "_reply", len(r.payload))
+def _start_eagerly(loop: asyncio.AbstractEventLoop, coro: Coroutine) -> asyncio.Task | None:
+    """Run a coroutine now, up to its first suspension, and the rest as a
+    task (Python 3.12's eager tasks, by hand for 3.11): an answer that awaits
+    nothing pending (the embedded planners, status) goes out from this loop
+    iteration instead of the next, about 60 us sooner per query here."""
+    try:
+        first = coro.send(None)
+    except StopIteration:
+        return None
+    return loop.create_task(_resume(coro, first))
+
+
+async def _resume(coro: Coroutine, waiting) -> None:
+    """Drive a started coroutine on: wait for what it yielded (a future, or
+    None for a bare yield), then send it on, as a task would."""
+    try:
+        while True:
+            if waiting is None:
+                await asyncio.sleep(0)
+            else:
+                waiting._asyncio_future_blocking = False
+                await asyncio.wait([waiting])  # its outcome is the coroutine's to read
+            try:
+                waiting = coro.send(None)
+            except StopIteration:
+                return
+    finally:
+        coro.close()  # cancelled: its finally clauses still run (the query is dropped)
+
+
+def _settle(done: asyncio.Future) -> None:
+    if not done.done():
+        done.set_result(None)
+
+
+async def _until_done(loop: asyncio.AbstractEventLoop, done: asyncio.Future, replies: list[Reply],
+                      abandon: Callable[[], bool] | None) -> list[Reply] | None:
+    """The replies once the get ends; None if `abandon()` turned true first
+    (checked every 20 ms while the get lasts)."""
+    if abandon is None:
+        await done
+        return replies
+    check: asyncio.TimerHandle | None = None
+
+    def poll() -> None:
+        nonlocal check
+        if done.done():
+            return
+        if abandon():
+            done.set_result("abandoned")
+            return
+        check = loop.call_later(0.02, poll)
+
+    check = loop.call_later(0.02, poll)
+    try:
+        return None if await done == "abandoned" else replies
+    finally:
+        check.cancel()

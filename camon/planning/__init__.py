@@ -125,8 +125,6 @@ class Planner:
         if value is None:
             source = self.fallback.name
             value = await (self.fallback.propose(ctx) if kind == "proposal" else self.fallback.coordinate(ctx))
-        if messages is None:
-            messages = prompt(ctx)
         ms = (time.perf_counter() - t0) * 1000.0
         st = self.stats
         st.retries += retries
@@ -135,6 +133,10 @@ class Planner:
         st.latencies_ms.append(ms)
         if fallback:
             st.fallbacks[fallback] += 1
+        if not self.log.enabled:  # the record (its prompt text above all) is built only to be written
+            return Decision(value, source, fallback, retries, ms, pt, ct)
+        if messages is None:
+            messages = prompt(ctx)
         self.log.write({
             "robot": self.robot, "kind": kind, "backend": self.backend.name, "source": source,
             "fallback": fallback, "error": error, "retries": retries, "latency_ms": round(ms, 2),

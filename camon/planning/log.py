@@ -21,6 +21,10 @@ class ConversationLog:
         self._lock = threading.Lock()
         self.entries = 0
 
+    @property
+    def enabled(self) -> bool:
+        return self._stream is not None
+
     def write(self, entry: dict) -> None:
         if self._stream is None:
             return

@@ -132,6 +132,16 @@ class Consultations:
         if claim.state is not None:
             self._found |= set(claim.state.found)
         self.stats.claims += 1
+        # The claim and the leader queryable go out as soon as the robot's
+        # task yields, not before its decision returns: the robot has its
+        # answer and moves on (a put and a declare cost about 0.2 ms here),
+        # as the leader's interrupts wait for its reply. In order, and on the
+        # state of then: a step-down meanwhile means no queryable.
+        asyncio.get_running_loop().call_soon(self._announce, claim)
+
+    def _announce(self, claim: Claim) -> None:
+        if self._closed:
+            return
         self.bus.put(TeamKeys.claim(self.me), encode(claim), "claim")
         if self.lead.leading and self._leader_q is None:
             self._leader_q = self.bus.serve(TeamKeys.LEADER_ASKS, self._serve_leader, "leader_ask")

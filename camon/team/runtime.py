@@ -83,6 +83,7 @@ class TeamRuntime(Consultations, Baselines):
         self._found: set[str] = set()
         self._state: GlobalState | None = None  # the last S_g seen (claims, grants)
         self._leader_q = None
+        self._closed = False
         self._pending_interrupt: Interrupt | None = None
         self._reported = 0
         self._llm_reported = 0
@@ -300,6 +301,7 @@ class TeamRuntime(Consultations, Baselines):
         return lock_violations(self._state) if self._state is not None else (0, 0)
 
     def close(self) -> None:
+        self._closed = True
         for t in self._tasks:
             t.cancel()
         for sub in self._subs:
