@@ -47,10 +47,9 @@ log = logging.getLogger("camon.sim")
 
 
 def to_wire(episode: int, o: WorldObservation) -> Observation:
-    return Observation(
-        episode=episode, robot=o.robot, step=o.step, x=o.pose.x, y=o.pose.y, yaw=o.pose.yaw,
-        width=o.rgb.shape[1], height=o.rgb.shape[0], rgb=o.rgb.tobytes(), depth=o.depth.tobytes(),
-        semantic=o.semantic.tobytes(), instance=o.instance.tobytes(), collided=o.collided,
+    return Observation.from_arrays(
+        o.rgb, o.depth, o.semantic, o.instance,
+        episode=episode, robot=o.robot, step=o.step, x=o.pose.x, y=o.pose.y, yaw=o.pose.yaw, collided=o.collided,
         found=None if o.found is None else o.found.success,
         found_category=None if o.found is None else o.found.category, done=o.done,
     )

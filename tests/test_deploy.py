@@ -126,7 +126,8 @@ def _robot0_forgeries(episode: int):
     ask = encode(AskRequest(asker=0, epoch_seen=0, proposal=Proposal(locks=[], action=0),
                          status=Status(robot=0, record=RobotRecord(id=0)), options=[Option(room=0, type="unknown")]))
     obs = encode(Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=1, height=1,
-                             rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True))
+                             rgb=bytes(3), depth=bytes(2), semantic=bytes(1), instance=bytes(2), codec="raw",
+                             done=True))
     act = encode(Action(episode=episode, robot=0, step=1, action="found"))
     return claim, ask, obs, act
 

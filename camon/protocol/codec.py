@@ -12,7 +12,8 @@ from typing import TypeVar
 
 import msgspec
 
-SCHEMA_VERSION = 1
+# 2: observations carry depth in millimetres and zstd-packed images.
+SCHEMA_VERSION = 2
 
 
 class MalformedMessage(ValueError):

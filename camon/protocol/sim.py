@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Literal, get_args
 
 import numpy as np
+import zstandard
 
 from camon.protocol.codec import MalformedMessage, Message
 from camon.protocol.settings import Camera
@@ -64,6 +65,23 @@ class Action(Message):
     action: ActionName
 
 
+# Images on the wire: depth in millimetres as uint16, and each image in a zstd
+# frame of its own (level 1). Measured on the rendered houses at 320x240:
+# 768 kB raw (depth as float32) to about 7 kB, 0.14 ms to pack and 0.07 ms to
+# unpack all four; lz4 gave 43 kB in 0.20 ms. "raw" keeps the same layout
+# uncompressed.
+ImageCodec = Literal["raw", "zstd"]
+_ZSTD_LEVEL = 1
+_zc = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
+_zd = zstandard.ZstdDecompressor()
+
+
+def raw_observation_bytes(width: int, height: int) -> int:
+    """The size of one observation's images unpacked, depth as float32 metres
+    (what an observation cost before packing): the limit `bench sim` shows."""
+    return width * height * (3 + 4 + 1 + 2)
+
+
 class Observation(Message):
     episode: int
     robot: int
@@ -74,26 +92,58 @@ class Observation(Message):
     width: int
     height: int
     rgb: bytes  # uint8 HxWx3
-    depth: bytes  # float32 HxW, metres
+    depth: bytes  # uint16 HxW millimetres along the optical axis (0: no return)
     semantic: bytes  # uint8 HxW category ids
     instance: bytes  # uint16 HxW instance ids
+    codec: ImageCodec = "zstd"  # how each of the four images is packed
     collided: bool = False
     found: bool | None = None  # None: no `found` this step
     found_category: str | None = None
     done: bool = False
 
+    @classmethod
+    def from_arrays(cls, rgb: np.ndarray, depth_m: np.ndarray, semantic: np.ndarray, instance: np.ndarray,
+                    codec: ImageCodec = "zstd", **fields) -> Observation:
+        """Pack the images of one observation: rgb uint8 HxWx3, depth in
+        metres, semantic and instance ids."""
+        h, w = depth_m.shape
+        mm = np.rint(np.clip(depth_m, 0.0, 65.535) * 1000.0).astype(np.uint16)
+        images = [np.ascontiguousarray(a, t).tobytes()
+                  for a, t in ((rgb, np.uint8), (mm, np.uint16), (semantic, np.uint8), (instance, np.uint16))]
+        if codec == "zstd":
+            images = [_zc.compress(b) for b in images]
+        return cls(width=w, height=h, rgb=images[0], depth=images[1], semantic=images[2], instance=images[3],
+                   codec=codec, **fields)
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """rgb, depth, semantic, instance as NumPy arrays (read-only views)."""
+        """rgb, depth (float32 metres), semantic, instance as NumPy arrays."""
         h, w = self.height, self.width
+        if not (0 < w <= 4096 and 0 < h <= 4096):
+            raise MalformedMessage(f"observation of {w}x{h} pixels")
+        sizes = (h * w * 3, h * w * 2, h * w, h * w * 2)
+        images = [self.rgb, self.depth, self.semantic, self.instance]
+        if self.codec == "zstd":
+            images = [_unpack(b, n) for b, n in zip(images, sizes, strict=True)]
         try:
             return (
-                np.frombuffer(self.rgb, np.uint8).reshape(h, w, 3),
-                np.frombuffer(self.depth, np.float32).reshape(h, w),
-                np.frombuffer(self.semantic, np.uint8).reshape(h, w),
-                np.frombuffer(self.instance, np.uint16).reshape(h, w),
+                np.frombuffer(images[0], np.uint8).reshape(h, w, 3),
+                np.frombuffer(images[1], np.uint16).reshape(h, w).astype(np.float32) / np.float32(1000.0),
+                np.frombuffer(images[2], np.uint8).reshape(h, w),
+                np.frombuffer(images[3], np.uint16).reshape(h, w),
             )
         except ValueError as e:
             raise MalformedMessage(f"observation arrays do not match {w}x{h}: {e}") from e
+
+
+def _unpack(frame: bytes, size: int) -> bytes:
+    """One zstd frame that must hold exactly `size` bytes: a frame that says
+    otherwise (or nothing) is refused before anything is unpacked."""
+    try:
+        if zstandard.frame_content_size(frame) != size:
+            raise MalformedMessage(f"an image frame that does not hold {size} bytes")
+        return _zd.decompress(frame, max_output_size=size)
+    except zstandard.ZstdError as e:
+        raise MalformedMessage(f"an image that does not unpack: {e}") from e
 
 
 class RobotScore(Message):

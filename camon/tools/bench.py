@@ -13,6 +13,7 @@ from camon.bus import ZenohBus
 from camon.bus.simclient import SimClient, next_score
 from camon.bus.zconf import free_port, make_config, open_session
 from camon.protocol import TeamKeys
+from camon.protocol.sim import raw_observation_bytes
 from camon.tools.benchpeer import ASK_GAP_S
 from camon.tools.procgroup import ProcessGroup, python_cmd
 
@@ -23,9 +24,11 @@ def row(figure: str, value: float, unit: str, limit: float | None, params: dict)
             "ratio": None if not limit else round(value / limit, 3), "params": params}
 
 
-def served_rate(robots: int, seed: int, rounds: int, width: int, height: int, warmup: int = 10) -> float:
+def served_rate(robots: int, seed: int, rounds: int, width: int, height: int, warmup: int = 10
+                ) -> tuple[float, float]:
     """Robot-steps per second that camon-sim delivers over Zenoh (lockstep) to
-    `robots` client processes that answer each observation at once."""
+    `robots` client processes that answer each observation at once, and the
+    mean size of an observation on the wire (robot 0's, in bytes)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     team = f"bench{robots}"
     total = rounds + warmup
@@ -36,10 +39,10 @@ def served_rate(robots: int, seed: int, rounds: int, width: int, height: int, wa
             group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
                                                 "--team", team, "--policy", "scripted", "--log-level", "warning"))
         with open_session(make_config("client", connect=[endpoint]), wait_s=60.0) as session:
-            start, end = asyncio.run(_served(session, team, robots, seed, total, warmup))
-    if start is None or end is None or end[0] <= start[0]:
+            start, end, obs_bytes = asyncio.run(_served(session, team, robots, seed, total, warmup))
+    if start is None or end is None or end[0] <= start[0] or not obs_bytes:
         raise RuntimeError("the served episode produced no measurable rounds")
-    return (end[1] - start[1]) / (end[0] - start[0])
+    return (end[1] - start[1]) / (end[0] - start[0]), sum(obs_bytes) / len(obs_bytes)
 
 
 
@@ -57,6 +60,14 @@ async def _served(session, team: str, robots: int, seed: int, total: int, warmup
                 raise RuntimeError("benchmark robots did not come up")
             await asyncio.sleep(0.1)
         scores = bus.subscribe(TeamKeys.SCORE, "score")
+        sizes: list[int] = []
+        watched = bus.subscribe(TeamKeys.obs(0), "obs")
+
+        async def count() -> None:
+            async for sample in watched:
+                sizes.append(len(sample.payload))
+
+        counter = asyncio.get_running_loop().create_task(count())
         info = await sim.reset(seed, robots, 3, total)
         start: tuple[float, int] | None = None
         end: tuple[float, int] | None = None
@@ -74,7 +85,9 @@ async def _served(session, team: str, robots: int, seed: int, total: int, warmup
             if score.done:
                 break
         scores.close()
-        return start, end
+        watched.close()
+        await counter
+        return start, end, sizes
     finally:
         bus.close()
 
@@ -85,11 +98,13 @@ def bench_sim(robot_counts: list[int], seed: int, rounds: int, width: int, heigh
         # The limit is the better of two raw runs, one either side of the
         # served run, so a busy moment cannot flatter the ratio.
         raw = raw_render_rate(n, seed, rounds, width, height)
-        served = served_rate(n, seed, rounds, width, height)
+        served, obs_bytes = served_rate(n, seed, rounds, width, height)
         raw = max(raw, raw_render_rate(n, seed, rounds, width, height))
+        params = {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed, "clock": "lockstep"}
         rows.append(row("sim_steps_per_s", served, "robot-steps/s", raw,
-                        {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed,
-                         "clock": "lockstep", "limit_is": "raw in-process render loop"}))
+                        {**params, "limit_is": "raw in-process render loop"}))
+        rows.append(row("obs_bytes_per_step", obs_bytes, "bytes", raw_observation_bytes(width, height),
+                        {**params, "limit_is": "the four images unpacked (depth as float32), as sent before"}))
     return rows
 
 
@@ -97,16 +112,20 @@ def print_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, int], f
     if as_json:
         print(json.dumps(rows))
         return
-    print(f"{'figure':<18}{'params':<24}{'value':>12}{'limit':>12}{'ratio':>8}  target")
+    print(f"{'figure':<20}{'params':<22}{'value':>12}{'limit':>12}{'ratio':>8}  target")
     for r in rows:
         p = r["params"]
         desc = f"robots={p['robots']}" if "robots" in p else ""
         target = (targets or {}).get((r["figure"], p.get("robots")))
         t = f">= {target}" if target is not None else ""
         flag = "" if target is None or r["ratio"] is None else ("  ok" if r["ratio"] >= target else "  BELOW")
-        print(f"{r['figure']:<18}{desc:<24}{r['value']:>12.1f}{(r['limit'] or 0):>12.1f}"
+        print(f"{r['figure']:<20}{desc:<22}{r['value']:>12.1f}{(r['limit'] or 0):>12.1f}"
               f"{(r['ratio'] or 0):>8.3f}  {t}{flag}")
-    print("value: robot-steps/s served over Zenoh; limit: the raw in-process render loop of the same scene")
+    if any(r["figure"] == "sim_steps_per_s" for r in rows):
+        print("sim_steps_per_s: robot-steps/s served over Zenoh; limit: the raw in-process render loop of the same "
+              "scene")
+    if any(r["figure"] == "obs_bytes_per_step" for r in rows):
+        print("obs_bytes_per_step: one observation on the wire; limit: its four images unpacked")
 
 
 def print_ms_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, str], float] | None = None) -> None:

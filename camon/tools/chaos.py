@@ -75,7 +75,7 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         from camon.protocol import Observation, encode
 
         obs = Observation(episode=episode, robot=0, step=10**9, x=0.0, y=0.0, yaw=0.0, width=1, height=1,
-                          rgb=bytes(3), depth=bytes(4), semantic=bytes(1), instance=bytes(2), done=True)
+                          rgb=bytes(3), depth=bytes(2), semantic=bytes(1), instance=bytes(2), codec="raw", done=True)
         bus.put(TeamKeys.obs(0), encode(obs), "forged_obs")
         entry["target"] = 0
         sys.stderr.write(f"\nchaos: forge-obs for robot 0 at round {entry['round']}\n")
