@@ -76,6 +76,15 @@ _zc = zstandard.ZstdCompressor(level=_ZSTD_LEVEL)
 _zd = zstandard.ZstdDecompressor()
 
 
+def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
+    return np.rint(np.clip(depth_m, 0.0, 65.535) * 1000.0).astype(np.uint16)
+
+
+def mm_to_depth(mm: np.ndarray) -> np.ndarray:
+    """Depth in float32 metres, as every robot (and the environments) read it."""
+    return mm.astype(np.float32) / np.float32(1000.0)
+
+
 def raw_observation_bytes(width: int, height: int) -> int:
     """The size of one observation's images unpacked, depth as float32 metres
     (what an observation cost before packing): the limit `bench sim` shows."""
@@ -107,7 +116,7 @@ class Observation(Message):
         """Pack the images of one observation: rgb uint8 HxWx3, depth in
         metres, semantic and instance ids."""
         h, w = depth_m.shape
-        mm = np.rint(np.clip(depth_m, 0.0, 65.535) * 1000.0).astype(np.uint16)
+        mm = depth_to_mm(depth_m)
         images = [np.ascontiguousarray(a, t).tobytes()
                   for a, t in ((rgb, np.uint8), (mm, np.uint16), (semantic, np.uint8), (instance, np.uint16))]
         if codec == "zstd":
@@ -127,7 +136,7 @@ class Observation(Message):
         try:
             return (
                 np.frombuffer(images[0], np.uint8).reshape(h, w, 3),
-                np.frombuffer(images[1], np.uint16).reshape(h, w).astype(np.float32) / np.float32(1000.0),
+                mm_to_depth(np.frombuffer(images[1], np.uint16).reshape(h, w)),
                 np.frombuffer(images[2], np.uint8).reshape(h, w),
                 np.frombuffer(images[3], np.uint16).reshape(h, w),
             )
