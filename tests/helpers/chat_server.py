@@ -8,6 +8,11 @@ Each request takes the next step of the script:
   ("garbage", bytes)           200 with a body that is not a chat completion
   ("auto",)                    a valid answer made from the request's JSON schema
 When the script is used up, every request gets ("auto",).
+
+Every request is checked against the official openai package's request
+types (tests/helpers/openai_types.py): one that does not pass gets a 400 and
+is kept in `invalid`. Answers come in the shape of the server named by
+`flavor`: "openai", "vllm" or "ollama" (each adds what that server adds).
 """
 
 from __future__ import annotations
@@ -38,10 +43,31 @@ def from_schema(schema: dict, text: str = "ok"):
     return None
 
 
+def completion(model: str, content: str, flavor: str = "openai") -> dict:
+    """A non-streamed chat completion as that server sends it."""
+    base = {"id": "chatcmpl-test", "object": "chat.completion", "created": int(time.time()), "model": model,
+            "choices": [{"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}],
+            "usage": {"prompt_tokens": 100, "completion_tokens": 20, "total_tokens": 120}}
+    if flavor == "vllm":  # vLLM's OpenAI server: its own extra fields, nulls where it has nothing
+        base["choices"][0].update(logprobs=None, stop_reason=None)
+        base["choices"][0]["message"].update(reasoning_content=None, tool_calls=[])
+        base["usage"]["prompt_tokens_details"] = None
+        base.update(prompt_logprobs=None, service_tier=None, system_fingerprint=None, kv_transfer_params=None)
+    elif flavor == "ollama":  # Ollama's /v1: a fixed fingerprint, short ids, no logprobs
+        base.update(id="chatcmpl-417", system_fingerprint="fp_ollama")
+    elif flavor != "openai":
+        raise ValueError(f"unknown flavor {flavor!r}")
+    return base
+
+
 class ChatServer:
-    def __init__(self, script: list[tuple] | None = None, text: str = "ok"):
+    def __init__(self, script: list[tuple] | None = None, text: str = "ok", flavor: str = "openai",
+                 validate: bool = True):
         self.script = list(script or [])
         self.text = text
+        self.flavor = flavor
+        self.validate = validate
+        self.invalid: list[str] = []
         self.requests: list[dict] = []
         self.headers: list[dict] = []
         server = self
@@ -57,6 +83,14 @@ class ChatServer:
                 server.headers.append(dict(self.headers))
                 if self.path.rstrip("/") != "/v1/chat/completions":
                     return self._send(404, {"error": {"message": f"no route {self.path}"}})
+                if server.validate:
+                    from tests.helpers.openai_types import ValidationError, check_request
+
+                    try:
+                        check_request(body)
+                    except ValidationError as e:
+                        server.invalid.append(str(e))
+                        return self._send(400, {"error": {"message": f"invalid request: {e}"}})
                 step = server.script.pop(0) if server.script else ("auto",)
                 kind = step[0]
                 if kind == "status":
@@ -74,13 +108,7 @@ class ChatServer:
 
             def _completion(self, body, content):
                 try:
-                    self._send(200, {
-                        "id": "chatcmpl-test", "object": "chat.completion", "created": int(time.time()),
-                        "model": body.get("model", "test"),
-                        "choices": [{"index": 0, "finish_reason": "stop",
-                                     "message": {"role": "assistant", "content": content}}],
-                        "usage": {"prompt_tokens": 100, "completion_tokens": 20, "total_tokens": 120},
-                    })
+                    self._send(200, completion(body.get("model", "test"), content, server.flavor))
                 except (BrokenPipeError, ConnectionResetError):
                     pass  # the client gave up first (a timeout test)
 
