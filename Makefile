@@ -6,7 +6,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 RUN_ARGS ?=
 
-.PHONY: run test lint venv clean browser
+.PHONY: run test lint venv clean browser promtool
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -18,7 +18,7 @@ run: venv
 	$(BIN)/python -m pip install --quiet -e .
 	$(BIN)/camon run $(RUN_ARGS)
 
-test: venv browser
+test: venv browser promtool
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
@@ -33,6 +33,17 @@ browser:
 		|| { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null; } \
 		|| echo "could not install chromium: the dashboard browser test will skip"; \
 	else echo "chromium missing and not root: the dashboard browser test will skip"; fi
+
+# The metrics test lints a live /metrics with Prometheus' promtool (Debian's
+# prometheus package); installed the same way, or that one test skips.
+promtool:
+	@if command -v promtool >/dev/null; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+		echo "installing prometheus (for promtool) for the metrics test"; \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends prometheus >/dev/null \
+		|| { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends prometheus >/dev/null; } \
+		|| echo "could not install prometheus: the promtool test will skip"; \
+	else echo "promtool missing and not root: the promtool test will skip"; fi
 
 lint: venv
 	$(BIN)/ruff check .

@@ -213,13 +213,13 @@ def _check_routes(client: httpx.Client) -> None:
     sent = {(s.labels["robot"], s.labels["kind"]): s.value for s in fams["camon_robot_sent_messages"].samples
             if s.name.endswith("_total")}
     assert sent[("1", "ask")] == 2.0
-    ask = {(s.name, s.labels.get("le")): s.value for s in fams["camon_ask_latency_ms"].samples}
-    assert ask[("camon_ask_latency_ms_count", None)] == 2.0
-    assert ask[("camon_ask_latency_ms_sum", None)] == 701.5
-    assert ask[("camon_ask_latency_ms_bucket", "2.0")] == 1.0
-    assert ask[("camon_ask_latency_ms_bucket", "500.0")] == 1.0
-    assert ask[("camon_ask_latency_ms_bucket", "1000.0")] == 2.0
-    assert ask[("camon_ask_latency_ms_bucket", "+Inf")] == 2.0
+    ask = {(s.name, s.labels.get("le")): s.value for s in fams["camon_ask_latency_seconds"].samples}
+    assert ask[("camon_ask_latency_seconds_count", None)] == 2.0
+    assert ask[("camon_ask_latency_seconds_sum", None)] == pytest.approx(0.7015)
+    assert ask[("camon_ask_latency_seconds_bucket", "0.002")] == 1.0
+    assert ask[("camon_ask_latency_seconds_bucket", "0.5")] == 1.0
+    assert ask[("camon_ask_latency_seconds_bucket", "1.0")] == 2.0
+    assert ask[("camon_ask_latency_seconds_bucket", "+Inf")] == 2.0
     assert fams["camon_leader_holder"].samples[0].value == 1.0
     assert fams["camon_leader_epoch"].samples[0].value == 2.0
     alive = {s.labels["robot"]: s.value for s in fams["camon_robot_alive"].samples}
@@ -233,6 +233,42 @@ def test_bad_dashboard_arguments_exit_2():
                            timeout=60)
         assert r.returncode == 2, (args, r.stderr)
         assert "camon dashboard:" in r.stderr
+
+
+@pytest.mark.slow
+def test_live_metrics_pass_promtool_during_an_episode(tmp_path):
+    """Prometheus' own linter on /metrics of a live dashboard, mid-episode."""
+    promtool = shutil.which("promtool")
+    if promtool is None:
+        pytest.skip("promtool is not installed (`make test` installs Debian's prometheus as root)")
+    port = free_port()
+    cmd = [sys.executable, "-m", "camon.tools.cli", "run", "--agents", "2", "--seed", "4", "--goals", "3",
+           "--max-steps", "250", "--team", f"prom{os.getpid()}", "--dashboard", str(port), "--dashboard-linger", "3",
+           "--quiet", "--log-dir", str(tmp_path / "logs")]
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    text = ""
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and run.poll() is None:
+            try:
+                text = httpx.get(f"http://127.0.0.1:{port}/metrics", timeout=5).text
+            except httpx.TransportError:
+                time.sleep(0.5)
+                continue
+            fams = {f.name: f for f in text_string_to_metric_families(text)}
+            hist = fams.get("camon_ask_latency_seconds")
+            asks = [s.value for s in hist.samples if s.name.endswith("_count")] if hist else []
+            steps = [s.value for s in fams["camon_robot_steps"].samples] if "camon_robot_steps" in fams else []
+            if asks and asks[0] > 0 and steps and min(steps) > 5:
+                break  # mid-episode: robots stepping, asks measured
+            time.sleep(0.5)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGINT)
+        out, _ = run.communicate(timeout=60)
+    assert "camon_ask_latency_seconds_count" in text, out[-2000:]
+    lint = subprocess.run([promtool, "check", "metrics"], input=text, capture_output=True, text=True, timeout=60)
+    assert lint.returncode == 0 and not (lint.stdout + lint.stderr).strip(), lint.stdout + lint.stderr
 
 
 # ---------------------------------------------------------------- the browser

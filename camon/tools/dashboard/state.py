@@ -69,10 +69,11 @@ class Histogram:
         a = np.fromiter(self.recent, float)
         return {k: round(float(np.percentile(a, q)), 3) for k, q in (("p50", 50), ("p95", 95), ("p99", 99))}
 
-    def buckets(self) -> list[tuple[str, int]]:
-        """Cumulative counts as Prometheus wants them."""
+    def buckets(self, scale: float = 1.0) -> list[tuple[str, int]]:
+        """Cumulative counts as Prometheus wants them, the bounds times `scale`
+        (1e-3: in seconds, Prometheus' base unit)."""
         out, acc = [], 0
-        for b, c in zip([*map(str, self.bounds), "+Inf"], self.counts, strict=True):
+        for b, c in zip([*(repr(round(x * scale, 9)) for x in self.bounds), "+Inf"], self.counts, strict=True):
             acc += c
             out.append((b, acc))
         return out
@@ -341,10 +342,11 @@ class TeamView:
                 alive.add_metric([self.team, str(r.id)], 1.0 if r.alive else 0.0)
                 steps.add_metric([self.team, str(r.id)], r.step)
             fams = [msgs, byts, sent, sent_b, alive, steps]
-            for name, doc, h in (("camon_ask_latency_ms", "Leader ask round trip (ms)", self.ask_ms),
-                                 ("camon_llm_latency_ms", "Planner call latency (ms)", self.llm_ms)):
+            # Seconds, as Prometheus' naming rules (and promtool) want them.
+            for name, doc, h in (("camon_ask_latency_seconds", "Leader ask round trip", self.ask_ms),
+                                 ("camon_llm_latency_seconds", "Planner call latency", self.llm_ms)):
                 fam = HistogramMetricFamily(name, doc, labels=["team"])
-                fam.add_metric([self.team], h.buckets(), sum_value=h.total)
+                fam.add_metric([self.team], h.buckets(1e-3), sum_value=h.total / 1000.0)
                 fams.append(fam)
             events = CounterMetricFamily("camon_leader_events", "Leader timeline events by kind",
                                          labels=["team", "kind"])
