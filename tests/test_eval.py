@@ -17,6 +17,7 @@ import cv2
 import pytest
 
 from camon.tools.evaluate import EvalConfig, aggregate, episode_name, markdown, run_eval
+from camon.tools.paired import Paired, paired, sentence
 
 
 def _episode(progress: float, messages: int, mpc: float | None) -> dict:
@@ -82,8 +83,92 @@ def test_a_failed_episode_is_recorded_and_retried(tmp_path):
     assert t["rows"][0]["episodes"] == 2
 
 
+def test_paired_statistics_by_hand():
+    # d = (0.1, 0.2, -0.05, 0.3, 0.15): mean 0.14. Ranks of |d|: 0.05 -> 1,
+    # 0.1 -> 2, 0.15 -> 3, 0.2 -> 4, 0.3 -> 5, so W- = 1. Of the 2^5 sign
+    # patterns, two have W- <= 1 (none negative, or only rank 1): the exact
+    # two-sided p is 2 * 2/32 = 0.125.
+    c = paired([0.6, 0.7, 0.45, 0.8, 0.65], [0.5] * 5)
+    assert c.delta == pytest.approx(0.14) and c.p == pytest.approx(0.125) and c.n == 5
+    assert -0.05 <= c.lo < c.delta < c.hi <= 0.3  # a resampled mean lies between the extremes
+    # Two pairs, d = (0, 1): resampled means 0, 0.5, 1 with chances 1/4, 1/2,
+    # 1/4, so the 2.5th and 97.5th percentiles are 0 and 1.
+    c = paired([0.0, 1.0], [0.0, 0.0])
+    assert (c.delta, c.lo, c.hi) == (0.5, 0.0, 1.0)
+    # Four equal gains: the interval is the gain itself; p = 2 * 1/16.
+    c = paired([1.0] * 4, [0.0] * 4)
+    assert (c.lo, c.hi) == (1.0, 1.0) and c.p == pytest.approx(0.125)
+    assert paired([0.3, 0.4], [0.3, 0.4]).p == 1.0  # no difference at all
+    assert paired([0.3], [0.1]).p is None  # one pair: no test
+    # Ten seeds all better by 0.05-0.14: p = 2/1024.
+    c = paired([0.5 + 0.01 * k for k in range(5, 15)], [0.5] * 10)
+    assert c.p == pytest.approx(2 / 1024) and c.significant and c.lo > 0
+    with pytest.raises(ValueError):
+        paired([], [])
+
+
+def test_significance_in_words():
+    yes = Paired(0.031, 0.005, 0.06, 0.021, 30)
+    assert sentence("camon", "independent", 3, "spl", yes) == (
+        "camon against independent, 3 robots, SPL: +0.031 [+0.005, +0.060], p = 0.021: higher (better), "
+        "significant at the 5% level.")
+    assert sentence("camon", "independent", 6, "makespan", Paired(-12.0, -20.0, -4.0, 0.01, 30)).endswith(
+        "p = 0.010: lower (better), significant at the 5% level.")
+    assert sentence("broadcast", "independent", 3, "messages", Paired(40.0, 30.0, 50.0, 0.001, 30)).endswith(
+        "higher (worse), significant at the 5% level.")
+    assert sentence("camon", "independent", 3, "ppl", Paired(0.004, -0.02, 0.03, 0.61, 30)).endswith(
+        "p = 0.610: no significant difference.")
+
+
+def test_the_table_pairs_rows_by_seed_against_the_baseline(tmp_path):
+    cfg = EvalConfig(organizations=["camon", "independent"], agents=[2], seeds=[0, 1, 2, 3, 4],
+                     out=str(tmp_path), greedy=False)
+    eps = tmp_path / "episodes"
+    eps.mkdir()
+    gains = [0.1, 0.2, -0.05, 0.3, 0.15]
+    for seed, g in enumerate(gains):
+        base = _episode(0.5, 10, 2.0)
+        mine = _episode(0.5, 10 + seed, 2.0)
+        mine["metrics"]["spl"] = base["metrics"]["spl"] + g
+        (eps / f"{episode_name('independent', 2, seed)}.json").write_text(json.dumps(base))
+        if seed != 4:  # a seed camon lacks is left out of the pairs
+            (eps / f"{episode_name('camon', 2, seed)}.json").write_text(json.dumps(mine))
+    rows = {r["organization"]: r for r in aggregate(cfg)}
+    assert "paired" not in rows["independent"]
+    spl = rows["camon"]["paired"]["spl"]
+    assert spl["n"] == 4 and spl["delta"] == pytest.approx(0.1375)  # (0.1 + 0.2 - 0.05 + 0.3) / 4
+    assert spl["p"] == pytest.approx(0.25)  # W- = 1 of 4: 2 * 2/16
+    assert rows["camon"]["paired"]["messages"]["delta"] == 1.5  # 0, 1, 2, 3 more messages
+    assert rows["camon"]["paired"]["progress"] == {"delta": 0.0, "ci95": [0.0, 0.0], "p": 1.0, "n": 4}
+    md = markdown(list(rows.values()), cfg)
+    assert "## Paired differences against independent" in md
+    assert "| camon | 2 | 4 | +0.000 [+0.000, +0.000] p 1.000 | +0.138 [" in md
+    assert "No difference is significant at the 5% level" in md
+    # With ten seeds the same kind of gain is significant, and the table says so in words.
+    cfg10 = EvalConfig(organizations=["camon", "independent"], agents=[2], seeds=list(range(10)),
+                       out=str(tmp_path / "ten"), greedy=False)
+    (tmp_path / "ten" / "episodes").mkdir(parents=True)
+    for seed in range(10):
+        base, mine = _episode(0.5, 10, 2.0), _episode(0.5, 10, 2.0)
+        mine["metrics"]["spl"] += 0.05 + 0.01 * seed
+        for org, r in (("independent", base), ("camon", mine)):
+            (tmp_path / "ten" / "episodes" / f"{episode_name(org, 2, seed)}.json").write_text(json.dumps(r))
+    md = markdown(aggregate(cfg10), cfg10)
+    assert ("- camon against independent, 2 robots, SPL: +0.095 [" in md
+            and "p = 0.002: higher (better), significant at the 5% level." in md), md
+
+
+def test_a_baseline_that_is_not_evaluated_is_refused():
+    cfg = EvalConfig(organizations=["camon"], agents=[2], seeds=[0], out="x", greedy=False, baseline="broadcast")
+    with pytest.raises(ValueError, match="baseline"):
+        cfg.validate()
+    EvalConfig(organizations=["camon"], agents=[2], seeds=[0], out="x", baseline="greedy").validate()
+    assert EvalConfig(organizations=["camon"], agents=[2], seeds=[0], out="x").baseline_org is None
+
+
 def test_bad_arguments_exit_2(tmp_path):
-    for args in (["--organizations", "camon,nope"], ["--agents", "0"], ["--seeds", "5-1"], ["--goals", "0"]):
+    for args in (["--organizations", "camon,nope"], ["--agents", "0"], ["--seeds", "5-1"], ["--goals", "0"],
+                 ["--organizations", "camon", "--baseline", "broadcast"]):
         r = subprocess.run([sys.executable, "-m", "camon.tools.cli", "eval", "--out", str(tmp_path), *args],
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.stderr)
@@ -94,7 +179,7 @@ def test_bad_arguments_exit_2(tmp_path):
 def test_two_organizations_two_sizes_three_seeds_interrupted_and_resumed(tmp_path):
     out = tmp_path / "ev"
     cmd = [sys.executable, "-m", "camon.tools.cli", "eval", "--organizations", "camon,broadcast", "--agents", "2,3",
-           "--seeds", "0-2", "--max-steps", "40", "--out", str(out)]
+           "--seeds", "0-2", "--max-steps", "40", "--baseline", "greedy", "--out", str(out)]
     eps = out / "episodes"
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
@@ -132,6 +217,16 @@ def test_two_organizations_two_sizes_three_seeds_interrupted_and_resumed(tmp_pat
             assert row["messages"] > 0
         assert f"| {row['organization']} | {row['agents']} | 3 | " in md
         assert f"{row['progress']:.3f} ± {row['progress_sd']:.3f}" in md
-    for name in ("progress.png", "ppl.png", "messages.png"):
+    assert table["baseline"] == "greedy" and "## Paired differences against greedy" in md
+    greedy = {r["agents"]: r for r in table["rows"] if r["organization"] == "greedy"}
+    for row in table["rows"]:
+        if row["organization"] == "greedy":
+            assert "paired" not in row
+            continue
+        c = row["paired"]["messages"]
+        assert c["n"] == 3 and c["delta"] == pytest.approx(row["messages"] - greedy[row["agents"]]["messages"],
+                                                             abs=1e-3)
+        assert c["ci95"][0] <= c["delta"] <= c["ci95"][1]
+    for name in ("progress.png", "ppl.png", "messages.png", "paired_spl.png", "paired_makespan.png"):
         img = cv2.imread(str(Path(out) / name))
         assert img is not None and img.shape[0] > 200 and img.shape[1] > 300, name

@@ -87,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
     ev.add_argument("--no-greedy", dest="greedy", action="store_false",
                     help="leave out the greedy-explorer baseline row")
+    ev.add_argument("--baseline", metavar="ORG",
+                    help="the row every other is compared with, seed by seed (default independent, when evaluated; "
+                         "greedy is allowed)")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
@@ -195,8 +198,7 @@ def _eval(args) -> int:
 
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
-                     house=args.house,
-                     greedy=args.greedy, timeout_s=args.timeout)
+                     house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline)
     try:
         cfg.validate()
     except ValueError as e:

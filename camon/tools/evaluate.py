@@ -36,7 +36,16 @@ class EvalConfig:
     greedy: bool = True
     planner: str = "commonsense"
     timeout_s: float | None = None
+    # The organization every other row is compared with, seed by seed; None:
+    # independent when it is evaluated, else no paired comparison.
+    baseline: str | None = None
     extra: dict = field(default_factory=dict)
+
+    @property
+    def baseline_org(self) -> str | None:
+        if self.baseline is not None:
+            return self.baseline
+        return "independent" if "independent" in self.organizations else None
 
     def validate(self) -> None:
         from camon.protocol import Organization
@@ -53,6 +62,9 @@ class EvalConfig:
             raise ValueError("--goals must be 1..8 and --max-steps positive")
         if self.house not in ("small", "medium", "large"):
             raise ValueError(f"--house must be small, medium or large, got {self.house!r}")
+        rows = [*self.organizations, *([GREEDY] if self.greedy else [])]
+        if self.baseline is not None and self.baseline not in rows:
+            raise ValueError(f"--baseline {self.baseline!r} is not among the rows evaluated ({', '.join(rows)})")
 
     def episodes(self) -> list[tuple[str, int, int]]:
         rows = [(o, n, s) for o in self.organizations for n in self.agents for s in self.seeds]
@@ -164,33 +176,54 @@ def _mean_sd(xs: list[float]) -> tuple[float | None, float | None]:
     return statistics.fmean(xs), (statistics.stdev(xs) if len(xs) > 1 else 0.0)
 
 
-def aggregate(cfg: EvalConfig) -> list[dict]:
-    """One row per organization and team size from the episode files."""
+def _by_seed(cfg: EvalConfig, org: str, n: int) -> tuple[list[int], dict[str, dict[int, float]]]:
+    """The seeds with a result, and each figure's value by seed (a metric an
+    older result file lacks is absent for that seed, never a zero)."""
     eps = Path(cfg.out) / "episodes"
+    got = [(s, r) for s in cfg.seeds if (r := _load(eps / f"{episode_name(org, n, s)}.json")) is not None]
+    series: dict[str, dict[int, float]] = {
+        k: {s: float(r["metrics"][k]) for s, r in got if k in r["metrics"]} for k in (*METRICS, "steps")}
+    series["messages"] = {s: float(r["comm"].get("messages", 0)) for s, r in got}
+    series["messages_per_consultation"] = {s: float(r["comm"]["messages_per_consultation"]) for s, r in got
+                                           if r["comm"].get("messages_per_consultation") is not None}
+    series["wall_s"] = {s: float(r.get("wall_s", 0.0)) for s, r in got}
+    return [s for s, _ in got], series
+
+
+def aggregate(cfg: EvalConfig) -> list[dict]:
+    """One row per organization and team size from the episode files; with a
+    baseline, each other row's paired differences against it (`paired`)."""
+    from camon.tools.paired import PAIRED_METRICS, paired
+
     rows = []
+    data = {}
     for org in [*cfg.organizations, *([GREEDY] if cfg.greedy else [])]:
         for n in cfg.agents:
-            results = [(s, _load(eps / f"{episode_name(org, n, s)}.json")) for s in cfg.seeds]
-            got = [(s, r) for s, r in results if r is not None]
-            row = {"organization": org, "agents": n, "episodes": len(got), "seeds": [s for s, _ in got]}
-            # A metric an older result file lacks is absent from its series, never a zero.
-            series = {k: [float(r["metrics"][k]) for _, r in got if k in r["metrics"]] for k in (*METRICS, "steps")}
-            series["messages"] = [float(r["comm"].get("messages", 0)) for _, r in got]
-            series["messages_per_consultation"] = [float(r["comm"]["messages_per_consultation"]) for _, r in got
-                                                   if r["comm"].get("messages_per_consultation") is not None]
-            series["wall_s"] = [float(r.get("wall_s", 0.0)) for _, r in got]
-            for k, xs in series.items():
-                m, sd = _mean_sd(xs)
+            seeds, series = data[(org, n)] = _by_seed(cfg, org, n)
+            row = {"organization": org, "agents": n, "episodes": len(seeds), "seeds": seeds}
+            for k, by_seed in series.items():
+                m, sd = _mean_sd(list(by_seed.values()))
                 row[k] = None if m is None else round(m, 4)
                 row[f"{k}_sd"] = None if sd is None else round(sd, 4)
             rows.append(row)
+    base = cfg.baseline_org
+    for row in rows:
+        if base is None or row["organization"] == base or (base, row["agents"]) not in data:
+            continue
+        mine, theirs = data[(row["organization"], row["agents"])][1], data[(base, row["agents"])][1]
+        row["paired"] = {}
+        for k in PAIRED_METRICS:
+            common = sorted(set(mine.get(k, {})) & set(theirs.get(k, {})))
+            if common:
+                c = paired([mine[k][s] for s in common], [theirs[k][s] for s in common])
+                row["paired"][k] = c.as_dict()
     return rows
 
 
 def write_table(cfg: EvalConfig) -> dict:
     root = Path(cfg.out)
     rows = aggregate(cfg)
-    table = {"config": asdict(cfg), "rows": rows}
+    table = {"config": asdict(cfg), "baseline": cfg.baseline_org, "rows": rows}
     _write_atomic(root / "table.json", table)
     (root / "table.md").write_text(markdown(rows, cfg))
     table["plots"] = plot(rows, cfg, root)
@@ -218,7 +251,46 @@ def markdown(rows: list[dict], cfg: EvalConfig) -> str:
                      f"{_cell(r, 'progress', 3)} | {_cell(r, 'spl', 3)} | {_cell(r, 'ppl', 3)} | "
                      f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
                      f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + paired_markdown(rows, cfg)) + "\n"
+
+
+def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
+    """The paired differences against the baseline, and in words the ones that are significant."""
+    from camon.tools.paired import LABELS, Paired, sentence
+
+    base = cfg.baseline_org
+    compared = [r for r in rows if r.get("paired")]
+    if base is None or not compared:
+        return ["", f"No paired comparison: {'no baseline was evaluated' if base is None else 'no pairs yet'}."]
+    shown = ("progress", "spl", "ppl", "makespan", "messages")
+    out = ["", f"## Paired differences against {base}", "",
+           f"Each row minus {base} on the same seeds: the mean difference [95% bootstrap interval], and the "
+           "Wilcoxon signed-rank p-value; each comparison at the 5% level on its own, not corrected for how "
+           "many the table makes.", "",
+           "| organization | robots | pairs | " + " | ".join(LABELS[k] for k in shown) + " |",
+           "|---|---:|---:|" + "---:|" * len(shown)]
+    said = []
+    for r in compared:
+        cells = []
+        for k in shown:
+            c = r["paired"].get(k)
+            if c is None:
+                cells.append("-")
+                continue
+            d = 1 if k in ("makespan", "messages") else 3
+            p = "-" if c["p"] is None else f"{c['p']:.3f}"
+            cells.append(f"{c['delta']:+.{d}f} [{c['ci95'][0]:+.{d}f}, {c['ci95'][1]:+.{d}f}] p {p}")
+        n = max((c["n"] for c in r["paired"].values()), default=0)
+        out.append(f"| {r['organization']} | {r['agents']} | {n} | " + " | ".join(cells) + " |")
+        for k, c in r["paired"].items():
+            pc = Paired(c["delta"], c["ci95"][0], c["ci95"][1], c["p"], c["n"])
+            if pc.significant:
+                said.append(sentence(r["organization"], base, r["agents"], k, pc))
+    out += ["", "Significant at the 5% level:" if said else
+            "No difference is significant at the 5% level: on these seeds, the organizations cannot be told "
+            "apart from the baseline.", ""]
+    out += [f"- {x}" for x in said]
+    return out
 
 
 def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
@@ -248,9 +320,48 @@ def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
         ax.set_xticks(sorted(set(cfg.agents)))
         ax.set_title(f"{label} by team size ({len(cfg.seeds)} seeds, ± 1 sd)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.get_legend_handles_labels()[0]:  # an empty figure says so by having no legend
+            ax.legend(fontsize=8)
         fig.tight_layout()
         path = root / f"{key}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        paths.append(str(path))
+    return paths + _plot_paired(rows, cfg, root, plt)
+
+
+def _plot_paired(rows: list[dict], cfg: EvalConfig, root: Path, plt) -> list[str]:
+    """Each organization's paired difference against the baseline by team
+    size, with its 95% bootstrap interval as the error bar."""
+    from camon.tools.paired import LABELS
+
+    compared = [r for r in rows if r.get("paired")]
+    if not compared:
+        return []
+    paths = []
+    sizes = sorted(set(cfg.agents))
+    dx = 0.06 * (min(b - a for a, b in zip(sizes, sizes[1:], strict=False)) if len(sizes) > 1 else 1.0)
+    orgs = list(dict.fromkeys(r["organization"] for r in compared))
+    for key in ("spl", "ppl", "makespan", "progress"):
+        fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
+        for i, org in enumerate(orgs):
+            pts = [(r["agents"], r["paired"][key]) for r in compared if r["organization"] == org and key in r["paired"]]
+            if not pts:
+                continue
+            shift = (i - (len(orgs) - 1) / 2) * dx
+            ax.errorbar([n + shift for n, _ in pts], [c["delta"] for _, c in pts],
+                        yerr=[[c["delta"] - c["ci95"][0] for _, c in pts], [c["ci95"][1] - c["delta"] for _, c in pts]],
+                        marker="o", capsize=3, label=org, linestyle="none")
+        ax.axhline(0.0, color="0.4", linewidth=0.8)
+        ax.set_xlabel("robots")
+        ax.set_ylabel(f"{LABELS[key]} minus {cfg.baseline_org}")
+        ax.set_xticks(sizes)
+        ax.set_title(f"Paired difference in {LABELS[key]} ({len(cfg.seeds)} seeds, 95% CI)")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:  # an empty figure says so by having no legend
+            ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = root / f"paired_{key}.png"
         fig.savefig(path)
         plt.close(fig)
         paths.append(str(path))
