@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--baseline", metavar="ORG",
                     help="the row every other is compared with, seed by seed (default independent, when evaluated; "
                          "greedy is allowed)")
+    ev.add_argument("--cluster", metavar="ADDRESS",
+                    help="run the episodes as tasks on this Ray cluster (HOST:PORT of `ray start --head`; "
+                         "pip install 'camon-runtime[cluster]'), each a whole team on one worker")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
@@ -198,14 +201,21 @@ def _eval(args) -> int:
 
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
-                     house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline)
+                     house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline,
+                     cluster=args.cluster)
     try:
         cfg.validate()
     except ValueError as e:
         print(f"camon eval: {e}", file=sys.stderr)
         return 2
+    from camon.tools.cluster import ClusterError
+
     stop = stop_on_signals()
-    table = run_eval(cfg, stop=stop)
+    try:
+        table = run_eval(cfg, stop=stop)
+    except ClusterError as e:
+        print(f"camon eval: {e}", file=sys.stderr)
+        return 1
     print((Path(args.out) / "table.md").read_text())
     print(f"wrote {args.out}/table.md, table.json and {', '.join(Path(p).name for p in table['plots'])}")
     if stop.is_set():

@@ -39,6 +39,7 @@ class EvalConfig:
     # The organization every other row is compared with, seed by seed; None:
     # independent when it is evaluated, else no paired comparison.
     baseline: str | None = None
+    cluster: str | None = None  # a Ray cluster's address: the episodes run there (camon.tools.cluster)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -140,10 +141,32 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
                TextColumn("left"), TimeRemainingColumn())
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task("episodes", total=len(todo))
-        for org, n, seed in todo:
+
+        def on_result(key: tuple[str, int, int], res: dict, t0: float | None = None) -> None:
+            name = episode_name(*key)
+            _write_atomic(eps / f"{name}.json", res)
+            took = f"{time.monotonic() - t0:.1f} s" if t0 is not None else f"{res.get('wall_s', 0):.1f} s on its worker"
+            console.print(f"{name}: progress {res['metrics']['progress']:.2f}, "
+                          f"{res['comm'].get('messages', 0)} messages, {took}")
+            bar.advance(task)
+
+        def on_error(key: tuple[str, int, int], e: BaseException) -> None:
+            nonlocal failed
+            failed += 1
+            name = episode_name(*key)
+            _write_atomic(eps / f"{name}.json", {"error": f"{type(e).__name__}: {e}", "organization": key[0],
+                                                 "agents": key[1], "seed": key[2]})
+            console.print(f"[red]{name} failed[/red]: {e} (run again to retry it)")
+            bar.advance(task)
+
+        if cfg.cluster:
+            from camon.tools.cluster import run_on_cluster
+
+            bar.update(task, description=f"episodes on {cfg.cluster}")
+            run_on_cluster(cfg, todo, on_result, on_error, stop)
+        for org, n, seed in [] if cfg.cluster else todo:
             if stop.is_set():
                 break
-            name = episode_name(org, n, seed)
             bar.update(task, description=f"{org} {n} robots seed {seed}")
             t0 = time.monotonic()
             try:
@@ -151,15 +174,9 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
             except Exception as e:  # one bad episode must not lose the others
                 if stop.is_set():
                     break
-                failed += 1
-                _write_atomic(eps / f"{name}.json", {"error": f"{type(e).__name__}: {e}", "organization": org,
-                                                     "agents": n, "seed": seed})
-                console.print(f"[red]{name} failed[/red]: {e} (run again to retry it)")
+                on_error((org, n, seed), e)
             else:
-                _write_atomic(eps / f"{name}.json", res)
-                console.print(f"{name}: progress {res['metrics']['progress']:.2f}, "
-                              f"{res['comm'].get('messages', 0)} messages, {time.monotonic() - t0:.1f} s")
-            bar.advance(task)
+                on_result((org, n, seed), res, t0)
     table = write_table(cfg)
     missing = sum(1 for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None)
     table["missing"] = missing
