@@ -154,6 +154,7 @@ class SimServer:
                     log.warning("robot %d never joined: retired", rid)
                     self.world.retire(rid)
                     self._publish_score(force=True)
+                    self._advance()  # the others' actions of this round may be all there is now
         now = time.monotonic()
         if self._all_gone_at is not None and not self._final_sent and self._episode_done():
             log.warning("no robot came back within %.0f s: the episode ends", self.rejoin_grace_s)
@@ -307,7 +308,11 @@ class SimServer:
     def _advance(self) -> None:
         if self.clock != "lockstep" or self.world.house is None:
             return
-        waiting = {rid for rid in self.present if rid in self.world.robots and not self.world.robot_done(rid)}
+        # Every robot of the episode until it is retired (its token went, or
+        # it never joined within the join timeout), not only those whose
+        # token has reached us: a robot a little late to start must not see
+        # its teammates step without it, or the episode would depend on timing.
+        waiting = {rid for rid, r in self.world.robots.items() if r.alive and not self.world.robot_done(rid)}
         if self.pending and waiting <= set(self.pending):
             actions, self.pending = self.pending, {}
             self._step(actions)

@@ -1,5 +1,5 @@
 """camon eval --cluster on a Ray cluster that the test starts: the same table
-as a local evaluation of the same episodes.
+as a local evaluation of the same episodes (run two at a time, --jobs 2).
 
 The cluster, and both evaluations, run in a network and PID namespace of the
 test's own (Ray's servers listen on every interface; there, that is only
@@ -45,7 +45,7 @@ export RAY_USAGE_STATS_ENABLED=0 RAY_AUTH_TOKEN={secrets.token_hex(16)}
     --disable-usage-stats > "{tmp_path}/ray.log" 2>&1
 trap '"{BIN}/ray" stop --force > /dev/null 2>&1' EXIT
 "{BIN}/camon" eval {ARGS} --cluster 127.0.0.1:6390 --out "{tmp_path}/cluster" > "{tmp_path}/cluster.log" 2>&1
-"{BIN}/camon" eval {ARGS} --out "{tmp_path}/local" > "{tmp_path}/local.log" 2>&1
+"{BIN}/camon" eval {ARGS} --jobs 2 --out "{tmp_path}/local" > "{tmp_path}/local.log" 2>&1
 "{BIN}/camon" eval {ARGS} --cluster 127.0.0.1:1 --out "{tmp_path}/nobody" > "{tmp_path}/nobody.log" 2>&1 \\
     && exit 9 || true
 """

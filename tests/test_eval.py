@@ -166,9 +166,31 @@ def test_a_baseline_that_is_not_evaluated_is_refused():
     assert EvalConfig(organizations=["camon"], agents=[2], seeds=[0], out="x").baseline_org is None
 
 
+def test_jobs_run_episodes_at_once_into_the_same_table(tmp_path):
+    import threading
+
+    together = threading.Barrier(2, timeout=20)  # passes only if two episodes run at the same time
+
+    def runner(cfg, org, n, seed, stop):
+        together.wait()
+        return _episode(0.25 * seed, 10 + seed, 2.0)
+
+    seq = EvalConfig(organizations=["camon"], agents=[2], seeds=[0, 1, 2, 3], out=str(tmp_path / "seq"), greedy=False)
+    par = EvalConfig(organizations=["camon"], agents=[2], seeds=[0, 1, 2, 3], out=str(tmp_path / "par"), greedy=False,
+                     jobs=2)
+    t = run_eval(par, runner=runner, out=open(os.devnull, "w"))
+    assert t["missing"] == 0
+    plain = run_eval(seq, runner=lambda cfg, org, n, seed, stop: _episode(0.25 * seed, 10 + seed, 2.0),
+                     out=open(os.devnull, "w"))
+    assert (tmp_path / "par" / "table.md").read_text() == (tmp_path / "seq" / "table.md").read_text()
+    assert [r["progress"] for r in t["rows"]] == [r["progress"] for r in plain["rows"]] == [0.375]
+    with pytest.raises(ValueError, match="jobs"):
+        EvalConfig(organizations=["camon"], agents=[2], seeds=[0], out="x", jobs=2, cluster="h:1").validate()
+
+
 def test_bad_arguments_exit_2(tmp_path):
     for args in (["--organizations", "camon,nope"], ["--agents", "0"], ["--seeds", "5-1"], ["--goals", "0"],
-                 ["--organizations", "camon", "--baseline", "broadcast"]):
+                 ["--organizations", "camon", "--baseline", "broadcast"], ["--jobs", "0"]):
         r = subprocess.run([sys.executable, "-m", "camon.tools.cli", "eval", "--out", str(tmp_path), *args],
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.stderr)

@@ -22,6 +22,7 @@ from camon.protocol import (
     epoch_for,
     lock_violations,
 )
+from camon.protocol.codec import SCHEMA_VERSION
 from camon.team.leadership import Leadership, Timing
 from tests.test_leadership import GOALS, ask, boot, coordinate, status, team
 
@@ -134,10 +135,10 @@ def test_a_claim_for_a_ghost_or_with_a_broken_state_changes_nothing():
 
 
 def test_a_claim_of_another_schema_version_does_not_decode():
-    data = msgspec.msgpack.encode({"v": 2, "holder": 1, "epoch": 3})
+    data = msgspec.msgpack.encode({"v": SCHEMA_VERSION + 1, "holder": 1, "epoch": 3})
     with pytest.raises(MalformedMessage, match="schema version"):
         decode(data, Claim)
-    assert decode(msgspec.msgpack.encode({"holder": 1, "epoch": 3}), Claim).v == 1
+    assert decode(msgspec.msgpack.encode({"holder": 1, "epoch": 3}), Claim).v == SCHEMA_VERSION
 
 
 def test_a_forged_claim_in_a_live_robots_name_is_refuted_above_it():

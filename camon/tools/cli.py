@@ -93,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--cluster", metavar="ADDRESS",
                     help="run the episodes as tasks on this Ray cluster (HOST:PORT of `ray start --head`; "
                          "pip install 'camon-runtime[cluster]'), each a whole team on one worker")
+    ev.add_argument("--jobs", type=int, default=1,
+                    help="episodes at once on this machine, each its own processes (default 1; more on bigger "
+                         "machines)")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
@@ -202,7 +205,7 @@ def _eval(args) -> int:
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
                      house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline,
-                     cluster=args.cluster)
+                     cluster=args.cluster, jobs=args.jobs)
     try:
         cfg.validate()
     except ValueError as e:

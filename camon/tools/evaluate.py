@@ -40,6 +40,7 @@ class EvalConfig:
     # independent when it is evaluated, else no paired comparison.
     baseline: str | None = None
     cluster: str | None = None  # a Ray cluster's address: the episodes run there (camon.tools.cluster)
+    jobs: int = 1  # episodes at once on this machine
     extra: dict = field(default_factory=dict)
 
     @property
@@ -59,6 +60,10 @@ class EvalConfig:
             raise ValueError(f"--agents: team sizes must be 1..64, got {self.agents}")
         if not self.seeds:
             raise ValueError("--seeds: no seeds given")
+        if not 1 <= self.jobs <= 64:
+            raise ValueError(f"--jobs must be 1..64, got {self.jobs}")
+        if self.jobs > 1 and self.cluster:
+            raise ValueError("--jobs is for this machine; with --cluster the cluster decides how many run at once")
         if not 1 <= self.goals <= 8 or self.max_steps < 1:
             raise ValueError("--goals must be 1..8 and --max-steps positive")
         if self.house not in ("small", "medium", "large"):
@@ -164,7 +169,9 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
 
             bar.update(task, description=f"episodes on {cfg.cluster}")
             run_on_cluster(cfg, todo, on_result, on_error, stop)
-        for org, n, seed in [] if cfg.cluster else todo:
+        elif cfg.jobs > 1:
+            _run_concurrently(cfg, todo, runner, on_result, on_error, stop)
+        for org, n, seed in [] if cfg.cluster or cfg.jobs > 1 else todo:
             if stop.is_set():
                 break
             bar.update(task, description=f"{org} {n} robots seed {seed}")
@@ -185,6 +192,31 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
     elif failed:
         console.print(f"camon eval: {failed} episodes failed; run the same command to retry them")
     return table
+
+
+def _run_concurrently(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner, on_result, on_error,
+                      stop: threading.Event) -> None:
+    """`--jobs N`: N episodes at once, each still its own simulator and robot
+    processes on their own port; results recorded as each ends."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    with ThreadPoolExecutor(max_workers=cfg.jobs, thread_name_prefix="episode") as pool:
+        started = {pool.submit(runner, cfg, *key, stop): (key, time.monotonic()) for key in todo}
+        pending = set(started)
+        while pending:
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            if stop.is_set():
+                for f in pending:
+                    f.cancel()  # not started yet: resumed next time; running ones see `stop`
+            for f in done:
+                key, t0 = started[f]
+                if f.cancelled():
+                    continue
+                e = f.exception()
+                if e is None:
+                    on_result(key, f.result(), t0)
+                elif not stop.is_set():
+                    on_error(key, e)
 
 
 def _mean_sd(xs: list[float]) -> tuple[float | None, float | None]:
