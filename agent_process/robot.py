@@ -238,6 +238,10 @@ class RobotLoop:
                 self.supervise(loop.create_task(_die(), name="injected-fault"))
             action = await self.policy.act(obs)
             last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action))
+            # What the decision scheduled (a new leader's claim and queryable)
+            # goes out before the action: nobody can see the next round, and
+            # ask, before the router knows where to send the ask.
+            await asyncio.sleep(0)
             self.bus.put(TeamKeys.act(self.id), last_act, "act")
 
 

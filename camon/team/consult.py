@@ -135,8 +135,10 @@ class Consultations:
         # The claim and the leader queryable go out as soon as the robot's
         # task yields, not before its decision returns: the robot has its
         # answer and moves on (a put and a declare cost about 0.2 ms here),
-        # as the leader's interrupts wait for its reply. In order, and on the
-        # state of then: a step-down meanwhile means no queryable.
+        # as the leader's interrupts wait for its reply; the robot's loop
+        # yields before it sends its action, so they still precede it. In
+        # order, and on the state of then: a step-down meanwhile means no
+        # queryable.
         asyncio.get_running_loop().call_soon(self._announce, claim)
 
     def _announce(self, claim: Claim) -> None:
