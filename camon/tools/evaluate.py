@@ -364,19 +364,23 @@ def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
             ax.errorbar([r["agents"] + shift for r in pts], [r[key] for r in pts],
                         yerr=[r[f"{key}_sd"] for r in pts],
                         marker="o", capsize=3, label=org, linestyle="--" if org == GREEDY else "-")
-        ax.set_xlabel("robots")
-        ax.set_ylabel(label)
-        ax.set_xticks(sorted(set(cfg.agents)))
-        ax.set_title(f"{label} by team size ({len(cfg.seeds)} seeds, ± 1 sd)")
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:  # an empty figure says so by having no legend
-            ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = root / f"{key}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(str(path))
+        paths.append(_finish(plt, fig, ax, label, sorted(set(cfg.agents)),
+                             f"{label} by team size ({len(cfg.seeds)} seeds, ± 1 sd)", root / f"{key}.png"))
     return paths + _plot_paired(rows, cfg, root, plt)
+
+
+def _finish(plt, fig, ax, ylabel: str, sizes: list[int], title: str, path: Path) -> str:
+    ax.set_xlabel("robots")
+    ax.set_ylabel(ylabel)
+    ax.set_xticks(sizes)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:  # an empty figure says so by having no legend
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return str(path)
 
 
 def _plot_paired(rows: list[dict], cfg: EvalConfig, root: Path, plt) -> list[str]:
@@ -402,16 +406,7 @@ def _plot_paired(rows: list[dict], cfg: EvalConfig, root: Path, plt) -> list[str
                         yerr=[[c["delta"] - c["ci95"][0] for _, c in pts], [c["ci95"][1] - c["delta"] for _, c in pts]],
                         marker="o", capsize=3, label=org, linestyle="none")
         ax.axhline(0.0, color="0.4", linewidth=0.8)
-        ax.set_xlabel("robots")
-        ax.set_ylabel(f"{LABELS[key]} minus {cfg.baseline_org}")
-        ax.set_xticks(sizes)
-        ax.set_title(f"Paired difference in {LABELS[key]} ({len(cfg.seeds)} seeds, 95% CI)")
-        ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:  # an empty figure says so by having no legend
-            ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = root / f"paired_{key}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(str(path))
+        paths.append(_finish(plt, fig, ax, f"{LABELS[key]} minus {cfg.baseline_org}", sizes,
+                             f"Paired difference in {LABELS[key]} ({len(cfg.seeds)} seeds, 95% CI)",
+                             root / f"paired_{key}.png"))
     return paths
