@@ -20,6 +20,7 @@ import secrets
 import shutil
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -37,12 +38,15 @@ def test_an_evaluation_on_a_local_ray_cluster_gives_the_local_table(tmp_path):
     if os.geteuid() != 0 or shutil.which("unshare") is None:
         pytest.skip("needs root and unshare for a namespace of its own (CI has both)")
     pytest.importorskip("ray")
+    # Ray's own files in a short folder of the test's (its socket paths must
+    # stay under the 107 characters of a Unix socket), removed afterwards.
+    ray_tmp = tempfile.mkdtemp(prefix="camon-ray-", dir="/tmp")
     script = f"""
 set -e
 ip link set lo up
 export RAY_USAGE_STATS_ENABLED=0 RAY_AUTH_TOKEN={secrets.token_hex(16)}
 "{BIN}/ray" start --head --port=6390 --node-ip-address=127.0.0.1 --num-cpus=2 --include-dashboard=false \\
-    --disable-usage-stats > "{tmp_path}/ray.log" 2>&1
+    --disable-usage-stats --temp-dir="{ray_tmp}" > "{tmp_path}/ray.log" 2>&1
 trap '"{BIN}/ray" stop --force > /dev/null 2>&1' EXIT
 "{BIN}/camon" eval {ARGS} --cluster 127.0.0.1:6390 --out "{tmp_path}/cluster" > "{tmp_path}/cluster.log" 2>&1
 "{BIN}/camon" eval {ARGS} --jobs 2 --out "{tmp_path}/local" > "{tmp_path}/local.log" 2>&1
@@ -51,8 +55,11 @@ trap '"{BIN}/ray" stop --force > /dev/null 2>&1' EXIT
 """
     # --kill-child: if the test is stopped, the namespace's first process
     # goes, and with it the cluster.
-    r = subprocess.run(["unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc", "bash", "-c", script],
-                       capture_output=True, text=True, timeout=600)
+    try:
+        r = subprocess.run(["unshare", "--net", "--pid", "--fork", "--kill-child", "--mount-proc", "bash", "-c",
+                            script], capture_output=True, text=True, timeout=600)
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in sorted(tmp_path.glob("*.log")))
     assert r.returncode == 0, r.stdout + r.stderr + logs
     cluster, local = tmp_path / "cluster", tmp_path / "local"
