@@ -146,7 +146,10 @@ class RobotLoop:
         first = None
         try:
             first = await self.sim.observe(self.id)
-            self.events.put_nowait(("obs", first))
+            if not (info.clock == "lockstep" and info.turns):
+                # In turns the robot acts on the simulator's observation when
+                # its turn comes, never on the one it asked for.
+                self.events.put_nowait(("obs", first))
         except SimError as e:
             log.warning("no first observation yet: %s", e)
         self.policy.new_episode(info, first)

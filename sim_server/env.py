@@ -143,8 +143,9 @@ class _Remote:
     async def _reset(self, seed: int) -> dict[int, _Sensed]:
         c, n = self.config, self.config.num_robots
         for _attempt in range(3):
+            # Not in turns: this one client sends every robot's action at once.
             info = await self.sim.reset(seed, n, c.num_goals, c.max_steps, clock="lockstep", house=c.house,
-                                        token=self.token)
+                                        token=self.token, turns=False)
             if info.camera is not None and (info.camera.width, info.camera.height) != (c.camera.width,
                                                                                         c.camera.height):
                 raise ValueError(f"camon-sim renders {info.camera.width}x{info.camera.height}: make the "

@@ -8,7 +8,10 @@ The loop decodes, validates, steps, renders and publishes.
 Clocks:
 - lockstep: a round is stepped when every live robot that still has steps has
   sent its action for its current observation; robots whose liveliness token
-  vanished stop holding up the round.
+  vanished stop holding up the round. In turns (the default): the robots of
+  a round see their observations one at a time, in id order, each once the
+  one before has acted, so whatever they say to each other while deciding
+  happens in one order and the episode is a function of its configuration.
 - realtime: each action is applied as it arrives.
 """
 
@@ -44,6 +47,7 @@ from sim_server.world import Observation as WorldObservation
 from sim_server.world import World, WorldConfig
 
 log = logging.getLogger("camon.sim")
+TURN_RESEND_S = 5.0  # a turn's observation with no action by then is sent again
 
 
 def to_wire(episode: int, o: WorldObservation) -> Observation:
@@ -58,7 +62,7 @@ def to_wire(episode: int, o: WorldObservation) -> Observation:
 class SimServer:
     def __init__(self, bus: Bus, team: str = "default", config: WorldConfig | None = None,
                  clock: str = "lockstep", frame_hz: float = 2.0, join_timeout_s: float = 60.0,
-                 rejoin_grace_s: float = 20.0, operator_token: str | None = None):
+                 rejoin_grace_s: float = 20.0, operator_token: str | None = None, turns: bool = True):
         if clock not in ("lockstep", "realtime"):
             raise ValueError(f"clock must be lockstep or realtime, got {clock!r}")
         self.bus = bus
@@ -68,6 +72,7 @@ class SimServer:
         self.operator_token = operator_token or None
         self.world = World(config or WorldConfig())
         self.clock = clock
+        self.turns = turns
         self.frame_hz = frame_hz
         self.join_timeout_s = join_timeout_s
         # Every robot gone at once is more likely this server's own link (a
@@ -82,6 +87,11 @@ class SimServer:
         self.left: set[int] = set()  # robots whose token went (and has not come back)
         self.seen: set[int] = set()
         self.pending: dict[int, str] = {}
+        # Turns: the round's observations as rendered, and whose turn it is
+        # (its observation is out, its action not in yet), since when.
+        self._held: dict[int, WorldObservation] = {}
+        self._turn: tuple[int, float] | None = None
+        self._stepping = False
         self._handles: list = []
         self._subs: list = []
         self._plan: PlanView | None = None
@@ -156,6 +166,13 @@ class SimServer:
                     self._publish_score(force=True)
                     self._advance()  # the others' actions of this round may be all there is now
         now = time.monotonic()
+        if self._turn is not None and now - self._turn[1] > TURN_RESEND_S:
+            # An observation or its action lost on the way (a link cut and
+            # back): the robot acts on it, or sends its action again.
+            rid = self._turn[0]
+            self._turn = (rid, now)
+            if rid in self._held and rid in self.present:
+                self._publish_obs(self._held[rid])
         if self._all_gone_at is not None and not self._final_sent and self._episode_done():
             log.warning("no robot came back within %.0f s: the episode ends", self.rejoin_grace_s)
             self._publish_score(force=True)
@@ -203,7 +220,7 @@ class SimServer:
         w = self.world
         return EpisodeInfo(
             episode=self.episode, seed=w.seed, agents=w.config.num_robots, goals=list(w.goals),
-            max_steps=w.config.max_steps, clock=self.clock, done=w.done, round=self.round,
+            max_steps=w.config.max_steps, clock=self.clock, done=w.done, round=self.round, turns=self._in_turns(),
             bounds=w.house.bounds.as_tuple(),
             rooms=[RoomInfo(id=r.id, type=r.type, rect=r.rect.as_tuple()) for r in w.house.rooms],
             house=w.config.house, camera=w.config.camera,
@@ -212,6 +229,8 @@ class SimServer:
     def reset(self, req: EpisodeRequest) -> EpisodeInfo:
         if req.clock is not None:
             self.clock = req.clock
+        if req.turns is not None:
+            self.turns = req.turns
         t0 = time.monotonic()
         self.world.reset(req.seed, num_robots=req.agents, num_goals=req.goals, max_steps=req.max_steps,
                          house=req.house)
@@ -226,9 +245,14 @@ class SimServer:
         self._plan = PlanView(self.world.house, px_per_m=30.0)
         log.info("episode %d: seed %d, %d robots, goals %s (%.2f s)", self.episode, req.seed, req.agents,
                  self.world.goals, time.monotonic() - t0)
-        for rid in self.world.robots:
-            if rid in self.present:
-                self._publish_obs(self.world.observation(rid))
+        self._held = {rid: self.world.observation(rid) for rid in self.world.robots}
+        self._turn = None
+        if self._in_turns():
+            self._release()
+        else:
+            for rid in self.world.robots:
+                if rid in self.present:
+                    self._publish_obs(self.world.observation(rid))
         self._publish_score(force=True)
         return self.info()
 
@@ -255,7 +279,12 @@ class SimServer:
             if self.world.house is not None and rid in self.world.robots:
                 log.info("robot %d is alive", rid)
                 self.world.revive(rid)
-                self._publish_obs(self.world.observation(rid))
+                if not self._in_turns():
+                    self._publish_obs(self.world.observation(rid))
+                elif self._turn is not None and self._turn[0] == rid:
+                    self._publish_obs(self._held.get(rid) or self.world.observation(rid))  # its link came back
+                else:
+                    self._release()
         else:
             self.present.discard(rid)
             self.left.add(rid)
@@ -312,15 +341,47 @@ class SimServer:
         # it never joined within the join timeout), not only those whose
         # token has reached us: a robot a little late to start must not see
         # its teammates step without it, or the episode would depend on timing.
-        waiting = {rid for rid, r in self.world.robots.items() if r.alive and not self.world.robot_done(rid)}
+        waiting = self._waiting()
         if self.pending and waiting <= set(self.pending):
             actions, self.pending = self.pending, {}
             self._step(actions)
+        elif self._in_turns():
+            self._release()
+
+    def _waiting(self) -> set[int]:
+        return {rid for rid, r in self.world.robots.items() if r.alive and not self.world.robot_done(rid)}
+
+    def _in_turns(self) -> bool:
+        return self.clock == "lockstep" and self.turns
+
+    def _release(self) -> None:
+        """Turns: the next robot of the round (lowest id without an action)
+        sees its observation once the one before has acted or left. A robot
+        that has not joined yet holds the round until it joins or is retired."""
+        if self._turn is not None:
+            rid = self._turn[0]
+            if rid in self._waiting() and rid not in self.pending:
+                return  # still its turn
+            self._turn = None
+        for rid in sorted(self._waiting() - set(self.pending)):
+            o = self._held.get(rid)
+            if o is None and not self._stepping:
+                o = self._held[rid] = self.world.observation(rid)  # a robot back from retirement
+            if o is None or rid not in self.present:
+                return  # not rendered yet (the round is being stepped), or not joined
+            self._turn = (rid, time.monotonic())
+            self._publish_obs(o)
+            return
 
     def _step(self, actions: dict[int, str]) -> None:
-        # Each observation goes out as soon as it is rendered: that robot
-        # thinks while the next one renders.
-        result = self.world.step(actions, on_observation=self._publish_obs)
+        # Each observation goes out as soon as it is rendered (in turns: the
+        # first robot's): that robot thinks while the next one renders.
+        self._held, self._turn = {}, None
+        self._stepping = True
+        try:
+            result = self.world.step(actions, on_observation=self._rendered)
+        finally:
+            self._stepping = False
         self.round += 1
         if result.done:
             # Whoever ended the episode, every robot gets a last observation
@@ -333,6 +394,13 @@ class SimServer:
         self._publish_score(force=self.clock == "lockstep" or result.done)
 
     # ------------------------------------------------------------- publishing
+
+    def _rendered(self, o: WorldObservation) -> None:
+        if not self._in_turns() or o.done:
+            self._publish_obs(o)  # the episode is over for it: no turn to wait for
+            return
+        self._held[o.robot] = o
+        self._release()
 
     def _publish_obs(self, o: WorldObservation) -> None:
         self.bus.put(TeamKeys.obs(o.robot), encode(to_wire(self.episode, o)), "obs")

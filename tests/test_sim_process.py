@@ -30,12 +30,14 @@ def helper(name, *args, timeout=240):
     return r, report
 
 
-@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+@pytest.mark.parametrize("clock", ["lockstep", "lockstep-turns", "realtime"])
 def test_three_robots_200_steps(procs, endpoint, tmp_path, clock):
-    team = f"t{clock}"
+    team = f"t{clock.replace('-', '')}"
+    turns = ["--turns"] if clock.endswith("turns") else []
+    clock = clock.split("-")[0]
     start_sim(procs, endpoint, team, "--clock", clock)
     r, report = helper("drive_robots.py", "--connect", endpoint, "--team", team, "--robots", "3",
-                       "--steps", "200", "--clock", clock)
+                       "--steps", "200", "--clock", clock, *turns)
     assert r.returncode == 0 and report is not None, f"{r.stdout[-3000:]}\n{r.stderr[-3000:]}\n{logs_of(tmp_path)}"
     assert report["errors"] == []
     assert report["steps"] == {"0": 200, "1": 200, "2": 200}

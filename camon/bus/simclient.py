@@ -44,9 +44,10 @@ class SimClient:
         raise SimError(f"no simulator answered {req.op} on {key} within {timeout:g} s")
 
     async def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
-                    timeout: float = 30.0, house: str = "small", token: str = "") -> EpisodeInfo:
+                    timeout: float = 30.0, house: str = "small", token: str = "",
+                    turns: bool | None = None) -> EpisodeInfo:
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
-                             house=house, token=token)
+                             house=house, token=token, turns=turns)
         return await self._request(req, EpisodeInfo, timeout, TeamKeys.RESET)
 
     async def info(self, timeout: float = 5.0) -> EpisodeInfo:

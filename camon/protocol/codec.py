@@ -13,7 +13,7 @@ from typing import TypeVar
 import msgspec
 
 # 2: observations carry depth in millimetres and zstd-packed images.
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 
 
 class MalformedMessage(ValueError):

@@ -29,6 +29,11 @@ class EpisodeRequest(Message):
     robot: int = 0  # for observe
     house: HouseSize = "small"
     token: str = ""  # a reset's operator token, when the simulator has one (CAMON_OPERATOR_TOKEN)
+    # Lockstep only: the robots of a round take turns in id order (the next
+    # one sees its observation once the one before has acted), so that the
+    # team's messages happen in one order. None keeps the simulator's setting;
+    # an environment that sends every robot's action at once turns it off.
+    turns: bool | None = None
 
 
 class RoomInfo(Message):
@@ -50,6 +55,7 @@ class EpisodeInfo(Message):
     rooms: list[RoomInfo]
     house: HouseSize = "small"
     camera: Camera | None = None  # the robots' camera (their images' size, field of view, depth range)
+    turns: bool = False  # lockstep in turns (EpisodeRequest.turns): the team protocol runs on rounds
 
 
 class ErrorReply(Message):

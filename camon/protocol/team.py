@@ -83,6 +83,7 @@ class Claim(Message):
     # How the holder came to lead (the leader timeline): a grant, the
     # bootstrap, leading alone, a refutation, a supersession, a grant taken back.
     why: ClaimWhy = ""
+    round: int = -1  # the claimant's round when it took the lead (its step; -1: not known)
 
 
 class Interrupt(Message):

@@ -68,7 +68,10 @@ async def _served(session, team: str, robots: int, seed: int, total: int, warmup
                 sizes.append(len(sample.payload))
 
         counter = asyncio.get_running_loop().create_task(count())
-        info = await sim.reset(seed, robots, 3, total)
+        # Not in turns: this measures the simulator serving robots that all
+        # act at once; turns (the team's determinism) cost what the robots'
+        # thinking costs one after the other, measured by `camon eval`.
+        info = await sim.reset(seed, robots, 3, total, turns=False)
         start: tuple[float, int] | None = None
         end: tuple[float, int] | None = None
         deadline = time.monotonic() + 30 + total * robots * 0.2
@@ -100,7 +103,8 @@ def bench_sim(robot_counts: list[int], seed: int, rounds: int, width: int, heigh
         raw = raw_render_rate(n, seed, rounds, width, height)
         served, obs_bytes = served_rate(n, seed, rounds, width, height)
         raw = max(raw, raw_render_rate(n, seed, rounds, width, height))
-        params = {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed, "clock": "lockstep"}
+        params = {"robots": n, "width": width, "height": height, "rounds": rounds, "seed": seed, "clock": "lockstep",
+                  "turns": False}
         rows.append(row("sim_steps_per_s", served, "robot-steps/s", raw,
                         {**params, "limit_is": "raw in-process render loop"}))
         rows.append(row("obs_bytes_per_step", obs_bytes, "bytes", raw_observation_bytes(width, height),

@@ -51,6 +51,8 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=3)
     p.add_argument("--width", type=int, default=320)
     p.add_argument("--height", type=int, default=240)
+    p.add_argument("--turns", action="store_true",
+                   help="lockstep in turns: act for each robot as its observation comes, and check their order")
     args = p.parse_args()
     keys = Keys(args.team)
     report: dict = {"errors": [], "steps": {}, "poses": {}}
@@ -65,27 +67,59 @@ def main() -> int:
         pubs = {r: session.declare_publisher(keys.act(r), congestion_control=zenoh.CongestionControl.BLOCK)
                 for r in range(args.robots)}
         time.sleep(0.5)  # the simulator sees the liveliness tokens before the reset
-        info = sim.reset(args.seed, args.robots, 3, args.steps, clock=args.clock)
+        # All at once (every action of a round, then every observation) unless
+        # --turns: one robot at a time, as the simulator releases them.
+        info = sim.reset(args.seed, args.robots, 3, args.steps, clock=args.clock, turns=args.turns)
         report["episode"] = info.episode
         last: dict[int, Observation] = {r: sim.observe(r) for r in range(args.robots)}
         for r, o in last.items():
             if o.step != 0:
                 report["errors"].append(f"robot {r} starts at step {o.step}")
-        for step in range(args.steps):
-            sent = {}
-            for r in range(args.robots):
-                action = PATTERN[(step + r) % len(PATTERN)]
-                sent[r] = action
-                pubs[r].put(encode(Action(episode=info.episode, robot=r, step=step, action=action)))
-            got: dict[int, Observation] = {}
+        def act(r: int, step: int) -> None:
+            sent[r] = PATTERN[(step + r) % len(PATTERN)]
+            pubs[r].put(encode(Action(episode=info.episode, robot=r, step=step, action=sent[r])))
+
+        def take(step: int, got: dict[int, Observation], want: int) -> None:
             deadline = time.monotonic() + 30
-            while len(got) < args.robots and time.monotonic() < deadline:
+            while len(got) < want and time.monotonic() < deadline:
                 try:
                     o = decode(inbox.get(timeout=1.0), Observation)
                 except queue.Empty:
                     continue
-                if o.episode == info.episode and o.step == step + 1:
+                if o.episode == info.episode and o.step == step:
+                    if args.turns and not o.done and o.robot != len(got):
+                        report["errors"].append(f"step {step}: robot {o.robot}'s turn after {sorted(got)}")
                     got[o.robot] = o
+
+        sent: dict[int, str] = {}
+        if args.turns:
+            # The first round: robot r's observation only once robot r-1 has
+            # acted (the reset's own observations were queried above).
+            turn: dict[int, Observation] = {}
+            for r in range(args.robots):
+                take(0, turn, r + 1)
+                if len(turn) != r + 1:
+                    report["errors"].append(f"step 0: no turn for robot {r}")
+                    break
+                act(r, 0)
+        for step in range(args.steps):
+            if not args.turns:
+                for r in range(args.robots):
+                    act(r, step)
+            got: dict[int, Observation] = {}
+            nxt: dict[int, str] = {}
+            if args.turns and step + 1 < args.steps:
+                for r in range(args.robots):
+                    take(step + 1, got, r + 1)
+                    if len(got) != r + 1:
+                        break
+                    time.sleep(0.01)  # nothing more may come until robot r acts
+                    if not inbox.empty():
+                        report["errors"].append(f"step {step + 1}: an observation before robot {r} acted")
+                    nxt[r] = PATTERN[(step + 1 + r) % len(PATTERN)]
+                    pubs[r].put(encode(Action(episode=info.episode, robot=r, step=step + 1, action=nxt[r])))
+            else:
+                take(step + 1, got, args.robots)  # with turns, the last: every robot's at once (done)
             if len(got) < args.robots:
                 report["errors"].append(f"step {step}: observations of {sorted(got)} only")
                 break
@@ -103,6 +137,7 @@ def main() -> int:
                 if a in ("left", "right") and (moved > 1e-9 or abs(abs(dyaw) - math.radians(30)) > 1e-6):
                     report["errors"].append(f"robot {r} step {o.step}: turn gave {moved} m, {dyaw} rad")
                 last[r] = o
+            sent.update(nxt)
             if report["errors"]:
                 break
         report["steps"] = {r: o.step for r, o in last.items()}

@@ -31,9 +31,9 @@ class RawSim:
             time.sleep(0.1)
 
     def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
-              house: str = "small") -> EpisodeInfo:
+              house: str = "small", turns: bool | None = None) -> EpisodeInfo:
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
-                             house=house)
+                             house=house, turns=turns)
         return self._get(self.keys.reset, req, EpisodeInfo, 30.0)
 
     def info(self) -> EpisodeInfo:
