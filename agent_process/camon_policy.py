@@ -4,6 +4,7 @@ rooms, planner) and its team over the bus (camon.team)."""
 from __future__ import annotations
 
 import logging
+import time
 
 from camon.bus import Bus
 from camon.planning import Planner
@@ -19,11 +20,11 @@ BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exi
 
 
 class CamonPolicy:
-    def __init__(self, bus: Bus, robot: int, args, supervise=None):
+    def __init__(self, bus: Bus, robot: int, args):
         self.bus = bus
         self.id = robot
         self.args = args
-        self.supervise = supervise
+        self.round = 0  # the step of the observation being acted on: the team's clock in lockstep
         self.team: TeamRuntime | None = None
         self.agent: Agent | None = None
         self.report = None  # the last episode's final telemetry
@@ -48,8 +49,13 @@ class CamonPolicy:
         self.close()
         cam = info.camera or Camera()  # the simulator's (`camon-sim --width/--height`)
         planner = self._planner()
-        self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.args.organization, planner)
-        self.team.start(self.supervise)
+        # In the simulator's turns the team protocol runs on rounds, so that the
+        # episode does not depend on how fast anything ran.
+        lockstep = info.clock == "lockstep" and info.turns
+        self.round = 0
+        self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.args.organization, planner,
+                                clock=(lambda: float(self.round)) if lockstep else time.monotonic, lockstep=lockstep)
+        self.team.start()
         seed = robot_seed(self.args.seed if self.args.seed is not None else info.seed, self.id)
         self.agent = Agent(self.id, info.goals, planner=planner, team=self.team, camera=cam,
                            max_steps=info.max_steps, seed=seed, describer=self._describer())
@@ -58,6 +64,7 @@ class CamonPolicy:
 
     async def act(self, obs: Observation) -> str:
         team, agent = self.team, self.agent
+        self.round = obs.step
         team.apply_pending(agent)
         if obs.step == BOOTSTRAP_STEP:
             await team.maybe_bootstrap()

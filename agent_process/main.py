@@ -82,7 +82,7 @@ async def _run(session, keys: Keys, args, thread_stop) -> int:
         if args.policy == "camon":
             from agent_process.camon_policy import CamonPolicy
 
-            loop.policy = CamonPolicy(bus, args.id, args, supervise=loop.supervise)
+            loop.policy = CamonPolicy(bus, args.id, args)
         else:
             loop.policy = MaplessPolicy(POLICIES[args.policy], args.id, args.seed)
         rc = await loop.run(stop)

@@ -31,7 +31,7 @@ async def _episode(agents: int, steps: int, organization: str) -> tuple[Score, l
     for rid in range(agents):
         bus = LocalBus(net)
         loop = RobotLoop(bus, rid, None, wait_s=10, obs_timeout_s=30)
-        loop.policy = CamonPolicy(bus, rid, _args(organization=organization), supervise=loop.supervise)
+        loop.policy = CamonPolicy(bus, rid, _args(organization=organization))
         loops.append(loop)
     tasks = [asyncio.create_task(sim.run(stop))] + [asyncio.create_task(lp.run(stop)) for lp in loops]
     await asyncio.sleep(0.05)  # the robots' tokens are there before the reset, as with camon run

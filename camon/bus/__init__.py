@@ -77,15 +77,29 @@ class Subscription(Generic[T]):
         self._q: asyncio.Queue = asyncio.Queue()
         self._closer = closer
         self._sink: tuple[asyncio.Queue, str] | None = None
+        self._handler: Callable[[T], None] | None = None
         self.closed = False
 
     def push(self, item: T) -> None:  # in the loop
         if self.closed:
             return
-        if self._sink is not None:
+        if self._handler is not None:
+            self._handler(item)
+        elif self._sink is not None:
             self._sink[0].put_nowait((self._sink[1], item))
         else:
             self._q.put_nowait(item)
+
+    def handle_with(self, handler: Callable[[T], None]) -> None:
+        """From now on call `handler(item)` as each item arrives, in the
+        loop, before anything that arrived after it is delivered anywhere:
+        a message is handled before a later one is even queued (a leader's
+        interrupt before the observation that follows it)."""
+        while not self._q.empty():
+            item = self._q.get_nowait()
+            if item is not _END:
+                handler(item)
+        self._handler = handler
 
     def forward_to(self, inbox: asyncio.Queue, tag: str) -> None:
         """From now on deliver every item as (tag, item) straight into

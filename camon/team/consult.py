@@ -12,6 +12,8 @@ from __future__ import annotations
 import asyncio
 import logging
 
+import msgspec
+
 from camon.protocol import (
     AskReply,
     AskRequest,
@@ -72,6 +74,10 @@ class Consultations:
                 return await self._decide_self(ctx, p, status, alive), "self"
             if target == "leader" and who is None:
                 await self.maybe_bootstrap()
+                if self.lockstep and not lead.leading:
+                    # No leader yet, and none can come within this turn: the
+                    # bootstrapper takes the lead in its own turn.
+                    return None, "no_leader"
                 await asyncio.sleep(lead.timing.no_leader_wait_s)  # no leader claimed yet
                 continue
             req = lead.make_ask(p, status, ctx.options, recover_from=holder if target == "agent" else None)
@@ -128,6 +134,7 @@ class Consultations:
     # ------------------------------------------------------------- leading
 
     def _became_leader(self, claim: Claim) -> None:
+        claim = msgspec.structs.replace(claim, round=self.agent.step if self.agent is not None else -1)
         self._state = claim.state
         if claim.state is not None:
             self._found |= set(claim.state.found)
@@ -206,11 +213,16 @@ class Consultations:
         if recovering:
             log.warning("robot %d resumed the lead for robot %d after robot %s was lost (epoch %d)", self.me,
                         req.asker, req.recover_from, reply.epoch)
-        # After the reply (the bus sends it when this returns): the asker is not
-        # kept waiting for the interrupts. The leader queryable stays until the
-        # grantee's claim is seen (answering only the grantee meanwhile), so a
-        # lost reply cannot leave the team without anyone answering.
-        asyncio.get_running_loop().call_soon(self._send_interrupts, interrupts)
+        # The leader queryable stays until the grantee's claim is seen
+        # (answering only the grantee meanwhile), so a lost reply cannot leave
+        # the team without anyone answering. In lockstep the interrupts go
+        # before the reply, so they reach their robots before the asker's turn
+        # ends; otherwise after it (the bus sends it when this returns): the
+        # asker is not kept waiting for them.
+        if self.lockstep:
+            self._send_interrupts(interrupts)
+        else:
+            asyncio.get_running_loop().call_soon(self._send_interrupts, interrupts)
         return True, encode(reply)
 
     def _send_interrupts(self, interrupts: list[Interrupt]) -> None:

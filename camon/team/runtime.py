@@ -5,11 +5,17 @@ interface; this module never touches the simulator.
 
 Everything runs on the process's one asyncio loop: the robot's loop awaits
 `decide`; the bus runs the handlers of `leader/ask/*`, `agent/<id>/ask/*` and
-`agent/<id>/status/*` as tasks; `start()` starts one task per subscription
-(claims, interrupts, teammates' liveliness). The leadership state machine is
-only ever called between awaits, so it needs no lock. Time comes from
-`clock` and every timing rule is the state machine's (`Timing`,
+`agent/<id>/status/*` as tasks; claims, interrupts and teammates' liveliness
+are handled as they arrive, in their order of arrival. The leadership state
+machine is only ever called between awaits, so it needs no lock. Time comes
+from `clock` and every timing rule is the state machine's (`Timing`,
 `Consultation`): this module only moves messages.
+
+Lockstep (the simulator's turns): `clock` counts rounds and the timing is
+`Timing.lockstep()`; a robot decides only in its turn, and what its decision
+makes others do (interrupts, the new leader's claim) goes out before its
+turn ends, so each robot sees the same messages before its next turn on
+every run.
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ from camon.team.consult import Consultations
 from camon.team.leadership import Leadership, Timing
 
 log = logging.getLogger("camon.runtime")
+BOOTSTRAP_WAIT_S = 30.0  # lockstep: how long the bootstrap waits for every robot's token
+BOOTSTRAP_TRIES = 3  # lockstep: status requests until every live robot answered
 
 
 @dataclass
@@ -69,15 +77,16 @@ class TeamRuntime(Consultations, Baselines):
 
     def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
                  planner: Planner | None = None, clock: Callable[[], float] = time.monotonic,
-                 timing: Timing | None = None):
+                 timing: Timing | None = None, lockstep: bool = False):
         self.org = Organization.parse(organization)
         self.bus = bus
         self.me = robot
         self.goals = list(goals)
         self.agents = agents
         self.clock = clock
+        self.lockstep = lockstep
         self.planner = planner or Planner(robot=robot)
-        self.lead = Leadership(robot, goals, agents, timing)
+        self.lead = Leadership(robot, goals, agents, timing or (Timing.lockstep() if lockstep else None))
         self.stats = RuntimeStats()
         self.agent: Agent | None = None
         self._found: set[str] = set()
@@ -91,15 +100,11 @@ class TeamRuntime(Consultations, Baselines):
         self._watched: set[int] = set()
         self._subs: list[Subscription] = []
         self._handles: list = []
-        self._tasks: list[asyncio.Task] = []
-        self._supervise = None
         if self.org == Organization.FIXED_LEADER and robot == 0:
             self.lead.lead_at(1, GlobalState())
 
-    def start(self, supervise: Callable[[asyncio.Task], asyncio.Task] | None = None) -> None:
-        """Declare the team's keys and start listening (inside the loop).
-        `supervise` is given each listening task (the robot exits if one dies)."""
-        self._supervise = supervise
+    def start(self) -> None:
+        """Declare the team's keys and start listening (inside the loop)."""
         if self.org == Organization.INDEPENDENT:
             return
         bus = self.bus
@@ -111,16 +116,15 @@ class TeamRuntime(Consultations, Baselines):
             self._listen(bus.subscribe(TeamKeys.interrupt(self.me, "*"), "interrupt"), self._on_interrupt)
 
     def _listen(self, sub: Subscription, handler: Callable) -> None:
-        async def consume() -> None:
-            async for item in sub:
-                try:
-                    handler(item)
-                except Exception:  # one bad message must not stop the listening
-                    log.exception("handling %s failed", item[0])
+        def handle(item) -> None:
+            try:
+                handler(item)
+            except Exception:  # one bad message must not stop the listening
+                self.stats.dropped["handler_error"] += 1
+                log.exception("handling %s failed", item[0])
 
         self._subs.append(sub)
-        task = asyncio.get_running_loop().create_task(consume(), name=f"team-{handler.__name__.strip('_')}")
-        self._tasks.append(self._supervise(task) if self._supervise is not None else task)
+        sub.handle_with(handle)
 
     def attach(self, agent: Agent) -> None:
         self.agent = agent
@@ -190,6 +194,25 @@ class TeamRuntime(Consultations, Baselines):
         alive = self.alive()
         if not self.lead.is_bootstrapper(alive):
             return
+        if self.lockstep:
+            # From every robot of the team, or the first S_g would depend on
+            # who was up in time. A robot missing for this long is not coming.
+            loop = asyncio.get_running_loop()
+            until = loop.time() + BOOTSTRAP_WAIT_S
+            while len(self.alive()) < self.agents and loop.time() < until:
+                await asyncio.sleep(0.05)
+        statuses = await self._statuses()
+        for _ in range(BOOTSTRAP_TRIES - 1):
+            if not self.lockstep or {s.robot for s in statuses} >= self.alive():
+                break
+            statuses = await self._statuses()
+        claim = self.lead.bootstrap(statuses, self.alive())
+        if claim is not None:
+            log.info("robot %d leads at epoch %d (bootstrap from %d statuses)", self.me, claim.epoch, len(statuses))
+            self._became_leader(claim)
+
+    async def _statuses(self) -> list[Status]:
+        """This robot's status and every teammate's that answers."""
         statuses = [self.status()]
         for r in await self.bus.request(TeamKeys.status("*", self.me), b"", "status_get", timeout=1.0):
             if r.ok:
@@ -198,12 +221,9 @@ class TeamRuntime(Consultations, Baselines):
                 except MalformedMessage:
                     self.stats.malformed["status"] += 1
                     continue
-                if st.robot != self.me:
+                if st.robot != self.me and st.robot not in {s.robot for s in statuses}:
                     statuses.append(st)
-        claim = self.lead.bootstrap(statuses, self.alive())
-        if claim is not None:
-            log.info("robot %d leads at epoch %d (bootstrap from %d statuses)", self.me, claim.epoch, len(statuses))
-            self._became_leader(claim)
+        return statuses
 
     # ------------------------------------------------------------- deciding
 
@@ -302,8 +322,6 @@ class TeamRuntime(Consultations, Baselines):
 
     def close(self) -> None:
         self._closed = True
-        for t in self._tasks:
-            t.cancel()
         for sub in self._subs:
             sub.close()
         for h in self._handles:

@@ -73,7 +73,8 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             double += d + f
         if (c.epoch, c.holder) not in seen:
             seen.add((c.epoch, c.holder))
-            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "t": round(ts, 3),
+            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "round": c.round,
+                            "t": round(ts, 3),
                             "why": c.why})
     for entry in chaos:
         after = sorted(a for a in all_asks if a[0] >= entry["t"])

@@ -1,0 +1,90 @@
+"""Lockstep episodes are a function of their configuration: the same
+`camon run --clock lockstep` three times, once beside a CPU hog, gives the
+same result JSON apart from timestamps and latencies, for the organizations
+that talk (real simulator and robot processes over Zenoh)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+BIN = os.path.dirname(sys.executable)
+CAMON = os.path.join(BIN, "camon")
+HOG = "import time\nwhile True: sum(range(10000))"
+
+
+def comparable(result: dict) -> dict:
+    """The result without what measures time: timestamps, latencies, the
+    wall time, where the logs went, and the top-down frames (a stream at
+    --frame-hz of the wall clock, counted on the wire)."""
+    r = json.loads(json.dumps(result))
+    r.pop("wall_s")
+    r["config"].pop("log_dir")
+    for leader in r["leaders"]:
+        leader.pop("t")
+    comm = r["comm"]
+    comm.pop("ask_latency_ms")
+    comm["ask_log"] = [[outcome, robot] for _t, _ms, outcome, robot in comm["ask_log"]]
+    for part in ("messages", "bytes"):
+        comm["wire"][part].pop("frame", None)
+    return r
+
+
+def differences(a, b, path: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for k in sorted(set(a) | set(b)) for d in differences(a.get(k), b.get(k), f"{path}.{k}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b, strict=True)) for d in differences(x, y, f"{path}[{i}]")]
+    return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
+def run_episode(tmp_path, organization: str, i: int) -> dict:
+    team = f"det{os.getpid()}{organization.replace('-', '')}"  # the same in every run: it is in the result
+    out = tmp_path / f"{organization}{i}.json"
+    r = subprocess.run([CAMON, "run", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--house", "small",
+                        "--max-steps", "80", "--organization", organization, "--team", team, "--quiet",
+                        "--out", str(out), "--log-dir", str(tmp_path / f"logs-{organization}{i}")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_comparable_drops_only_what_measures_time():
+    result = {"wall_s": 1.0, "config": {"log_dir": "/x", "seed": 3}, "leaders": [{"epoch": 1, "t": 5.0}],
+              "comm": {"ask_latency_ms": {}, "ask_log": [[1.0, 2.0, "leader", 1]],
+                       "wire": {"messages": {"frame": 3, "claim": 2}, "bytes": {"frame": 9}}},
+              "metrics": {"spl": 0.5}}
+    other = json.loads(json.dumps(result))
+    other["wall_s"], other["leaders"][0]["t"], other["comm"]["ask_log"][0][:2] = 9.0, 7.0, [3.0, 4.0]
+    other["comm"]["wire"]["messages"]["frame"] = 30
+    assert differences(comparable(result), comparable(other)) == []
+    for change in (lambda r: r["metrics"].update(spl=0.6), lambda r: r["leaders"][0].update(epoch=2),
+                   lambda r: r["comm"]["ask_log"][0].__setitem__(2, "self"),
+                   lambda r: r["comm"]["wire"]["messages"].update(claim=3)):
+        changed = json.loads(json.dumps(result))
+        change(changed)
+        assert differences(comparable(result), comparable(changed)) != []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("organization", ["camon", "broadcast", "fixed-leader"])
+def test_lockstep_episode_is_the_same_three_times_even_under_load(tmp_path, organization):
+    results = [run_episode(tmp_path, organization, 0), run_episode(tmp_path, organization, 1)]
+    # The third beside a hog on every core: the robots' timing changes, the episode must not.
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(os.cpu_count() or 2)]
+    try:
+        results.append(run_episode(tmp_path, organization, 2))
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    base = comparable(results[0])
+    # The episode has something to agree on: decisions went through the team.
+    assert base["comm"]["consultations"] >= 4 and base["comm"]["messages"] > 0
+    if organization == "camon":
+        assert base["comm"]["handoffs"] >= 2
+        assert all(leader["round"] >= 0 for leader in base["leaders"])
+    for i, other in enumerate(results[1:], start=1):
+        assert differences(base, comparable(other)) == [], f"run {i} differs from run 0"
