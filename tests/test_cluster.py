@@ -7,9 +7,9 @@ loopback), so nothing is reachable from outside and nothing outlives the
 test: when the namespace's first process ends, the kernel ends the rest.
 Needs root and util-linux's unshare (CI runs as root); skipped otherwise.
 
-The rows compared are the organization without team messages and the greedy
-explorer, whose episodes are a function of their seed today; the team
-organizations' episodes are not yet (issue 14's lockstep clock).
+The rows compared are the CAMON team's (lockstep in turns: an episode is a
+function of its configuration, whichever worker runs it and whatever else
+runs beside it) and the greedy explorer's.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import tempfile
 import pytest
 
 BIN = os.path.dirname(sys.executable)
-ARGS = "--organizations independent --agents 2 --seeds 0-1 --max-steps 150 --house small --goals 2"
+ARGS = "--organizations camon --agents 2 --seeds 0-1 --max-steps 150 --house small --goals 2"
 
 
 def _rows(path) -> list[dict]:
@@ -63,11 +63,13 @@ trap '"{BIN}/ray" stop --force > /dev/null 2>&1' EXIT
     logs = "\n".join(f"--- {p.name}\n{p.read_text()[-2000:]}" for p in sorted(tmp_path.glob("*.log")))
     assert r.returncode == 0, r.stdout + r.stderr + logs
     cluster, local = tmp_path / "cluster", tmp_path / "local"
-    assert len(list((cluster / "episodes").glob("*.json"))) == 4  # 2 seeds x (independent, greedy)
+    assert len(list((cluster / "episodes").glob("*.json"))) == 4  # 2 seeds x (camon, greedy)
     assert "on its worker" in (tmp_path / "cluster.log").read_text()
     assert (cluster / "table.md").read_text() == (local / "table.md").read_text()
     assert _rows(cluster / "table.json") == _rows(local / "table.json")
     rows = _rows(local / "table.json")
     assert any(row["progress"] > 0 for row in rows), rows  # a table with something in it
+    camon = next(row for row in rows if row["organization"] == "camon")
+    assert camon["messages"] > 0, camon  # a team that talked
     # A cluster nobody serves: a clear error, exit 1.
     assert "cannot join the Ray cluster at 127.0.0.1:1" in (tmp_path / "nobody.log").read_text()
