@@ -100,6 +100,38 @@ def test_cost_field_keeps_off_walls():
     assert np.isfinite(mid) and mid < edge
 
 
+def test_banded_cost_field_gives_the_same_steps_as_the_whole_field():
+    # A room with walls and pillars; goals near and far, robots all over it.
+    import cv2
+
+    from camon.robot.motion import ROBOT_RADIUS
+
+    rng = np.random.default_rng(4)
+    rows = ["#" * 80] + ["#" + "." * 78 + "#"] * 58 + ["#" * 80]
+    a = np.array([[ch != "#" for ch in r] for r in rows])
+    a[10:50, 40] = False  # a wall with a way round it
+    for _ in range(25):
+        r, c = rng.integers(3, 57), rng.integers(3, 77)
+        a[r:r + 3, c:c + 3] = False
+    g = PlanGrid(a, 0.1, 0.0, 0.0, a.copy(), None)
+    g.clearance = cv2.distanceTransform(a.astype(np.uint8), cv2.DIST_L2, 5) * g.res
+    g.traversable = g.clearance > ROBOT_RADIUS
+    same = narrower = 0
+    for _ in range(60):
+        goal = np.zeros_like(g.traversable)
+        gr, gc = rng.integers(2, 58), rng.integers(2, 78)
+        goal[gr - 1:gr + 2, gc - 1:gc + 2] = True
+        goal &= g.traversable
+        x, y, yaw = rng.uniform(0.3, 7.7), rng.uniform(0.3, 5.7), rng.uniform(-3.1, 3.1)
+        full, banded = cost_field(g, goal), cost_field(g, goal, (x, y))
+        inside = np.isfinite(banded)
+        assert np.array_equal(full[inside], banded[inside])  # exact where it reached
+        narrower += int(inside.sum() < np.isfinite(full).sum())
+        same += next_action(g, full, x, y, yaw) == next_action(g, banded, x, y, yaw)
+    assert same == 60
+    assert narrower >= 30  # the band did cut the work
+
+
 def test_nearest_room_point_and_midterm_goal():
     smap = SemanticMap()
     smap.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)

@@ -277,3 +277,18 @@ def test_bench_perception_json():
                        for s in ("p50", "p95")}
     for x in rows:
         assert x["value"] > 0 and x["limit"] > 0 and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01)
+
+
+def test_cells_by_label_is_argwhere_of_each_label_in_one_pass():
+    import cv2
+
+    from camon.robot.perception.mapping import cells_by_label
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        n, lab = cv2.connectedComponents((rng.random((60, 80)) < 0.3).astype(np.uint8), connectivity=8)
+        got = cells_by_label(lab, n)
+        assert len(got) == n - 1
+        for k in range(1, n):
+            assert np.array_equal(got[k - 1], np.argwhere(lab == k))
+    assert cells_by_label(np.zeros((4, 4), np.int32), 1) == []

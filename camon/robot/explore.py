@@ -92,7 +92,8 @@ class Exploration:
                 break
         if not goal.any():
             return Step("noop", reachable=False)
-        return self._follow(next_action(grid, cost_field(grid, goal), *self.pose, tolerance_m=0.3), None)
+        x, y, _ = self.pose
+        return self._follow(next_action(grid, cost_field(grid, goal, (x, y)), *self.pose, tolerance_m=0.3), None)
 
     def _grid(self, extra: list[tuple[float, float]] = ()) -> PlanGrid:
         """The planning grid of this step (built once per step and target)."""

@@ -107,7 +107,8 @@ class GoalApproach:
         if not target.any():
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
             return None
-        step = self._follow(next_action(grid, cost_field(grid, target), x, y, yaw, tolerance_m=0.05), "goto_object")
+        step = self._follow(next_action(grid, cost_field(grid, target, (x, y)), x, y, yaw, tolerance_m=0.05),
+                            "goto_object")
         if step.reached:
             near = dists <= d + 0.3
             turn = turn_towards(yaw, math.atan2(float(wy[near].mean()) - y, float(wx[near].mean()) - x))

@@ -20,7 +20,7 @@ import numpy as np
 import skfmm
 
 from camon.protocol import ROBOT_RADIUS
-from camon.robot.perception.mapping import SemanticMap
+from camon.robot.perception.mapping import SemanticMap, cells_by_label
 
 CLEARANCE = 0.04  # kept free around the robot's body on top of its radius
 FORWARD_M = 0.25
@@ -105,23 +105,45 @@ def distance_field(traversable: np.ndarray, goal: np.ndarray, res: float) -> np.
     return out
 
 
-def cost_field(grid: PlanGrid, goal: np.ndarray) -> np.ndarray:
+def cost_field(grid: PlanGrid, goal: np.ndarray, start: tuple[float, float] | None = None) -> np.ndarray:
     """Like distance_field, but slower near obstacles (full speed from 0.5 m
     of clearance), so paths keep to the middle of free space and do not hug
-    corners that a 30-degree turn cannot follow."""
+    corners that a 30-degree turn cannot follow.
+
+    With `start` (the robot's position, on a traversable cell), the march
+    stops a little beyond the robot (a narrow band; cells outside it are
+    inf), widened until the robot's cell is inside it. Fast marching settles cells in order of their
+    time, so every cell inside the band has its exact value, and the path
+    from the robot only ever descends: `next_action` gives the same step as
+    on the whole field, at a fraction of the cost when the goal is near."""
     if grid.clearance is None or not goal.any():
         return distance_field(grid.traversable, goal, grid.res)
     speed = np.clip((grid.clearance - ROBOT_RADIUS) / 0.3, 0.25, 1.0)
     phi = np.ma.MaskedArray(np.where(goal, -1.0, 1.0), mask=~(grid.traversable | goal))
-    try:
-        t = skfmm.travel_time(phi, speed, dx=grid.res, order=1)
-    except ValueError:
-        out = np.full(goal.shape, np.inf)
+    band = None
+    r, c = grid.cell(*start) if start is not None else (-1, -1)
+    if grid.inside(r, c) and grid.traversable[r, c]:
+        # (On a blocked cell next_action starts from its neighbours, over the
+        # whole field: no band.)
+        gr, gc = np.nonzero(goal)
+        # Travel time is at least the straight distance (speed <= 1); the
+        # first band allows some detour and the slow lanes by the walls.
+        band = 2.0 * float(np.sqrt(np.min((gr - r) ** 2 + (gc - c) ** 2))) * grid.res + 1.0
+    while True:
+        try:
+            if band is None:
+                t = skfmm.travel_time(phi, speed, dx=grid.res, order=1)
+            else:
+                t = skfmm.travel_time(phi, speed, dx=grid.res, order=1, narrow=band)
+        except ValueError:
+            out = np.full(goal.shape, np.inf)
+            out[goal] = 0.0
+            return out
+        out = np.asarray(np.ma.filled(t, np.inf), dtype=np.float64) + 0.5 * grid.res
         out[goal] = 0.0
-        return out
-    out = np.asarray(np.ma.filled(t, np.inf), dtype=np.float64) + 0.5 * grid.res
-    out[goal] = 0.0
-    return out
+        if band is None or np.isfinite(out[r, c]):
+            return out
+        band = None if band * 2 > grid.res * sum(goal.shape) * 4 else band * 2  # then the whole field
 
 
 def descend(dist: np.ndarray, start: tuple[int, int], length_cells: int) -> list[tuple[int, int]]:
@@ -290,11 +312,12 @@ def frontier_targets(smap: SemanticMap, min_cells: int = 6) -> list[tuple[float,
     f = frontier_cells(smap)
     n, lab, stats, cents = cv2.connectedComponentsWithStats(f.astype(np.uint8), connectivity=8)
     out = []
+    by_label = cells_by_label(lab, n)
     for k in range(1, n):
         size = int(stats[k, cv2.CC_STAT_AREA])
         if size < min_cells:
             continue
-        cells = np.argwhere(lab == k)
+        cells = by_label[k - 1]
         mid = cells[np.argmin(((cells - cells.mean(axis=0)) ** 2).sum(axis=1))]
         wx, wy = smap.cell_to_world(mid[0], mid[1])
         out.append((float(wx), float(wy), size))

@@ -302,3 +302,15 @@ class SemanticMap:
 
     def category_mask(self, category: str) -> np.ndarray:
         return self.category[OBJECT_CATEGORIES.index(category)]
+
+
+def cells_by_label(lab: np.ndarray, n: int) -> list[np.ndarray]:
+    """The (row, col) cells of each label 1..n-1 of a label image, each in
+    row-major order like `np.argwhere(lab == k)`, from one pass over the
+    image instead of one per label (a map has dozens of frontier clusters)."""
+    rr, cc = np.nonzero(lab)
+    ks = lab[rr, cc]
+    order = np.argsort(ks, kind="stable")
+    cells = np.stack([rr[order], cc[order]], axis=1)
+    bounds = np.searchsorted(ks[order], np.arange(1, n + 1))
+    return [cells[bounds[k - 1]:bounds[k]] for k in range(1, n)]

@@ -17,7 +17,7 @@ import numpy as np
 from skimage.morphology import skeletonize
 
 from camon.protocol import ROBOT_RADIUS
-from camon.robot.perception.mapping import SemanticMap
+from camon.robot.perception.mapping import SemanticMap, cells_by_label
 
 MIN_SPUR_M = 0.5
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -49,11 +49,12 @@ def skeleton_graph(nav: np.ndarray, res: float, min_spur_m: float = MIN_SPUR_M) 
     # Neighbouring junction pixels are one junction.
     n_lab, lab = cv2.connectedComponents(is_node.astype(np.uint8), connectivity=8)
     centre: dict[int, tuple[int, int]] = {}
+    by_label = cells_by_label(lab, n_lab)
     for k in range(1, n_lab):
-        cells = np.argwhere(lab == k)
+        cells = by_label[k - 1]
         mid = cells[np.argmin(((cells - cells.mean(axis=0)) ** 2).sum(axis=1))]
         centre[k] = (int(mid[0]), int(mid[1]))
-        kinds = count[lab == k]
+        kinds = count[cells[:, 0], cells[:, 1]]
         g.add_node(centre[k], kind="end" if len(cells) == 1 and kinds[0] <= 1 else "junction")
     h, w = sk.shape
     visited = np.zeros_like(sk)
@@ -88,7 +89,7 @@ def skeleton_graph(nav: np.ndarray, res: float, min_spur_m: float = MIN_SPUR_M) 
             path.append(cur)
 
     for k in range(1, n_lab):
-        for r, c in np.argwhere(lab == k):
+        for r, c in by_label[k - 1]:
             for dr, dc in _NEIGHBOURS:
                 q = (r + dr, c + dc)
                 if 0 <= q[0] < h and 0 <= q[1] < w and sk[q] and lab[q] == 0 and not visited[q]:
