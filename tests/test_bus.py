@@ -100,3 +100,24 @@ def test_gets_end_with_their_replies_or_when_given_up(endpoint):
 
     with open_session(make_config("peer", listen=[endpoint])) as session:
         asyncio.run(main(session))
+
+
+def test_a_handled_subscription_runs_its_handler_before_later_items_are_queued():
+    from camon.bus import Subscription
+
+    async def scenario() -> list:
+        order: list = []
+        inbox: asyncio.Queue = asyncio.Queue()
+        handled, forwarded = Subscription(), Subscription()
+        handled.push("queued before")
+        forwarded.forward_to(inbox, "obs")
+        handled.handle_with(lambda item: order.append(("handled", item, inbox.qsize())))
+        handled.push("interrupt")
+        forwarded.push("observation")
+        handled.push("claim")
+        while not inbox.empty():
+            order.append(("inbox", *inbox.get_nowait()))
+        return order
+
+    assert asyncio.run(scenario()) == [("handled", "queued before", 0), ("handled", "interrupt", 0),
+                                       ("handled", "claim", 1), ("inbox", "obs", "observation")]

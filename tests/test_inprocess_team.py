@@ -66,3 +66,54 @@ def test_a_camon_team_and_the_simulator_on_one_loop():
 def test_independent_robots_on_one_loop():
     final, _ = asyncio.run(_episode(2, 30, "independent"))
     assert final.done and [r.steps for r in final.robots] == [30, 30]
+
+
+def test_lockstep_turns_release_one_robot_at_a_time_in_id_order():
+    from camon.protocol import Action, Observation, encode
+
+    async def scenario() -> list[tuple[int, int]]:
+        net = LocalBus.Net()
+        sim = SimServer(LocalBus(net), "t", WorldConfig(num_robots=3, camera=Camera(width=64, height=48)),
+                        frame_hz=0)
+        sim.start()
+        client = LocalBus(net)
+        seen: list[tuple[int, int]] = []
+        subs = [client.subscribe(TeamKeys.obs(r), "obs") for r in range(3)]
+        for sub in subs:
+            sub.handle_with(lambda s: seen.append((decode(s.payload, Observation).robot,
+                                                   decode(s.payload, Observation).step)))
+        tokens = [client.token(TeamKeys.alive_agent(r)) for r in (0, 2)]  # robot 1 joins late
+        stop = asyncio.Event()
+        task = asyncio.create_task(sim.run(stop))
+        await asyncio.sleep(0.05)
+        info = sim.reset(EpisodeRequest(op="reset", seed=3, agents=3, goals=2, max_steps=5, house="small"))
+        assert info.turns and seen == [(0, 0)]
+
+        def act(r: int, step: int) -> None:
+            client.put(TeamKeys.act(r), encode(Action(episode=info.episode, robot=r, step=step, action="left")),
+                       "act")
+
+        act(0, 0)
+        await asyncio.sleep(0.05)
+        assert seen == [(0, 0)]  # robot 1's turn, and it has not joined: the round waits for it
+        tokens.append(client.token(TeamKeys.alive_agent(1)))
+        await asyncio.sleep(0.05)
+        assert seen[-1] == (1, 0)
+        act(2, 0)  # out of turn: taken, but robot 1 is still the one the round waits for
+        await asyncio.sleep(0.05)
+        assert seen[-1] == (1, 0)
+        act(1, 0)
+        await asyncio.sleep(0.05)
+        assert seen[-1] == (0, 1)  # all acted: the next round, robot 0 first
+        act(0, 1)
+        await asyncio.sleep(0.05)
+        assert seen[-1] == (1, 1)
+        tokens[2].close()  # robot 1 leaves in its turn: robot 2's turn
+        await asyncio.sleep(0.05)
+        assert seen[-1] == (2, 1)
+        stop.set()
+        await task
+        sim.close()
+        return seen
+
+    assert asyncio.run(scenario()) == [(0, 0), (1, 0), (0, 1), (1, 1), (2, 1)]

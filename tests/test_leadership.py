@@ -309,3 +309,14 @@ def test_planner_answers_in_team_room_ids():
     team_ids = {r.id for r in ctx.rooms}
     assert {o.room for o in ctx.asker_options} <= team_ids
     asyncio.run(CommonsensePlanner().coordinate(ctx))
+
+
+def test_a_lockstep_consultation_ends_after_its_asks_not_at_a_deadline():
+    from camon.team.leadership import Consultation, Timing
+
+    t = Timing.lockstep()
+    c = Consultation(t, now=40.0)  # rounds: no round passes while it waits
+    assert [c.open(40.0) for _ in range(t.max_asks + 2)] == [True] * t.max_asks + [False, False]
+    # The realtime one has no bound on asks, only its deadline in seconds.
+    r = Consultation(Timing(), now=0.0)
+    assert all(r.open(1.0) for _ in range(50)) and not r.open(Timing().decide_deadline_s)
