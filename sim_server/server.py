@@ -47,7 +47,8 @@ from sim_server.world import Observation as WorldObservation
 from sim_server.world import World, WorldConfig
 
 log = logging.getLogger("camon.sim")
-TURN_RESEND_S = 5.0  # a turn's observation with no action by then is sent again
+TURN_RESEND_S = 30.0  # a turn's observation with no action by then is sent again (a lost message;
+# a robot thinking that long, a language model say, drops the copy, counted)
 
 
 def to_wire(episode: int, o: WorldObservation) -> Observation:
