@@ -45,8 +45,8 @@ def telemetry(rid: int, step: int, asks_new=(), llm=(), turns=(), sent=None, lea
                          sent=sent or {"ask": 2, "telemetry": 3}, sent_bytes={"ask": 200, "telemetry": 300}))
 
 
-def claim(holder: int, epoch: int, rooms=()) -> bytes:
-    return encode(Claim(holder=holder, epoch=epoch, state=GlobalState(rooms=list(rooms))))
+def claim(holder: int, epoch: int, rooms=(), round: int = -1) -> bytes:
+    return encode(Claim(holder=holder, epoch=epoch, state=GlobalState(rooms=list(rooms)), round=round))
 
 
 def view_with_team() -> tuple[TeamView, Clock]:
@@ -83,17 +83,19 @@ def test_counts_by_kind_and_by_robot_from_the_wire():
 
 def test_leader_timeline_bootstrap_handoff_lost_and_recovery():
     v, clock = view_with_team()
-    v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 1, [RoomRecord(id=0, type="kitchen", centroid=(1.0, 2.0))]))
+    v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 1, [RoomRecord(id=0, type="kitchen", centroid=(1.0, 2.0))],
+                                                 round=11))
     clock.t += 1
-    v.on_sample(f"{ROOT}/leader/claim/1", claim(1, 2))
+    v.on_sample(f"{ROOT}/leader/claim/1", claim(1, 2, round=24))
     v.on_sample(f"{ROOT}/leader/claim/0", claim(0, 1))  # stale: ignored
     clock.t += 1
     v.on_alive("alive/agent/1", False)  # the holder dies
     clock.t += 1
-    v.on_sample(f"{ROOT}/leader/claim/2", claim(2, 3))
+    v.on_sample(f"{ROOT}/leader/claim/2", claim(2, 3, round=40))
     s = v.snapshot()
     assert [e["kind"] for e in s["timeline"]] == ["bootstrap", "handoff", "lost", "recovery"]
     assert s["timeline"][2] == {"t": 1002.0, "kind": "lost", "epoch": 2, "holder": 1, "robot": 1, "leader": True}
+    assert [e.get("round") for e in s["timeline"]] == [11, 24, None, 40]  # the round of each claim
     assert s["leader"] == {"holder": 2, "epoch": 3, "handoffs": 1, "recoveries": 1, "lost": 1}
     assert s["robots"][1]["alive"] is False and s["robots"][1]["lost_at"] == 1002.0
     assert [r["holder"] for r in s["robots"]] == [False, False, True]

@@ -222,7 +222,8 @@ class TeamView:
         else:
             kind = "handoff"
         self.epoch, self.holder = c.epoch, c.holder
-        self.events.append({"t": now, "kind": kind, "epoch": c.epoch, "holder": c.holder, "from": before})
+        self.events.append({"t": now, "kind": kind, "epoch": c.epoch, "holder": c.holder, "from": before,
+                            "round": c.round})
         if c.state is not None:
             self.state_rooms = [{"id": r.id, "type": r.type, "x": r.centroid[0], "y": r.centroid[1],
                                  "explored": round(r.explored, 2), "by": list(r.explored_by)}
