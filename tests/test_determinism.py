@@ -17,8 +17,11 @@ HOG = "import time\nwhile True: sum(range(10000))"
 
 def comparable(result: dict) -> dict:
     """The result without what measures time: timestamps, latencies, the
-    wall time, where the logs went, and the top-down frames (a stream at
-    --frame-hz of the wall clock, counted on the wire)."""
+    wall time, where the logs went, the top-down frames (a stream at
+    --frame-hz of the wall clock, counted on the wire), the robots' asks
+    whether the episode has begun (one every 0.2 s until the simulator is
+    up: as many as its start-up takes), and the telemetry's size (it
+    carries timestamps and latencies; its count stays)."""
     r = json.loads(json.dumps(result))
     r.pop("wall_s")
     r["config"].pop("log_dir")
@@ -27,8 +30,10 @@ def comparable(result: dict) -> dict:
     comm = r["comm"]
     comm.pop("ask_latency_ms")
     comm["ask_log"] = [[outcome, robot] for _t, _ms, outcome, robot in comm["ask_log"]]
+    comm["by_kind"].pop("sim_info", None)
     for part in ("messages", "bytes"):
         comm["wire"][part].pop("frame", None)
+    comm["wire"]["bytes"].pop("telemetry", None)
     return r
 
 
@@ -54,14 +59,19 @@ def run_episode(tmp_path, organization: str, i: int) -> dict:
 def test_comparable_drops_only_what_measures_time():
     result = {"wall_s": 1.0, "config": {"log_dir": "/x", "seed": 3}, "leaders": [{"epoch": 1, "t": 5.0}],
               "comm": {"ask_latency_ms": {}, "ask_log": [[1.0, 2.0, "leader", 1]],
-                       "wire": {"messages": {"frame": 3, "claim": 2}, "bytes": {"frame": 9}}},
+                       "by_kind": {"sim_info": 4, "ask": 7},
+                       "wire": {"messages": {"frame": 3, "claim": 2, "telemetry": 8},
+                                "bytes": {"frame": 9, "telemetry": 800}}},
               "metrics": {"spl": 0.5}}
     other = json.loads(json.dumps(result))
     other["wall_s"], other["leaders"][0]["t"], other["comm"]["ask_log"][0][:2] = 9.0, 7.0, [3.0, 4.0]
     other["comm"]["wire"]["messages"]["frame"] = 30
+    other["comm"]["by_kind"]["sim_info"], other["comm"]["wire"]["bytes"]["telemetry"] = 7, 803
     assert differences(comparable(result), comparable(other)) == []
     for change in (lambda r: r["metrics"].update(spl=0.6), lambda r: r["leaders"][0].update(epoch=2),
                    lambda r: r["comm"]["ask_log"][0].__setitem__(2, "self"),
+                   lambda r: r["comm"]["by_kind"].update(ask=8),
+                   lambda r: r["comm"]["wire"]["messages"].update(telemetry=9),
                    lambda r: r["comm"]["wire"]["messages"].update(claim=3)):
         changed = json.loads(json.dumps(result))
         change(changed)

@@ -214,7 +214,11 @@ class TeamRuntime(Consultations, Baselines):
     async def _statuses(self) -> list[Status]:
         """This robot's status and every teammate's that answers."""
         statuses = [self.status()]
-        for r in await self.bus.request(TeamKeys.status("*", self.me), b"", "status_get", timeout=1.0):
+        # In lockstep as long as an ask may take: a reply late on a loaded
+        # machine must not change the first S_g (the get ends as soon as
+        # every robot has answered).
+        timeout = self.lead.timing.ask_timeout_s if self.lockstep else 1.0
+        for r in await self.bus.request(TeamKeys.status("*", self.me), b"", "status_get", timeout=timeout):
             if r.ok:
                 try:
                     st = decode(r.payload, Status)
