@@ -13,7 +13,7 @@ CAMON = os.path.join(os.path.dirname(sys.executable), "camon")
 
 @pytest.mark.slow
 def test_messages_per_consultation_by_team_size():
-    r = subprocess.run([CAMON, "bench", "comm", "--robots", "2,4,8", "--max-steps", "120", "--asks", "40", "--json"],
+    r = subprocess.run([CAMON, "bench", "comm", "--robots", "2,4,8", "--max-steps", "90", "--asks", "40", "--json"],
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     rows = json.loads(r.stdout)

@@ -1,8 +1,11 @@
-"""Stress: 12 real 4-robot episodes on different seeds, no chaos (camon run,
+"""Stress: 4 real 4-robot episodes on different seeds, no chaos (camon run,
 real processes on 127.0.0.1, the default medium houses, short budgets). A
 team never stalls: no decision falls back for want of a reply, every robot
 runs to the end of its budget (or the goals are all found), and the
-invariants hold."""
+invariants hold. Four, not the twelve of before: lockstep episodes are now a
+function of their seed, so a seed is run the same way every time, and the
+timing that used to vary between runs is what tests/test_determinism.py
+varies on purpose (the suite has to stay under 30 minutes on 2 cores)."""
 
 import json
 import os
@@ -13,7 +16,7 @@ import pytest
 
 pytestmark = pytest.mark.slow
 CAMON = os.path.join(os.path.dirname(sys.executable), "camon")
-SEEDS = range(100, 112)
+SEEDS = range(100, 104)
 STEPS = 120
 
 
