@@ -51,7 +51,7 @@ class CamonPolicy:
         planner = self._planner()
         # In the simulator's turns the team protocol runs on rounds, so that the
         # episode does not depend on how fast anything ran.
-        lockstep = info.clock == "lockstep" and info.turns
+        lockstep = info.in_turns
         self.round = 0
         self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.args.organization, planner,
                                 clock=(lambda: float(self.round)) if lockstep else time.monotonic, lockstep=lockstep)

@@ -146,7 +146,7 @@ class RobotLoop:
         first = None
         try:
             first = await self.sim.observe(self.id)
-            if not (info.clock == "lockstep" and info.turns):
+            if not info.in_turns:
                 # In turns the robot acts on the simulator's observation when
                 # its turn comes, never on the one it asked for.
                 self.events.put_nowait(("obs", first))

@@ -57,6 +57,11 @@ class EpisodeInfo(Message):
     camera: Camera | None = None  # the robots' camera (their images' size, field of view, depth range)
     turns: bool = False  # lockstep in turns (EpisodeRequest.turns): the team protocol runs on rounds
 
+    @property
+    def in_turns(self) -> bool:
+        """Lockstep in turns: robots act on their turn's observation, and their team runs on rounds."""
+        return self.clock == "lockstep" and self.turns
+
 
 class ErrorReply(Message):
     error: str

@@ -103,13 +103,13 @@ class Consultation:
     def __init__(self, timing: Timing, now: float):
         self.deadline = now + timing.decide_deadline_s
         self._wait, self._max = timing.backoff_s
-        self._asks_left = timing.max_asks
+        self._max_asks = timing.max_asks
         self.asks = 0
 
     def open(self, now: float) -> bool:
         """Whether another ask may go out (each call counts one)."""
         self.asks += 1
-        return now < self.deadline and (self._asks_left is None or self.asks <= self._asks_left)
+        return now < self.deadline and (self._max_asks is None or self.asks <= self._max_asks)
 
     def backoff(self) -> float:
         """How long to wait before the next ask (doubling each time)."""
