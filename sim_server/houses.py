@@ -169,7 +169,12 @@ class House:
         near = (d <= radius) & self.reachable()[sl]
         # The segment from each cell to the footprint's nearest point must miss every wall.
         qx, qy = np.clip(px, fp.x0, fp.x1), np.clip(py, fp.y0, fp.y1)
+        # Every segment lies in the box of its cells and the footprint: a
+        # wall that misses the box (closed) is at a positive distance from all.
         walls = rects_array(self.walls)
+        bx0, by0 = min(px.min(initial=fp.x0), fp.x0), min(py.min(initial=fp.y0), fp.y0)
+        bx1, by1 = max(px.max(initial=fp.x1), fp.x1), max(py.max(initial=fp.y1), fp.y1)
+        walls = walls[(walls[:, 0] <= bx1) & (walls[:, 2] >= bx0) & (walls[:, 1] <= by1) & (walls[:, 3] >= by0)]
         clear = np.ones_like(near)
         for t in np.linspace(0.0, 1.0, 12):
             clear &= points_to_rects_distance(px + t * (qx - px), py + t * (qy - py), walls) > 0.0

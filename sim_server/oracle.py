@@ -70,9 +70,18 @@ class GridGraph:
             src += [a, b]
             dst += [b, a]
             w += [np.full(len(a), length)] * 2
-        self._src = np.concatenate(src) if src else np.zeros(0, np.int64)
-        self._dst = np.concatenate(dst) if dst else np.zeros(0, np.int64)
-        self._w = np.concatenate(w) if w else np.zeros(0)
+        src_ = np.concatenate(src) if src else np.zeros(0, np.int64)
+        dst_ = np.concatenate(dst) if dst else np.zeros(0, np.int64)
+        w_ = np.concatenate(w) if w else np.zeros(0)
+        # The lattice in CSR form once, with an empty row for the virtual
+        # source: a search only appends that row (its edges to the seeds).
+        base = csr_matrix((w_, (src_, dst_)), shape=(self.n + 1, self.n + 1))
+        self._data, self._indices, self._indptr = base.data, base.indices, base.indptr
+
+    def edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The lattice's directed edges: (source, target, length) arrays."""
+        src = np.repeat(np.arange(self.n + 1), np.diff(self._indptr))
+        return src, self._indices.astype(np.int64), self._data
 
     def distances(self, seeds: np.ndarray) -> np.ndarray:
         """Shortest distance to every free cell from a set of cells with
@@ -83,9 +92,11 @@ class GridGraph:
         # csgraph treats a zero weight as no edge: lift every seed by 1 m and
         # take it off again.
         virtual = self.n
+        indptr = self._indptr.copy()
+        indptr[-1] += len(seeded)
         g = csr_matrix(
-            (np.concatenate([self._w, seeds[seeded] + 1.0]),
-             (np.concatenate([self._src, np.full(len(seeded), virtual)]), np.concatenate([self._dst, seeded]))),
+            (np.concatenate([self._data, seeds[seeded] + 1.0]),
+             np.concatenate([self._indices, seeded.astype(self._indices.dtype)]), indptr),
             shape=(self.n + 1, self.n + 1),
         )
         d = dijkstra(g, directed=True, indices=virtual)[: self.n] - 1.0

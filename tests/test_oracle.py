@@ -107,7 +107,8 @@ def brute_force_tour(free, start, regions):
     for k, reg in enumerate(regions):
         for node in reg:
             member[int(node)] = member.get(int(node), 0) | (1 << k)
-    coo = np.stack([gg._src, gg._dst, (gg._w * 1e6).round().astype(np.int64)], axis=1)
+    src, dst, length = gg.edges()
+    coo = np.stack([src, dst, (length * 1e6).round().astype(np.int64)], axis=1)
     for a, b, w in coo:
         for mask in range(1 << m):
             graph.add_edge((int(a), mask), (int(b), mask | member.get(int(b), 0)), weight=int(w))
