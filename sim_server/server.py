@@ -222,7 +222,7 @@ class SimServer:
         return EpisodeInfo(
             episode=self.episode, seed=w.seed, agents=w.config.num_robots, goals=list(w.goals),
             max_steps=w.config.max_steps, clock=self.clock, done=w.done, round=self.round, turns=self._in_turns(),
-            bounds=w.house.bounds.as_tuple(),
+            rgb=w.rgb, bounds=w.house.bounds.as_tuple(),
             rooms=[RoomInfo(id=r.id, type=r.type, rect=r.rect.as_tuple()) for r in w.house.rooms],
             house=w.config.house, camera=w.config.camera,
         )
@@ -234,7 +234,7 @@ class SimServer:
             self.turns = req.turns
         t0 = time.monotonic()
         self.world.reset(req.seed, num_robots=req.agents, num_goals=req.goals, max_steps=req.max_steps,
-                         house=req.house)
+                         house=req.house, rgb=req.rgb)
         self.world.oracle.shortest(frozenset(self.world.goals))  # geodesics now, not mid-episode
         self.episode += 1
         self.round = 0

@@ -94,7 +94,7 @@ class Observation:
     robot: int
     step: int
     pose: Pose
-    rgb: np.ndarray
+    rgb: np.ndarray | None  # None: the episode asked for no colour (World.reset(rgb=False))
     depth: np.ndarray
     semantic: np.ndarray
     instance: np.ndarray
@@ -148,14 +148,19 @@ class World:
         self._data: mujoco.MjData | None = None
         self._renderer: CameraRenderer | None = None
         self._obs: dict[int, Observation] = {}
+        self.rgb = True
 
     # ------------------------------------------------------------- episode
 
     def reset(self, seed: int, *, num_robots: int | None = None, num_goals: int | None = None,
               max_steps: int | None = None, goals: list[str] | None = None,
-              house: str | None = None) -> dict[int, Observation]:
+              house: str | None = None, rgb: bool | None = None) -> dict[int, Observation]:
         """Start an episode: the house, goals and start poses all follow from
-        seed (and the house size); sim_server.episodes says how."""
+        seed (and the house size); sim_server.episodes says how. rgb=False
+        renders no colour image (observations' rgb is None), which halves
+        the rendering; None keeps the last episode's choice."""
+        if rgb is not None:
+            self.rgb = rgb
         cfg = self.config
         overrides = {k: v for k, v in (("num_robots", num_robots), ("num_goals", num_goals),
                                         ("max_steps", max_steps), ("house", house)) if v is not None}
@@ -358,12 +363,13 @@ class World:
 
     # ------------------------------------------------------------- sensing
 
-    def render(self, rid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The raw camera of one robot: rgb, depth (unclipped), semantic, instance."""
+    def render(self, rid: int) -> tuple[np.ndarray | None, np.ndarray, np.ndarray, np.ndarray]:
+        """The raw camera of one robot: rgb (None without colour), depth
+        (unclipped), semantic, instance."""
         mujoco.mj_kinematics(self._model, self._data)
         mujoco.mj_camlight(self._model, self._data)
         cam = self._model.camera(f"cam{rid}").id
-        return self._renderer.render(self._data, cam)
+        return self._renderer.render(self._data, cam, self.rgb)
 
     def _observe(self, rid: int, collided: bool = False, found: FoundResult | None = None) -> Observation:
         rgb, depth, sem, inst = self.render(rid)

@@ -57,6 +57,11 @@ def test_observation_images_packed_and_unpacked_into_the_same_arrays():
         assert (r2 == rgb).all() and (s2 == sem).all() and (i2 == inst).all()
         assert d2.dtype == np.float32 and np.abs(d2 - depth).max() <= 0.0005 + 1e-6  # millimetres
         assert ((d2 == 0) == (depth == 0)).all()
+        bare = decode(encode(Observation.from_arrays(None, depth, sem, inst, codec=codec, episode=1, robot=2, step=3,
+                                                     x=0.0, y=0.0, yaw=0.0)), Observation)
+        assert bare.rgb == b""  # an episode without colour sends none
+        r3, d3, s3, i3 = bare.arrays()
+        assert r3.shape == (h, w, 3) and not r3.any() and (d3 == d2).all() and (s3 == sem).all()
     flat = Observation.from_arrays(np.zeros((240, 320, 3), np.uint8), np.full((240, 320), 2.0, np.float32),
                                    np.zeros((240, 320), np.uint8), np.zeros((240, 320), np.uint16), episode=1,
                                    robot=0, step=0, x=0.0, y=0.0, yaw=0.0)

@@ -48,6 +48,26 @@ def test_semantic_and_instance_agree(world):
     assert checked > 0
 
 
+def test_without_colour_the_same_depth_and_labels():
+    # One pass instead of two: the label pass's depth buffer must be the lit
+    # pass's, bit for bit, or an episode without colour would be another episode.
+    with World(WorldConfig(num_robots=2, house="medium")) as w:
+        for rgb in (True, False):
+            w.reset(seed=2, rgb=rgb)
+            rng = np.random.default_rng(5)
+            frames = []
+            for _ in range(25):
+                res = w.step({0: str(rng.choice(["forward", "left", "right"])), 1: "left"})
+                frames += [(o.rgb, o.depth, o.semantic, o.instance) for o in res.observations.values()]
+            if rgb:
+                lit = frames
+        assert all(f[0] is None for f in frames) and all(f[0].std() > 5 for f in lit)
+        for a, b in zip(lit, frames, strict=True):
+            assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
+        w.reset(seed=2)
+        assert w.observation(0).rgb is None  # the choice holds until a reset says otherwise
+
+
 def test_deterministic_by_seed():
     def run():
         with World(WorldConfig(num_robots=2, camera=Camera(width=64, height=48))) as w:

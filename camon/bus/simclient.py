@@ -45,9 +45,9 @@ class SimClient:
 
     async def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
                     timeout: float = 30.0, house: str = "small", token: str = "",
-                    turns: bool | None = None) -> EpisodeInfo:
+                    turns: bool | None = None, rgb: bool = True) -> EpisodeInfo:
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
-                             house=house, token=token, turns=turns)
+                             house=house, token=token, turns=turns, rgb=rgb)
         return await self._request(req, EpisodeInfo, timeout, TeamKeys.RESET)
 
     async def info(self, timeout: float = 5.0) -> EpisodeInfo:

@@ -34,6 +34,10 @@ class EpisodeRequest(Message):
     # team's messages happen in one order. None keeps the simulator's setting;
     # an environment that sends every robot's action at once turns it off.
     turns: bool | None = None
+    # False: observations carry no colour image (`rgb` empty) and the
+    # simulator renders only its label pass. A team that describes rooms from
+    # labels uses no colour; a vision model or an environment's user does.
+    rgb: bool = True
 
 
 class RoomInfo(Message):
@@ -56,6 +60,7 @@ class EpisodeInfo(Message):
     house: HouseSize = "small"
     camera: Camera | None = None  # the robots' camera (their images' size, field of view, depth range)
     turns: bool = False  # lockstep in turns (EpisodeRequest.turns): the team protocol runs on rounds
+    rgb: bool = True  # observations carry a colour image (EpisodeRequest.rgb)
 
     @property
     def in_turns(self) -> bool:
@@ -111,7 +116,7 @@ class Observation(Message):
     yaw: float
     width: int
     height: int
-    rgb: bytes  # uint8 HxWx3
+    rgb: bytes  # uint8 HxWx3; empty in an episode without colour (EpisodeInfo.rgb)
     depth: bytes  # uint16 HxW millimetres along the optical axis (0: no return)
     semantic: bytes  # uint8 HxW category ids
     instance: bytes  # uint16 HxW instance ids
@@ -122,28 +127,31 @@ class Observation(Message):
     done: bool = False
 
     @classmethod
-    def from_arrays(cls, rgb: np.ndarray, depth_m: np.ndarray, semantic: np.ndarray, instance: np.ndarray,
+    def from_arrays(cls, rgb: np.ndarray | None, depth_m: np.ndarray, semantic: np.ndarray, instance: np.ndarray,
                     codec: ImageCodec = "zstd", **fields) -> Observation:
-        """Pack the images of one observation: rgb uint8 HxWx3, depth in
-        metres, semantic and instance ids."""
+        """Pack the images of one observation: rgb uint8 HxWx3 (None: no
+        colour), depth in metres, semantic and instance ids."""
         h, w = depth_m.shape
         mm = depth_to_mm(depth_m)
         images = [np.ascontiguousarray(a, t).tobytes()
-                  for a, t in ((rgb, np.uint8), (mm, np.uint16), (semantic, np.uint8), (instance, np.uint16))]
+                  for a, t in ((mm, np.uint16), (semantic, np.uint8), (instance, np.uint16))]
+        images.insert(0, b"" if rgb is None else np.ascontiguousarray(rgb, np.uint8).tobytes())
         if codec == "zstd":
-            images = [_zc.compress(b) for b in images]
+            images = [_zc.compress(b) if b else b for b in images]
         return cls(width=w, height=h, rgb=images[0], depth=images[1], semantic=images[2], instance=images[3],
                    codec=codec, **fields)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """rgb, depth (float32 metres), semantic, instance as NumPy arrays."""
+        """rgb (black without colour), depth (float32 metres), semantic,
+        instance as NumPy arrays."""
         h, w = self.height, self.width
         if not (0 < w <= 4096 and 0 < h <= 4096):
             raise MalformedMessage(f"observation of {w}x{h} pixels")
         sizes = (h * w * 3, h * w * 2, h * w, h * w * 2)
-        images = [self.rgb, self.depth, self.semantic, self.instance]
+        images = [self.rgb or bytes(sizes[0]), self.depth, self.semantic, self.instance]
         if self.codec == "zstd":
-            images = [_unpack(b, n) for b, n in zip(images, sizes, strict=True)]
+            images = [images[0] if not self.rgb else _unpack(images[0], sizes[0])] + \
+                [_unpack(b, n) for b, n in zip(images[1:], sizes[1:], strict=True)]
         try:
             return (
                 np.frombuffer(images[0], np.uint8).reshape(h, w, 3),

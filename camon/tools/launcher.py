@@ -245,8 +245,10 @@ async def _drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0
     follower = asyncio.get_running_loop().create_task(follow())
     subs = [scores, everything]
     try:
+        # Colour only for a vision model: labels and depth are all the rest of
+        # the robot uses, and the lit pass is half of the simulator's time.
         info = await sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock, house=cfg.house,
-                               token=token)
+                               token=token, rgb=cfg.describer == "openai")
     except SimError as e:
         raise RunError(str(e)) from e
     bar = _Progress(cfg.max_steps) if progress else None
