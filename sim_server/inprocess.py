@@ -47,7 +47,8 @@ def run_solo(seed: int, *, agents: int = 1, goals: int = 3, max_steps: int = 100
     world = world or World(WorldConfig(num_robots=agents, num_goals=goals, max_steps=max_steps))
     try:
         t0 = time.perf_counter()
-        obs = world.reset(seed=seed, num_robots=agents, num_goals=goals, max_steps=max_steps, house=house)
+        # The embedded describer works from labels: no colour, half the rendering.
+        obs = world.reset(seed=seed, num_robots=agents, num_goals=goals, max_steps=max_steps, house=house, rgb=False)
         cam = world.config.camera
         team = IndependentTeam()
         robots = {rid: Agent(rid, world.goals, planner=Planner(robot=rid), team=team if explorer == "camon" else None,

@@ -100,8 +100,8 @@ class CameraRenderer:
         seg32 = seg.astype(np.int32)
         segid = seg32[..., 0] | (seg32[..., 1] << 8) | (seg32[..., 2] << 16)
         cat_lut, inst_lut = self._lookup()
-        segid = np.clip(segid, 0, cat_lut.shape[0] - 1)
-        return colour, depth, cat_lut[segid], inst_lut[segid]
+        # take(clip) is clip-then-index in one pass, and faster than fancy indexing.
+        return colour, depth, np.take(cat_lut, segid, mode="clip"), np.take(inst_lut, segid, mode="clip")
 
     def close(self) -> None:
         if self._gl is not None:
