@@ -28,6 +28,7 @@ class CamonPolicy:
         self.team: TeamRuntime | None = None
         self.agent: Agent | None = None
         self.report = None  # the last episode's final telemetry
+        self._wire_mark = None  # the bus's counts when the last episode ended (--stay)
 
     def _planner(self) -> Planner:
         a = self.args
@@ -54,7 +55,8 @@ class CamonPolicy:
         lockstep = info.in_turns
         self.round = 0
         self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.args.organization, planner,
-                                clock=(lambda: float(self.round)) if lockstep else time.monotonic, lockstep=lockstep)
+                                clock=(lambda: float(self.round)) if lockstep else time.monotonic, lockstep=lockstep,
+                                wire_since=self._wire_mark)
         self.team.start()
         seed = robot_seed(self.args.seed if self.args.seed is not None else info.seed, self.id)
         self.agent = Agent(self.id, info.goals, planner=planner, team=self.team, camera=cam,
@@ -90,6 +92,9 @@ class CamonPolicy:
             self.report = self.team.telemetry(self.agent, done=True)  # the episode's last word, kept
             self.bus.put(TeamKeys.telemetry(self.id), encode(self.report), "telemetry")
             log.info("found %s", sorted(self.agent.my_found))
+            self._wire_mark = self.bus.stats.mark()
+        # Nothing of a finished episode may answer the next one's messages.
+        self.close()
 
     def close(self) -> None:
         if self.team is not None:

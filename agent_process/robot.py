@@ -137,7 +137,7 @@ class RobotLoop:
             if rc is not None:
                 return rc
             try:  # --stay: the next episode
-                info = await self.sim.wait_for_episode(self.wait_s, stop)
+                info = await self.sim.wait_for_episode(self.wait_s, stop, newer_than=info.episode)
             except SimError as e:
                 return 0 if stop.is_set() else (log.error("%s", e) or 1)
 

@@ -98,3 +98,30 @@ def test_lockstep_episode_is_the_same_three_times_even_under_load(tmp_path, orga
         assert all(leader["round"] >= 0 for leader in base["leaders"])
     for i, other in enumerate(results[1:], start=1):
         assert differences(base, comparable(other)) == [], f"run {i} differs from run 0"
+
+
+@pytest.mark.slow
+def test_a_kept_team_gives_the_episodes_of_fresh_processes(tmp_path):
+    """`camon eval` keeps a team's processes from seed to seed (launcher.Team):
+    its second episode must be the one `camon run` gives with new processes.
+    Beyond comparable(): the simulator's episode number, and its scores on
+    robots leaving (fresh robots exit after their episode, kept ones do not)."""
+    from camon.tools.launcher import RunConfig, Team
+
+    team = f"det{os.getpid()}camon"
+    cfg = RunConfig(agents=4, seed=1, house="small", max_steps=60, team=team, log_dir=str(tmp_path / "kept"))
+    with Team(cfg) as kept:
+        first = kept.run(1)
+        second = kept.run(3)
+    fresh = run_episode(tmp_path, "camon", 0)
+
+    def episode(r: dict) -> dict:
+        c = comparable(r)
+        c.pop("episode")
+        for part in ("messages", "bytes"):
+            c["comm"]["wire"][part].pop("score")
+        return c
+
+    assert first["config"]["seed"] == 1 and first["goals"] != fresh["goals"]
+    assert episode(second)["comm"]["by_kind"]["act"] == 4 * 60  # this episode's own traffic, not the team's
+    assert differences(episode(fresh), episode(second)) == []

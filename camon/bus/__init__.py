@@ -65,6 +65,17 @@ class BusStats:
         self.received[kind] += 1
         self.received_bytes[kind] += n
 
+    def mark(self) -> BusStats:
+        """The counts so far, for `since` (a process that serves episode
+        after episode reports each episode's own)."""
+        return BusStats(Counter(self.sent), Counter(self.sent_bytes), Counter(self.received),
+                        Counter(self.received_bytes))
+
+    def since(self, mark: BusStats) -> BusStats:
+        """The counts after `mark` (latencies are not kept apart)."""
+        return BusStats(self.sent - mark.sent, self.sent_bytes - mark.sent_bytes, self.received - mark.received,
+                        self.received_bytes - mark.received_bytes, self.request_ms, self.serve_ms)
+
 
 _END = object()
 

@@ -69,16 +69,22 @@ class SimClient:
             await asyncio.sleep(0.1)
         raise SimError(f"no simulator alive on {TeamKeys.ALIVE_SIM} after {timeout:g} s")
 
-    async def wait_for_episode(self, timeout: float = 60.0, stop: asyncio.Event | None = None) -> EpisodeInfo:
+    async def wait_for_episode(self, timeout: float = 60.0, stop: asyncio.Event | None = None,
+                               newer_than: int = 0) -> EpisodeInfo:
+        """The simulator's episode, once there is one numbered above `newer_than`
+        (the one a robot that stays has just finished)."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout
         last: Exception | None = None
         while loop.time() < deadline and not (stop is not None and stop.is_set()):
             try:
-                return await self.info(timeout=2.0)
+                info = await self.info(timeout=2.0)
+                if info.episode > newer_than:
+                    return info
+                last = SimError(f"still episode {info.episode}")
             except SimError as e:
                 last = e
-                await asyncio.sleep(0.2)
+            await asyncio.sleep(0.2)
         raise SimError(f"no episode within {timeout:g} s: {last}")
 
 

@@ -27,7 +27,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from camon.bus import Bus, Presence, Sample, Subscription
+from camon.bus import Bus, BusStats, Presence, Sample, Subscription
 from camon.planning import Planner, Turn
 from camon.protocol import (
     GlobalState,
@@ -77,8 +77,11 @@ class TeamRuntime(Consultations, Baselines):
 
     def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
                  planner: Planner | None = None, clock: Callable[[], float] = time.monotonic,
-                 timing: Timing | None = None, lockstep: bool = False):
+                 timing: Timing | None = None, lockstep: bool = False, wire_since: BusStats | None = None):
         self.org = Organization.parse(organization)
+        # The bus's counts at the start of this episode: telemetry reports the
+        # episode's own traffic, in a robot that serves episode after episode.
+        self._wire_since = wire_since
         self.bus = bus
         self.me = robot
         self.goals = list(goals)
@@ -301,7 +304,7 @@ class TeamRuntime(Consultations, Baselines):
     # ------------------------------------------------------------- telemetry
 
     def telemetry(self, agent: Agent, done: bool = False) -> Telemetry:
-        st = self.bus.stats
+        st = self.bus.stats if self._wire_since is None else self.bus.stats.since(self._wire_since)
         new = self.stats.ask_log[self._reported:]
         self._reported = len(self.stats.ask_log)
         llm = self.planner.stats.latencies_ms[self._llm_reported:]

@@ -96,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--jobs", type=int, default=1,
                     help="episodes at once on this machine, each its own processes (default 1; more on bigger "
                          "machines)")
+    ev.add_argument("--fresh-processes", action="store_true",
+                    help="start a simulator and robots for every episode (default: a team's processes are kept "
+                         "for up to 10 seeds, each episode a reset over Zenoh; the same results, less start-up)")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
@@ -205,7 +208,7 @@ def _eval(args) -> int:
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
                      house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline,
-                     cluster=args.cluster, jobs=args.jobs)
+                     cluster=args.cluster, jobs=args.jobs, keep_processes=not args.fresh_processes)
     try:
         cfg.validate()
     except ValueError as e:

@@ -41,6 +41,9 @@ class EvalConfig:
     baseline: str | None = None
     cluster: str | None = None  # a Ray cluster's address: the episodes run there (camon.tools.cluster)
     jobs: int = 1  # episodes at once on this machine
+    # A team's processes kept from seed to seed (launcher.Team): the same
+    # episodes without starting a simulator and its robots for each one.
+    keep_processes: bool = True
     extra: dict = field(default_factory=dict)
 
     @property
@@ -108,12 +111,74 @@ def _run_one(cfg: EvalConfig, org: str, n: int, seed: int, stop: threading.Event
                 "goals": r["goals"], "found": r["found"], "metrics": {**r["metrics"], "steps": r["steps"]},
                 "comm": {"messages": 0, "bytes": 0, "consultations": 0, "messages_per_consultation": None},
                 "wall_s": round(r["wall_s"], 2)}
-    from camon.tools.launcher import RunConfig, run_episode
+    from camon.tools.launcher import run_episode
 
-    rc = RunConfig(agents=n, seed=seed, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house, organization=org,
-                   planner=cfg.planner, team=f"eval{os.getpid()}{org[:3]}{n}s{seed}", timeout_s=cfg.timeout_s,
-                   **cfg.extra)
-    return run_episode(rc, progress=False, stop=stop)
+    return run_episode(_run_config(cfg, org, n, seed), progress=False, stop=stop)
+
+
+def _run_config(cfg: EvalConfig, org: str, n: int, seed: int):
+    from camon.tools.launcher import RunConfig
+
+    return RunConfig(agents=n, seed=seed, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house,
+                     organization=org, planner=cfg.planner, team=f"eval{os.getpid()}{org[:3]}{n}s{seed}",
+                     timeout_s=cfg.timeout_s, **cfg.extra)
+
+
+KEPT_SEEDS = 10  # seeds per kept team: long enough to pay for its start, short enough to share out
+
+
+def _batches(cfg: EvalConfig, todo: list[tuple[str, int, int]]) -> list[list[tuple[str, int, int]]]:
+    """Episodes grouped for one kept team each (same organization and size),
+    at most KEPT_SEEDS to a batch; an episode alone where nothing is kept."""
+    if not cfg.keep_processes:
+        return [[e] for e in todo]
+    groups: dict[tuple[str, int], list] = {}
+    for e in todo:
+        groups.setdefault(e[:2], []).append(e)
+    out = []
+    for (org, _), eps in groups.items():
+        size = 1 if org == GREEDY else KEPT_SEEDS
+        out += [eps[i:i + size] for i in range(0, len(eps), size)]
+    return out
+
+
+def _run_batch(cfg: EvalConfig, batch: list[tuple[str, int, int]], runner, on_result, on_error,
+               stop: threading.Event) -> None:
+    """The episodes of one batch in order: on one kept team when the batch
+    has several, a new team after an episode that failed."""
+    if len(batch) == 1 or runner is not _run_one:
+        for key in batch:
+            if stop.is_set():
+                return
+            t0 = time.monotonic()
+            try:
+                res = runner(cfg, *key, stop)
+            except Exception as e:  # one bad episode must not lose the others
+                if not stop.is_set():
+                    on_error(key, e)
+            else:
+                on_result(key, res, t0)
+        return
+    from camon.tools.launcher import Team
+
+    rest = list(batch)
+    while rest and not stop.is_set():
+        org, n, seed = rest[0]
+        try:
+            with Team(_run_config(cfg, org, n, seed), stop) as team:
+                while rest and not stop.is_set():
+                    key = rest.pop(0)
+                    t0 = time.monotonic()
+                    try:
+                        res = team.run(key[2])
+                    except Exception as e:
+                        if not stop.is_set():
+                            on_error(key, e)
+                        break  # a team that failed an episode is not trusted with the next
+                    on_result(key, res, t0)
+        except Exception as e:  # the team did not start
+            if not stop.is_set():
+                on_error(rest.pop(0), e)
 
 
 def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stderr,
@@ -171,19 +236,12 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
             run_on_cluster(cfg, todo, on_result, on_error, stop)
         elif cfg.jobs > 1:
             _run_concurrently(cfg, todo, runner, on_result, on_error, stop)
-        for org, n, seed in [] if cfg.cluster or cfg.jobs > 1 else todo:
+        for batch in [] if cfg.cluster or cfg.jobs > 1 else _batches(cfg, todo):
             if stop.is_set():
                 break
-            bar.update(task, description=f"{org} {n} robots seed {seed}")
-            t0 = time.monotonic()
-            try:
-                res = runner(cfg, org, n, seed, stop)
-            except Exception as e:  # one bad episode must not lose the others
-                if stop.is_set():
-                    break
-                on_error((org, n, seed), e)
-            else:
-                on_result((org, n, seed), res, t0)
+            org, n, _ = batch[0]
+            bar.update(task, description=f"{org} {n} robots seeds {', '.join(str(e[2]) for e in batch)}")
+            _run_batch(cfg, batch, runner, on_result, on_error, stop)
     table = write_table(cfg)
     missing = sum(1 for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None)
     table["missing"] = missing
@@ -196,27 +254,30 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
 
 def _run_concurrently(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner, on_result, on_error,
                       stop: threading.Event) -> None:
-    """`--jobs N`: N episodes at once, each still its own simulator and robot
-    processes on their own port; results recorded as each ends."""
-    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+    """`--jobs N`: N batches at once, each its own simulator and robot
+    processes on their own port; results recorded as each episode ends."""
+    from concurrent.futures import ThreadPoolExecutor, wait
+
+    lock = threading.Lock()
+
+    def locked(f):
+        def call(*a):
+            with lock:
+                f(*a)
+        return call
 
     with ThreadPoolExecutor(max_workers=cfg.jobs, thread_name_prefix="episode") as pool:
-        started = {pool.submit(runner, cfg, *key, stop): (key, time.monotonic()) for key in todo}
-        pending = set(started)
+        futures = [pool.submit(_run_batch, cfg, b, runner, locked(on_result), locked(on_error), stop)
+                   for b in _batches(cfg, todo)]
+        pending = set(futures)
         while pending:
-            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            _, pending = wait(pending, timeout=0.5)
             if stop.is_set():
                 for f in pending:
                     f.cancel()  # not started yet: resumed next time; running ones see `stop`
-            for f in done:
-                key, t0 = started[f]
-                if f.cancelled():
-                    continue
-                e = f.exception()
-                if e is None:
-                    on_result(key, f.result(), t0)
-                elif not stop.is_set():
-                    on_error(key, e)
+        for f in futures:
+            if not f.cancelled() and f.exception() is not None:
+                raise f.exception()
 
 
 def _mean_sd(xs: list[float]) -> tuple[float | None, float | None]:

@@ -16,7 +16,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from camon.bus import Bus, ZenohBus
 from camon.bus.simclient import SimClient, SimError, next_score
@@ -125,6 +125,25 @@ class _Progress:
             self.stream.write("\n")
 
 
+def _spawn_team(cfg: RunConfig, group: ProcessGroup, endpoint: str, token: str, log_dir: str,
+                stay: bool = False) -> None:
+    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
+    # Only this launcher may reset the episode: the simulator wants its token.
+    group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
+                                  "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease),
+                env={"CAMON_OPERATOR_TOKEN": token})
+    for i in range(cfg.agents):
+        extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
+                 "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
+        if "openai" in (cfg.planner, cfg.describer):
+            extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
+        # A robot that stays takes each episode's seed from the simulator.
+        seed = ["--stay"] if stay else ["--seed", str(cfg.seed)]
+        group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
+                                            "--team", cfg.team, "--policy", cfg.policy, *seed,
+                                            *lease, *(extra if cfg.policy == "camon" else [])))
+
+
 def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | None = None) -> dict:
     """Run one episode and return the result (see `format_table`)."""
     cfg.validate()
@@ -132,21 +151,9 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
     log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-run-")
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     t0 = time.monotonic()
-    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
     with ProcessGroup(log_dir) as group:
-        # Only this launcher may reset the episode: the simulator wants its token.
         token = secrets.token_hex(16)
-        group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
-                                      "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease),
-                    env={"CAMON_OPERATOR_TOKEN": token})
-        for i in range(cfg.agents):
-            extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
-                     "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
-            if "openai" in (cfg.planner, cfg.describer):
-                extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
-            group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
-                                                "--team", cfg.team, "--policy", cfg.policy, "--seed", str(cfg.seed),
-                                                *lease, *(extra if cfg.policy == "camon" else [])))
+        _spawn_team(cfg, group, endpoint, token, log_dir)
         if cfg.dashboard_port is not None:
             group.spawn("dashboard", python_cmd("camon.tools.dashboard", "--connect", endpoint, "--team", cfg.team,
                                                 "--port", str(cfg.dashboard_port)))
@@ -163,6 +170,55 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
                   flush=True)
             stop.wait(cfg.dashboard_linger_s)
         return result
+
+
+class Team:
+    """A simulator and its robots kept for episode after episode (`camon
+    eval`): each episode is a reset over Zenoh, as `camon run` does, without
+    starting a single process again. The robots `--stay`, take each seed from
+    the simulator, report each episode's own traffic and close everything of
+    an episode when it ends, so an episode gives the result JSON that fresh
+    processes give (tests/test_determinism.py checks it). No chaos, no
+    dashboard: those are `camon run`'s."""
+
+    def __init__(self, cfg: RunConfig, stop: threading.Event | None = None):
+        if cfg.chaos or cfg.dashboard_port is not None:
+            raise ValueError("a kept team runs no --chaos and no --dashboard")
+        cfg.validate()
+        self.cfg = cfg
+        self.stop = stop or threading.Event()
+        self.log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-team-")
+        self._group: ProcessGroup | None = None
+        self._session = None
+        self._token = secrets.token_hex(16)
+
+    def __enter__(self) -> Team:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self._group = ProcessGroup(self.log_dir).__enter__()
+        try:
+            _spawn_team(self.cfg, self._group, endpoint, self._token, self.log_dir, stay=True)
+            self._session = open_session(make_config("client", connect=[endpoint]), wait_s=60.0, stop=self.stop)
+        except BaseException:
+            self._group.close()
+            raise
+        return self
+
+    def run(self, seed: int) -> dict:
+        """One episode of this team on `seed`; RunError when it cannot be run
+        (the team is then spent: start another)."""
+        cfg = replace(self.cfg, seed=seed)
+        cfg.validate()
+        for i in range(cfg.agents):
+            if not self._group.alive(f"agent{i}"):
+                raise RunError(f"robot {i} of the kept team exited: see {self.log_dir}/agent{i}.log")
+        return asyncio.run(_drive_on_bus(cfg, self._group, self._session, Keys(cfg.team), self.log_dir,
+                                         time.monotonic(), False, self.stop, self._token, stay=True))
+
+    def __exit__(self, *exc) -> None:
+        if self._session is not None:
+            self._session.close()
+        if self._group is not None:
+            self._group.close()
 
 
 class _Watch:
@@ -216,16 +272,16 @@ class _Watch:
 
 
 async def _drive_on_bus(cfg: RunConfig, group: ProcessGroup, session, keys: Keys, log_dir: str, t0: float,
-                        progress: bool, stop: threading.Event, token: str = "") -> dict:
+                        progress: bool, stop: threading.Event, token: str = "", stay: bool = False) -> dict:
     bus = ZenohBus(session, keys.root)
     try:
-        return await _drive(cfg, group, bus, log_dir, t0, progress, stop, token)
+        return await _drive(cfg, group, bus, log_dir, t0, progress, stop, token, stay)
     finally:
         bus.close()
 
 
 async def _drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0: float, progress: bool,
-                 stop: threading.Event, token: str = "") -> dict:
+                 stop: threading.Event, token: str = "", stay: bool = False) -> dict:
     sim = SimClient(bus)
     deadline = time.monotonic() + 60.0
     while not await sim.sim_alive(timeout=0.5):
@@ -280,11 +336,19 @@ async def _drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0
         for s in subs:
             s.close()
         raise RunError("interrupted before the episode ended")
-    for i in range(cfg.agents):
+    if stay:
+        # Robots that stay report their episode's end, and must have before
+        # the next reset: their last telemetry, which says done.
+        t_end = time.monotonic() + 10.0
+        while time.monotonic() < t_end and not all(
+                getattr(watch.telemetry.get(i), "done", False) for i in range(cfg.agents) if group.alive(f"agent{i}")):
+            await asyncio.sleep(0.02)
+    for i in range(cfg.agents if not stay else 0):
         t_end = time.monotonic() + 5.0
         while group.alive(f"agent{i}") and time.monotonic() < t_end:
             await asyncio.sleep(0.05)  # the loop keeps reading the robots' last telemetry meanwhile
-    await asyncio.sleep(0.3)  # the robots' last telemetry
+    if not stay:
+        await asyncio.sleep(0.3)  # the robots' last telemetry
     follower.cancel()
     for s in subs:
         s.close()
