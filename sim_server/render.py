@@ -11,10 +11,14 @@ map costs ~35 ms a frame, everything else about 1.5 ms.
 
 from __future__ import annotations
 
+import math
 import os
 
 import mujoco
 import numpy as np
+
+CULL_MARGIN_M = 0.1  # beyond each geom's bounding sphere: culling errs on the side of drawing
+HIDDEN_GROUP = 5  # a geom group the options never show
 
 
 def _gl_context(width: int, height: int):
@@ -61,6 +65,33 @@ class CameraRenderer:
         extent = model.stat.extent
         self._near = float(model.vis.map.znear * extent)
         self._far = float(model.vis.map.zfar * extent)
+        self._group = model.geom_group.copy()
+        self._shown = self._opt.geomgroup[self._group].astype(bool) & (model.geom_rgba[:, 3] > 0)
+        self._cull: bool | None = None  # decided on the first frame (_scene_in_model_order)
+
+    def _in_view(self, data: mujoco.MjData, camera_id: int) -> np.ndarray:
+        """Geoms whose bounding sphere reaches into the camera's frustum; the
+        others cannot put a fragment on the image. A draw call costs llvmpipe
+        about 13 us even when nothing of it is seen, and a camera in a house
+        sees a fraction of its geoms."""
+        m = self.model
+        tan_b = math.tan(math.radians(m.cam_fovy[camera_id]) / 2)
+        tan_a = tan_b * self.width / self.height
+        ca, sa = 1 / math.hypot(1, tan_a), tan_a / math.hypot(1, tan_a)
+        cb, sb = 1 / math.hypot(1, tan_b), tan_b / math.hypot(1, tan_b)
+        # Camera frame: x right, y up, looking down -z.
+        local = (data.geom_xpos - data.cam_xpos[camera_id]) @ data.cam_xmat[camera_id].reshape(3, 3)
+        x, y, z = local[:, 0], local[:, 1], local[:, 2]
+        r = m.geom_rbound + CULL_MARGIN_M
+        return ((z < r) & (x * ca + z * sa < r) & (-x * ca + z * sa < r) & (y * cb + z * sb < r)
+                & (-y * cb + z * sb < r) | (m.geom_rbound == 0))
+
+    def _scene_in_model_order(self) -> bool:
+        # Culling renumbers the segmentation ids; they can be computed only
+        # if the scene holds exactly the shown geoms, in model order.
+        scn = self._seg_scene
+        ids = [(scn.geoms[i].objtype, scn.geoms[i].objid) for i in range(scn.ngeom)]
+        return ids == [(int(mujoco.mjtObj.mjOBJ_GEOM), int(g)) for g in np.flatnonzero(self._shown)]
 
     def _lookup(self) -> tuple[np.ndarray, np.ndarray]:
         # Segment ids index the scene's geoms, whose order depends only on the
@@ -85,6 +116,10 @@ class CameraRenderer:
         self._gl.make_current()
         self._cam.fixedcamid = camera_id
         cat_all = mujoco.mjtCatBit.mjCAT_ALL
+        seen = None
+        if self._cull:
+            seen = self._shown & self._in_view(data, camera_id)
+            self.model.geom_group[:] = np.where(seen, self._group, HIDDEN_GROUP)
         if rgb:
             mujoco.mjv_updateScene(self.model, data, self._opt, self._pert, self._cam, cat_all, self._scene)
             mujoco.mjr_render(self._rect, self._scene, self._con)
@@ -92,6 +127,10 @@ class CameraRenderer:
         mujoco.mjv_updateScene(self.model, data, self._opt, self._pert, self._cam, cat_all, self._seg_scene)
         mujoco.mjr_render(self._rect, self._seg_scene, self._con)
         mujoco.mjr_readPixels(self._seg, None if rgb else self._depth, self._rect, self._con)
+        if seen is not None:
+            self.model.geom_group[:] = self._group
+        elif self._cull is None:
+            self._cull = self._scene_in_model_order()
         colour = np.flipud(self._rgb).copy() if rgb else None
         # OpenGL's non-linear depth buffer to metres along the optical axis.
         zbuf = np.flipud(self._depth)
@@ -99,7 +138,12 @@ class CameraRenderer:
         seg = np.flipud(self._seg)
         seg32 = seg.astype(np.int32)
         segid = seg32[..., 0] | (seg32[..., 1] << 8) | (seg32[..., 2] << 16)
-        cat_lut, inst_lut = self._lookup()
+        if seen is not None:
+            ids = np.flatnonzero(seen)
+            cat_lut = np.concatenate([[0], self._geom_category[ids]]).astype(np.uint8)
+            inst_lut = np.concatenate([[0], self._geom_instance[ids]]).astype(np.uint16)
+        else:
+            cat_lut, inst_lut = self._lookup()
         # take(clip) is clip-then-index in one pass, and faster than fancy indexing.
         return colour, depth, np.take(cat_lut, segid, mode="clip"), np.take(inst_lut, segid, mode="clip")
 

@@ -68,6 +68,26 @@ def test_without_colour_the_same_depth_and_labels():
         assert w.observation(0).rgb is None  # the choice holds until a reset says otherwise
 
 
+def test_frustum_culling_changes_no_pixel():
+    # The renderer leaves out geoms whose bounding sphere misses the camera's
+    # frustum: colour, depth and labels must be what drawing everything gives.
+    with World(WorldConfig(num_robots=2, house="medium")) as w:
+        runs = []
+        for cull in (True, False):
+            w.reset(seed=5, rgb=True)
+            w.render(0)
+            assert w._renderer._cull is True  # decided on the first frame: this scene can be culled
+            w._renderer._cull = cull
+            rng = np.random.default_rng(2)
+            frames = []
+            for _ in range(25):
+                res = w.step({0: str(rng.choice(["forward", "left", "right"])), 1: "right"})
+                frames += [(o.rgb, o.depth, o.semantic, o.instance) for o in res.observations.values()]
+            runs.append(frames)
+        for a, b in zip(*runs, strict=True):
+            assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
 def test_deterministic_by_seed():
     def run():
         with World(WorldConfig(num_robots=2, camera=Camera(width=64, height=48))) as w:
