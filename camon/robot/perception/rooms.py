@@ -94,9 +94,11 @@ class RoomSegmenter:
         cores = (dist > self.core_m).astype(np.uint8)
         n, markers = cv2.connectedComponents(cores, connectivity=8)
         min_core = MIN_CORE_M2 / (res * res)
-        for k in range(1, n):
-            if (markers == k).sum() < min_core:
-                markers[markers == k] = 0
+        # Sizes by bincount, not a pass over the image per label (this runs every step).
+        small = np.bincount(markers.ravel(), minlength=n) < min_core
+        small[0] = False
+        if small.any():
+            markers[small[markers]] = 0
         # Grow over the floor right up to the wall cells themselves: the
         # thickened walls only serve to separate the cores.
         floor = cv2.morphologyEx(known.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
@@ -104,9 +106,10 @@ class RoomSegmenter:
         labels = watershed(-dist, markers, mask=floor).astype(np.int32)
         prev = self._previous_labels(smap)
         new_rooms: dict[int, Room] = {}
-        segments = [k for k in range(1, n) if (labels == k).sum() * res * res >= MIN_ROOM_M2]
+        sizes = np.bincount(labels.ravel(), minlength=n)
+        segments = [k for k in range(1, n) if sizes[k] * res * res >= MIN_ROOM_M2]
         # Match by overlap, largest segments first, each old id used once.
-        segments.sort(key=lambda k: -int((labels == k).sum()))
+        segments.sort(key=lambda k: -int(sizes[k]))
         final = np.zeros_like(labels)
         used: set[int] = set()
         masks: dict[int, np.ndarray] = {}
