@@ -252,3 +252,18 @@ def test_two_organizations_two_sizes_three_seeds_interrupted_and_resumed(tmp_pat
     for name in ("progress.png", "ppl.png", "messages.png", "paired_spl.png", "paired_makespan.png"):
         img = cv2.imread(str(Path(out) / name))
         assert img is not None and img.shape[0] > 200 and img.shape[1] > 300, name
+
+
+def test_kept_teams_take_up_to_ten_seeds_of_one_organization_and_size():
+    from camon.tools.evaluate import GREEDY, KEPT_SEEDS, _batches, _run_one
+
+    cfg = EvalConfig(organizations=["camon", "broadcast"], agents=[3, 6], seeds=list(range(12)), out="x")
+    batches = _batches(cfg, cfg.episodes(), _run_one)
+    assert sorted(e for b in batches for e in b) == sorted(cfg.episodes())
+    for b in batches:
+        assert len({e[:2] for e in b}) == 1 and len(b) <= KEPT_SEEDS
+        assert b[0][0] != GREEDY or len(b) == 1  # the in-process explorer keeps no processes
+    assert [len(b) for b in batches if b[0][:2] == ("camon", 6)] == [10, 2]
+    fresh = EvalConfig(**{**cfg.__dict__, "keep_processes": False})
+    assert all(len(b) == 1 for b in _batches(fresh, fresh.episodes(), _run_one))
+    assert all(len(b) == 1 for b in _batches(cfg, cfg.episodes(), lambda *a: {}))  # a caller's runner: one by one

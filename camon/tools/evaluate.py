@@ -127,10 +127,11 @@ def _run_config(cfg: EvalConfig, org: str, n: int, seed: int):
 KEPT_SEEDS = 10  # seeds per kept team: long enough to pay for its start, short enough to share out
 
 
-def _batches(cfg: EvalConfig, todo: list[tuple[str, int, int]]) -> list[list[tuple[str, int, int]]]:
+def _batches(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner) -> list[list[tuple[str, int, int]]]:
     """Episodes grouped for one kept team each (same organization and size),
-    at most KEPT_SEEDS to a batch; an episode alone where nothing is kept."""
-    if not cfg.keep_processes:
+    at most KEPT_SEEDS to a batch; an episode alone where nothing is kept (a
+    runner of the caller's own runs one episode at a time)."""
+    if not cfg.keep_processes or runner is not _run_one:
         return [[e] for e in todo]
     groups: dict[tuple[str, int], list] = {}
     for e in todo:
@@ -146,7 +147,7 @@ def _run_batch(cfg: EvalConfig, batch: list[tuple[str, int, int]], runner, on_re
                stop: threading.Event) -> None:
     """The episodes of one batch in order: on one kept team when the batch
     has several, a new team after an episode that failed."""
-    if len(batch) == 1 or runner is not _run_one:
+    if len(batch) == 1:
         for key in batch:
             if stop.is_set():
                 return
@@ -236,7 +237,7 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
             run_on_cluster(cfg, todo, on_result, on_error, stop)
         elif cfg.jobs > 1:
             _run_concurrently(cfg, todo, runner, on_result, on_error, stop)
-        for batch in [] if cfg.cluster or cfg.jobs > 1 else _batches(cfg, todo):
+        for batch in [] if cfg.cluster or cfg.jobs > 1 else _batches(cfg, todo, runner):
             if stop.is_set():
                 break
             org, n, _ = batch[0]
@@ -268,7 +269,7 @@ def _run_concurrently(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner,
 
     with ThreadPoolExecutor(max_workers=cfg.jobs, thread_name_prefix="episode") as pool:
         futures = [pool.submit(_run_batch, cfg, b, runner, locked(on_result), locked(on_error), stop)
-                   for b in _batches(cfg, todo)]
+                   for b in _batches(cfg, todo, runner)]
         pending = set(futures)
         while pending:
             _, pending = wait(pending, timeout=0.5)
