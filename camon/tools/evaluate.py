@@ -147,39 +147,36 @@ def _run_batch(cfg: EvalConfig, batch: list[tuple[str, int, int]], runner, on_re
                stop: threading.Event) -> None:
     """The episodes of one batch in order: on one kept team when the batch
     has several, a new team after an episode that failed."""
-    if len(batch) == 1:
-        for key in batch:
-            if stop.is_set():
-                return
-            t0 = time.monotonic()
-            try:
-                res = runner(cfg, *key, stop)
-            except Exception as e:  # one bad episode must not lose the others
-                if not stop.is_set():
-                    on_error(key, e)
-            else:
-                on_result(key, res, t0)
-        return
-    from camon.tools.launcher import Team
-
     rest = list(batch)
     while rest and not stop.is_set():
         org, n, seed = rest[0]
         try:
-            with Team(_run_config(cfg, org, n, seed), stop) as team:
-                while rest and not stop.is_set():
-                    key = rest.pop(0)
-                    t0 = time.monotonic()
-                    try:
-                        res = team.run(key[2])
-                    except Exception as e:
-                        if not stop.is_set():
-                            on_error(key, e)
-                        break  # a team that failed an episode is not trusted with the next
-                    on_result(key, res, t0)
+            if len(batch) == 1:
+                _run_seeds(rest, lambda key: runner(cfg, *key, stop), on_result, on_error, stop)
+            else:
+                from camon.tools.launcher import Team
+
+                with Team(_run_config(cfg, org, n, seed), stop) as team:
+                    _run_seeds(rest, lambda key: team.run(key[2]), on_result, on_error, stop)
         except Exception as e:  # the team did not start
             if not stop.is_set():
                 on_error(rest.pop(0), e)
+
+
+def _run_seeds(rest: list, run_one, on_result, on_error, stop: threading.Event) -> None:
+    """Run and record the episodes in `rest`, taking each off as it runs;
+    stop after one that failed (a team that failed one is not trusted with
+    the next)."""
+    while rest and not stop.is_set():
+        key = rest.pop(0)
+        t0 = time.monotonic()
+        try:
+            res = run_one(key)
+        except Exception as e:  # one bad episode must not lose the others
+            if not stop.is_set():
+                on_error(key, e)
+            return
+        on_result(key, res, t0)
 
 
 def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stderr,
