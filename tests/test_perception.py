@@ -121,6 +121,27 @@ def test_nothing_in_view_and_depth_at_the_clip_limits():
     assert smap3.explored[r, c]
 
 
+def test_a_teammate_hides_what_is_behind_it_but_is_no_obstacle():
+    from camon.protocol.categories import ROBOT, WALL
+
+    # A wall 3 m ahead, and something 1 m ahead filling the middle columns.
+    depth = np.full((240, 320), 3.0, np.float32)
+    depth[:, 140:180] = 1.0
+    for label, mapped in ((WALL, True), (ROBOT, False)):
+        sem = np.full((240, 320), WALL, np.uint8)
+        sem[:, 140:180] = label
+        smap = SemanticMap()
+        smap.update(depth, 0.0, 0.0, 0.0, sem, np.zeros((240, 320), np.uint16))
+        r, c = smap.world_to_cell(1.0, 0.0)
+        assert smap.obstacle[r - 2:r + 3, c - 2:c + 3].any() == mapped, label
+        r, c = smap.world_to_cell(2.0, 0.0)
+        assert not smap.explored[r, c]  # behind it: unknown either way
+        r, c = smap.world_to_cell(0.6, 0.0)
+        assert smap.explored[r, c]
+        r, c = smap.world_to_cell(3.0, 1.5)
+        assert smap.obstacle[r - 2:r + 3, c - 2:c + 3].any()  # the wall beside it is mapped
+
+
 def test_detection_noise_misses_and_confuses(world):
     world.reset(seed=3)
     clean, noisy = SemanticMap(), SemanticMap(noise=DetectionNoise(miss_rate=0.0, confuse_rate=1.0, seed=1))

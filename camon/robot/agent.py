@@ -24,6 +24,7 @@ import numpy as np
 
 from camon.planning import Planner
 from camon.protocol import Camera
+from camon.protocol.categories import ROBOT
 from camon.robot.describe import Describer, RoomDescription
 from camon.robot.explore import Exploration
 from camon.robot.goal import GoalApproach
@@ -68,6 +69,15 @@ class AgentObservation:
     def from_wire(cls, o) -> AgentObservation:
         rgb, depth, sem, inst = o.arrays()
         return cls(o.step, o.x, o.y, o.yaw, rgb, depth, sem, inst, o.collided, o.found, o.found_category, o.done)
+
+
+def _teammate_ahead(obs: AgentObservation, within_m: float = 0.8) -> bool:
+    """Another robot fills part of the middle of the view, near."""
+    h, w = obs.semantic.shape
+    sem = obs.semantic[:, w // 3: 2 * w // 3]
+    near = obs.depth[:, w // 3: 2 * w // 3]
+    # (A depth of 0 is nearer than the sensor's range: a robot right ahead.)
+    return bool(((sem == ROBOT) & (near < within_m)).sum() >= 20)
 
 
 @dataclass
@@ -159,7 +169,9 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._last_obs = obs
         self.map.update(obs.depth, obs.x, obs.y, obs.yaw, obs.semantic, obs.instance)
         self._sync_collisions()
-        if obs.collided and self.last_action == "forward":
+        if obs.collided and self.last_action == "forward" and not _teammate_ahead(obs):
+            # (A teammate in the way moves on: marked, it would wall off a
+            # doorway for good.)
             self._mark_collision(obs.x, obs.y, obs.yaw)
         if obs.found is not None:
             self._on_found(obs)

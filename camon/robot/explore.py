@@ -112,16 +112,22 @@ class Exploration:
 
     def _here(self, grid: PlanGrid) -> np.ndarray:
         """Planning cells to measure distances from: the traversable ones
-        within 0.3 m of the robot, or its own cell when it stands closer to
-        an obstacle than the planning clearance."""
+        nearest the robot (within 0.3 m, else 0.5 or 0.8 m), or its own cell
+        when none is."""
         x, y, _ = self.pose
         r, c = grid.cell(x, y)
         here = np.zeros(grid.traversable.shape, bool)
-        k = int(0.3 / grid.res)
-        r0, c0 = max(0, r - k), max(0, c - k)
-        here[r0:r + k + 1, c0:c + k + 1] = True
-        here &= grid.traversable
-        if not here.any() and grid.inside(r, c):
+        # Wider when a collision mark just ahead, dilated by the robot's
+        # radius, covers the cells around it: from inside an obstacle every
+        # distance would be infinite and the robot would think itself shut in.
+        for within_m in (0.3, 0.5, 0.8):
+            k = int(within_m / grid.res)
+            r0, c0 = max(0, r - k), max(0, c - k)
+            here[r0:r + k + 1, c0:c + k + 1] = True
+            here &= grid.traversable
+            if here.any():
+                return here
+        if grid.inside(r, c):
             here[r, c] = True
         return here
 

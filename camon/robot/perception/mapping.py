@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from camon.protocol import ROBOT_RADIUS, Camera
-from camon.protocol.categories import OBJECT_CATEGORIES, WALL
+from camon.protocol.categories import OBJECT_CATEGORIES, ROBOT, WALL
 
 RESOLUTION = 0.05
 GROW_BLOCK_M = 4.0  # the map grows by at least this much on a side
@@ -195,6 +195,10 @@ class SemanticMap:
         py = y + fwd * sy - right * cy
         horiz = np.hypot(fwd, right)
         hit = valid & ~saturated & (height > OBSTACLE_MIN_H) & (height < OBSTACLE_MAX_H)
+        # A teammate hides what is behind it but is no obstacle of the house:
+        # marked for good, one standing in a doorway would close that door in
+        # this robot's map for the rest of the episode.
+        static = hit if semantic is None else hit & (semantic[::s, ::s] != ROBOT)
 
         # Free space: per image column, the floor is free up to the nearest
         # obstacle seen in that column (or the sensor's range where it sees
@@ -216,7 +220,7 @@ class SemanticMap:
         r_cam, c_cam = self.world_to_cell(x, y)
         fr, fc = self.world_to_cell(fan_x, fan_y)
         poly = np.concatenate([[[c_cam, r_cam]], np.stack([fc, fr], axis=1)]).astype(np.int32)
-        hr, hc = self.world_to_cell(px[hit], py[hit])
+        hr, hc = self.world_to_cell(px[static], py[static])
         # Everything this frame touches lies in one window of the map: work
         # there, not on the whole (growing) map.
         rad = int(ROBOT_RADIUS / self.res)
