@@ -148,7 +148,53 @@ def test_found_goals_lose_their_locks():
                                         ROOMS, opts((1, "bedroom", 1.0)), found=["toilet"]))).value
     assert "toilet" not in c.response.locks
     d = next(d for d in c.others if d.robot == 1)
-    assert d.interrupt and d.locks == [] and d.action == 3
+    # Its target stands, so no interrupt goes out: finds reach every robot
+    # on their own, and the state releases the lock.
+    assert not d.interrupt and d.locks == [] and d.action is None
+
+
+def test_an_interrupt_goes_only_to_a_robot_whose_target_changes():
+    # Robot 1 heads for a room still open, robot 2 for the explored kitchen.
+    robots = [RobotRecord(id=0, position=(0, 0)), RobotRecord(id=1, position=(6, 1), target=2, locks=["bed"]),
+              RobotRecord(id=2, position=(0, 4), target=4)]
+    c = run(Planner().coordinate(leader(0, Proposal(locks=[], action=3), ["bed", "toilet"], robots, ROOMS,
+                                        opts((3, "bathroom", 2.0))))).value
+    by = {d.robot: d for d in c.others}
+    assert not by[1].interrupt and by[1].locks == ["bed"]
+    assert by[2].interrupt and by[2].action not in (4, 2, 3)
+    # Nothing open but its own target: kept, not interrupted to the same room.
+    robots = [RobotRecord(id=0, position=(0, 0)), RobotRecord(id=1, position=(0, 4), target=4)]
+    only = rooms((1, "bedroom", 0.0, (), (1, 0)), (4, "kitchen", 0.95, (), (0, 5)))
+    c = run(Planner().coordinate(leader(0, Proposal(locks=[], action=1), ["bed"], robots, only,
+                                        opts((1, "bedroom", 1.0))))).value
+    assert [d.interrupt for d in c.others] == [False]
+
+
+def test_a_proposal_for_a_room_the_team_searched_is_opposed():
+    # The asker's own map has kitchen 4 as open; the team has seen 95% of it.
+    c = run(Planner().coordinate(leader(0, Proposal(locks=[], action=4), ["bed"], [RobotRecord(id=0)], ROOMS,
+                                        opts((4, "kitchen", 1.0), (2, "bedroom", 5.0))))).value
+    assert c.response.stance == "oppose" and c.response.action == 2
+    assert "searched" in c.response.thoughts
+    # With nothing else on offer it is supported rather than refused.
+    c = run(Planner().coordinate(leader(0, Proposal(locks=[], action=4), ["bed"], [RobotRecord(id=0)], ROOMS,
+                                        opts((4, "kitchen", 1.0))))).value
+    assert c.response.stance == "support" and c.response.action == 4
+
+
+def test_a_room_where_a_teammate_saw_a_remaining_goal_beats_a_guess():
+    # Robot 1 saw a toilet in room 3 and went elsewhere; nobody holds it.
+    seen = rooms((1, "bedroom", 0.0, (), (1, 0)), (3, "office", 0.6, ("toilet",), (3, 3)))
+    robots = [RobotRecord(id=0, position=(0, 0)), RobotRecord(id=1, position=(9, 9), target=None)]
+    c = run(Planner().coordinate(leader(0, Proposal(locks=[], action=1), ["toilet"], robots, seen,
+                                        opts((1, "bedroom", 1.0), (3, "office", 8.0))))).value
+    assert c.response.stance == "oppose" and c.response.action == 3 and c.response.locks == ["toilet"]
+    assert "toilet was seen in room 3" in c.response.thoughts
+    # Held by robot 1 (it goes for it): the asker keeps its own choice.
+    robots = [RobotRecord(id=0, position=(0, 0)), RobotRecord(id=1, position=(9, 9), target=3, locks=["toilet"])]
+    c = run(Planner().coordinate(leader(0, Proposal(locks=[], action=1), ["toilet"], robots, seen,
+                                        opts((1, "bedroom", 1.0), (3, "office", 8.0))))).value
+    assert c.response.stance == "support" and c.response.action == 1
 
 
 def test_a_lost_robots_locks_are_released():

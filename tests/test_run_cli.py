@@ -124,3 +124,24 @@ def test_robots_describe_rooms_with_a_vision_model_over_http(tmp_path):
                    for p in parts)
     logs = "".join((tmp_path / "logs" / f"conversation-{i}.jsonl").read_text() for i in range(2))
     assert note in logs  # the model's description reached the prompts
+
+
+@pytest.mark.slow
+def test_a_find_reaches_every_robot_within_one_round(tmp_path):
+    # Real processes over Zenoh: the finder tells the team on its finding key
+    # in its turn, so every teammate knows before its next one.
+    team = f"findtest{os.getpid()}"
+    out = tmp_path / "result.json"
+    r = subprocess.run([CAMON, "run", "--agents", "3", "--seed", "5", "--max-steps", "200", "--house", "small",
+                        "--goals", "3", "--team", team, "--out", str(out), "--log-dir", str(tmp_path / "logs"),
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(out.read_text())
+    assert res["found"], "seed 5 finds something in 200 rounds"
+    for goal in res["found"]:
+        rounds = [a["found_rounds"].get(goal) for a in res["agents"]]
+        assert None not in rounds, (goal, rounds)
+        assert max(rounds) - min(rounds) <= 1, (goal, rounds)
+    # One put per find or sighting, counted with the team's messages.
+    assert res["comm"]["findings"] >= len(res["found"])
+    assert res["comm"]["by_kind"]["finding"] == res["comm"]["findings"]

@@ -53,3 +53,6 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     assert res["dropped"].get("alive_foreign", 0) >= 1, res["dropped"]  # the simulator's own count
     # Garbage on the leader keys is dropped and counted.
     assert sum(n for k, n in dropped.items() if k.startswith("malformed_")) >= 4, dropped
+    # So are findings that are garbage, in another robot's name, or from a robot no team has.
+    assert dropped.get("malformed_finding", 0) >= 4, dropped
+    assert dropped.get("finding_not_from_sender", 0) >= 4 and dropped.get("finding_foreign", 0) >= 4, dropped

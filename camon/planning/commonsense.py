@@ -111,21 +111,38 @@ class CommonsensePlanner:
         def open_for(rid: int) -> list[str]:
             return [g for g in remaining if held.get(g, rid) == rid]
 
-        # The asker: support unless another robot already heads for that room
-        # and another open room is on offer.
-        targets = {r.target for r in live_others if r.target is not None}
+        # The asker: its proposal is supported unless the team has searched
+        # that room, another robot heads there, or a room where a remaining
+        # goal was seen is on offer (the asker's options carry every team
+        # room it may be sent to, not only the ones it knows).
+        targets = {r.target: r.id for r in live_others if r.target is not None}
         proposal = ctx.proposal
         chosen = next(o for o in ctx.asker_options if o.room == proposal.action)
+        wanted = open_for(ctx.asker) or remaining
+
+        def searched(rid: int) -> bool:
+            return rid in rooms and rooms[rid].explored >= EXPLORED
+
+        def sighting(rid: int) -> str | None:
+            return next((g for g in wanted if rid in rooms and g in rooms[rid].objects), None)
+
+        free = [o for o in ctx.asker_options if o.room not in targets and not searched(o.room)]
         stance, thoughts = "support", f"Go to room {chosen.room} as you propose."
-        if chosen.room in targets:
-            free = [o for o in ctx.asker_options if o.room not in targets
-                    and (rooms.get(o.room) is None or rooms[o.room].explored < EXPLORED)]
-            if free:
-                _, alt = _rank(open_for(ctx.asker) or remaining, free, rooms, {})[0]
-                who = next(r.id for r in live_others if r.target == chosen.room)
+        alt = _rank(wanted, free, rooms, {})[0][1] if free else None
+        if alt is not None and alt.room != chosen.room:
+            kind = alt.type.replace("_", " ")
+            if searched(chosen.room):
                 stance = "oppose"
-                thoughts = (f"Robot {who} is already heading to room {chosen.room}; "
-                            f"search room {alt.room} ({alt.type.replace('_', ' ')}) instead.")
+                thoughts = f"Room {chosen.room} has been searched by the team; search room {alt.room} ({kind}) instead."
+            elif chosen.room in targets:
+                stance = "oppose"
+                thoughts = (f"Robot {targets[chosen.room]} is already heading to room {chosen.room}; "
+                            f"search room {alt.room} ({kind}) instead.")
+            elif sighting(alt.room) is not None and sighting(chosen.room) is None:
+                stance = "oppose"
+                thoughts = (f"A {sighting(alt.room).replace('_', ' ')} was seen in room {alt.room} and nobody "
+                            f"goes for it; go there instead of room {chosen.room}.")
+            if stance == "oppose":
                 chosen = alt
         if stance == "support":
             locks = [g for g in proposal.locks if g in remaining and held.get(g, ctx.asker) == ctx.asker]
@@ -133,10 +150,10 @@ class CommonsensePlanner:
             locks = _locks_for(open_for(ctx.asker), chosen, rooms.get(chosen.room))
         for g in locks:
             held[g] = ctx.asker
-        targets_now = {chosen.room} | targets
+        targets_now = {chosen.room} | set(targets)
 
-        # The others: interrupt a robot whose target was explored, or whose
-        # locks hold a goal already found.
+        # The others: a robot whose target was explored is sent elsewhere;
+        # locks on goals already found are released.
         for r in sorted(live_others, key=lambda r: r.id):
             target_room = rooms.get(r.target) if r.target is not None else None
             stale_target = target_room is not None and target_room.explored >= EXPLORED
@@ -166,11 +183,16 @@ class CommonsensePlanner:
             new_room = rooms.get(action) if action is not None else None
             new_locks = [] if new_room is None else _locks_for(
                 open_for(r.id), Option(room=new_room.id, type=new_room.type), new_room)
+            # Interrupted only when its target changes: a released lock needs no
+            # message (finds reach every robot on their own).
+            changed = action is not None and action != r.target
+            if not changed:
+                new_locks = [g for g in r.locks if g not in found]
             for g in new_locks:
                 held[g] = r.id
             if action is not None:
                 targets_now.add(action)
-            directives[r.id] = Directive(robot=r.id, interrupt=action is not None, action=action,
+            directives[r.id] = Directive(robot=r.id, interrupt=changed, action=action if changed else None,
                                          locks=new_locks, thoughts=why)
         for r in ctx.robots:
             if r.id != ctx.asker and not r.alive:

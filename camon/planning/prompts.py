@@ -39,11 +39,13 @@ MEMBER_SYSTEM = (
 
 LEADER_SYSTEM = (
     "You are the leader of a team of robots searching a house for a shared set of object categories. "
-    "A robot has sent you its proposal. Support it, or oppose it and give it another room from its options. "
-    "Then decide for every other robot whether to interrupt it: interrupt a robot whose target room was "
-    "already explored, or that is heading to the same room as another robot, and give it a new room and "
-    "locks. No goal may be locked by two robots, and a found goal is never locked. Answer with JSON only, "
-    "matching the schema."
+    "A robot has sent you its proposal. Support it, or oppose it and give it another room from the rooms it "
+    "may be sent to (these include rooms only its teammates have seen): oppose a room the team has already "
+    "searched or another robot is heading to, and prefer a room where a remaining goal was seen that nobody "
+    "goes for. Then decide for every other robot whether to interrupt it: interrupt a robot only to change "
+    "its target room, when that room was already explored or another robot heads there, and give it a new "
+    "room and locks. No goal may be locked by two robots, and a found goal is never locked. Answer with JSON "
+    "only, matching the schema."
 )
 
 
@@ -255,7 +257,10 @@ def validate_coordination(answer: str | bytes | dict, ctx: LeaderContext) -> Coo
         if r.id == ctx.asker:
             continue
         d = mentioned.get(r.id)
-        assignments.append((r.id, d.locks if d is not None and d.interrupt else r.locks if r.alive else []))
+        # A robot kept to its target keeps its locks, less the goals found
+        # (the state releases those on its own).
+        kept = [g for g in r.locks if g not in found] if r.alive else []
+        assignments.append((r.id, d.locks if d is not None and d.interrupt else kept))
     for rid, locks in assignments:
         for g in locks:
             if g not in ctx.goals:

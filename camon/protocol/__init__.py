@@ -28,6 +28,7 @@ from camon.protocol.team import (
     AskRequest,
     Claim,
     ClaimWhy,
+    Finding,
     GlobalState,
     Interrupt,
     Status,
@@ -38,8 +39,8 @@ from camon.protocol.team import (
 
 __all__ = [
     "EPOCH_MAX", "HOUSE_SIZES", "ROBOT_RADIUS", "SCHEMA_VERSION", "Action", "ActionName", "AskReply", "AskRequest",
-    "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest", "ErrorReply", "Frame",
-    "GlobalState", "HouseSize", "Interrupt", "Keys", "MalformedMessage", "Message", "Observation", "Option",
+    "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest", "ErrorReply", "Finding",
+    "Frame", "GlobalState", "HouseSize", "Interrupt", "Keys", "MalformedMessage", "Message", "Observation", "Option",
     "Organization", "PlannerName", "Proposal", "Record", "Response", "RobotRecord", "RobotScore", "RoomInfo",
     "RoomRecord", "Score", "Status", "TeamKeys", "Telemetry", "decode", "encode", "epoch_for", "lock_violations",
     "robot_seed", "wire_kind",

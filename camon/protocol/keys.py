@@ -78,6 +78,7 @@ class TeamKeys:
     ALIVE_AGENTS = "alive/agent/*"
     CLAIMS = "leader/claim/*"
     LEADER_ASKS = "leader/ask/*"
+    FINDINGS = "team/finding/*"
 
     @staticmethod
     def alive_agent(robot: int | str) -> str:
@@ -117,6 +118,10 @@ class TeamKeys:
         return f"agent/{target}/interrupt/{sender}"
 
     @staticmethod
+    def finding(robot: int | str) -> str:
+        return f"team/finding/{robot}"
+
+    @staticmethod
     def telemetry(robot: int | str) -> str:
         return f"telemetry/{robot}"
 
@@ -136,6 +141,6 @@ def wire_kind(key: str) -> str:
         return parts[2]  # obs, act, interrupt
     if parts[0] == "leader":
         return "claim" if len(parts) >= 2 and parts[1] == "claim" else "leader"
-    if parts[0] == "sim" and len(parts) >= 2:
-        return parts[1]  # score, frame
+    if parts[0] in ("sim", "team") and len(parts) >= 2:
+        return parts[1]  # score, frame, finding
     return parts[0]  # telemetry, alive

@@ -48,10 +48,13 @@ class Proposal(Record):
     thoughts: str = ""
 
 
-class Response(Record):
+class Response(Record, omit_defaults=True):
     """The leader's answer to the asker."""
 
     action: int
     stance: Literal["support", "oppose"]
     locks: list[str]
     thoughts: str = ""
+    # Where the room is, when the asker has no id of its own for it (a room
+    # only teammates have seen): it goes there and maps it.
+    point: tuple[float, float] | None = None

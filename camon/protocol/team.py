@@ -97,6 +97,18 @@ class Interrupt(Message):
     thoughts: str = ""
 
 
+class Finding(Message):
+    """A goal a robot found, or saw and goes for, on team/finding/<robot>:
+    every teammate learns it in the round it happens, one put for the team.
+    `gave_up` withdraws a sighting (the robot could not reach it)."""
+
+    robot: int
+    category: str
+    kind: Literal["found", "sighted", "gave_up"]
+    round: int = -1  # the robot's step when it learned it
+    position: tuple[float, float] | None = None  # where it saw it
+
+
 class Telemetry(Message):
     """A robot's report on telemetry/<id>, for the dashboard and the launcher."""
 
@@ -113,6 +125,7 @@ class Telemetry(Message):
     found: list[str]
     target: int | None
     asks: int
+    found_rounds: dict[str, int] = {}  # goal -> the round this robot first knew it was found
     asks_new: list[tuple[float, float, str]] = []  # (start time, ms, outcome) since the last report
     llm_ms_new: list[float] = []  # planner call latencies since the last report
     turns_new: list[tuple[str, str]] = []  # (speaker, text) of the conversation since the last report

@@ -125,6 +125,8 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._coll_origin = (0, 0)
         self.my_found: set[str] = set()
         self.rejected: dict[int, int] = {}  # instance -> failed `found`s
+        self._rejected_view: dict[int, int] = {}  # instance given up on -> known cells around it then
+        self._sighted: set[str] = set()  # goals this robot told the team it goes for
         self.locks: list[str] = []
         self.target_room: int | None = None
         self.done_rooms: set[int] = set()

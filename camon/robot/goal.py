@@ -15,7 +15,7 @@ from camon.robot.motion import (
     next_action,
     turn_towards,
 )
-from camon.robot.tuning import REACH_M, VISIBLE_PX
+from camon.robot.tuning import REACH_M, RETRY_NEW_CELLS, VISIBLE_PX
 
 if TYPE_CHECKING:
     from camon.robot.agent import AgentObservation
@@ -28,9 +28,20 @@ class GoalApproach:
     robot's map, rooms and state that `Agent.__init__` sets up."""
 
     def remaining(self) -> list[str]:
+        """Goals to search for: not found, not held by a live teammate."""
         taken = self.my_found | self.team.found()
         others = {g for r in self.team.others() if r.alive for g in r.locks}
         return [g for g in self.goals if g not in taken and g not in others]
+
+    def _to_approach(self) -> set[str]:
+        """Goals worth approaching once mapped: a teammate's lock (a room's
+        likely goal) never keeps a robot from a goal it has mapped itself; a
+        teammate going for one it saw does, unless this robot said it first
+        (the lower id wins when both said it in one round)."""
+        taken = self.my_found | self.team.found()
+        sighted = self.team.sightings()
+        return {g for g in self.goals if g not in taken
+                and not (g in sighted and sighted[g] != self.id and (g not in self._sighted or sighted[g] < self.id))}
 
     def _on_found(self, obs: AgentObservation) -> None:
         if obs.found:
@@ -48,16 +59,50 @@ class GoalApproach:
 
     def _goal_instance(self) -> int | None:
         best, best_d = None, math.inf
-        remaining = self.remaining()
+        wanted = self._to_approach()
         x, y, _ = self.pose
+        usable: set[str] = set()
         for inst in self.map.instances.values():
-            if inst.category not in remaining or self.rejected.get(inst.instance, 0) >= 2:
+            if inst.category not in wanted or not self._usable(inst):
                 continue
+            usable.add(inst.category)
             px, py = inst.position()
             d = math.dist((px, py), (x, y))
             if d < best_d:
                 best, best_d = inst.instance, d
+        # Tell the team what this robot goes for, and what it gave up on.
+        for g in sorted(self._sighted - usable):
+            self._sighted.discard(g)
+            if g not in self.my_found | self.team.found():
+                self.team.report_sighting(self, g, None, gave_up=True)
+        if best is not None and self.map.instances[best].category not in self._sighted:
+            inst = self.map.instances[best]
+            self._sighted.add(inst.category)
+            px, py = inst.position()
+            self.team.report_sighting(self, inst.category, (round(px, 2), round(py, 2)))
         return best
+
+    def _usable(self, inst) -> bool:
+        """Not given up on; one given up on (rejected twice) is tried again
+        once the map around it has changed (seen from elsewhere, a way found)."""
+        if self.rejected.get(inst.instance, 0) < 2:
+            return True
+        around = self._known_around(inst)
+        was = self._rejected_view.setdefault(inst.instance, around)
+        if around - was >= RETRY_NEW_CELLS:
+            self.rejected[inst.instance] = 0
+            del self._rejected_view[inst.instance]
+            return True
+        return False
+
+    def _known_around(self, inst) -> int:
+        """Known cells of the map within 1.5 m of the instance."""
+        px, py = inst.position()
+        r, c = self.map.world_to_cell(px, py)
+        k = int(1.5 / self.map.res)
+        r0, c0 = max(0, int(r) - k), max(0, int(c) - k)
+        return int(self.map.explored[r0:int(r) + k + 1, c0:int(c) + k + 1].sum()
+                   + self.map.obstacle[r0:int(r) + k + 1, c0:int(c) + k + 1].sum())
 
     def _goal_action(self, obs: AgentObservation) -> tuple[str, str] | None:
         inst_id = self._goal_instance()

@@ -69,7 +69,7 @@ class RoomSearch:
             target = await self._decide_room()
             if target is None:
                 # Nothing to go for: asking again at once would ask every step.
-                self._no_decision_until = self.step + DECISION_BACKOFF_STEPS
+                self._no_decision_until = max(self._no_decision_until, self.step + DECISION_BACKOFF_STEPS)
                 return None
         here = self._room_here()
         x, y, yaw = self.pose

@@ -14,6 +14,7 @@ from camon.robot.motion import (
     nearest_room_point,
 )
 from camon.robot.perception.rooms import Room
+from camon.robot.tuning import POINT_STEPS
 
 if TYPE_CHECKING:
     from camon.robot.agent import Agent
@@ -29,6 +30,7 @@ class Assignment:
     locks: list[str]
     source: str = "self"  # self, leader, fallback
     thoughts: str = ""
+    point: tuple[float, float] | None = None  # a room only teammates know: go there first
 
 
 class Team(Protocol):
@@ -47,6 +49,13 @@ class Team(Protocol):
         """Turn this robot's proposal into an assignment."""
 
     def report_found(self, agent: Agent, category: str) -> None: ...
+
+    def report_sighting(self, agent: Agent, category: str, position: tuple[float, float] | None,
+                        gave_up: bool = False) -> None:
+        """This robot goes for a goal it saw (or gave up on it)."""
+
+    def sightings(self) -> dict[str, int]:
+        """Goals teammates saw and go for: goal -> robot."""
 
 
 class IndependentTeam:
@@ -70,6 +79,13 @@ class IndependentTeam:
 
     def report_found(self, agent: Agent, category: str) -> None:
         self._found.add(category)
+
+    def report_sighting(self, agent: Agent, category: str, position: tuple[float, float] | None,
+                        gave_up: bool = False) -> None:
+        pass
+
+    def sightings(self) -> dict[str, int]:
+        return {}
 
 
 class TeamLink:
@@ -106,9 +122,24 @@ class TeamLink:
         here = self._room_here()
         return MemberContext(agent=self.id, goals=self.goals,
                              progress=Progress(found=found, steps=self.step, max_steps=self.max_steps),
-                             rooms=self.room_records() + self.team.rooms(), robots=[self.record(), *self.team.others()],
+                             rooms=self._rooms_with_team(), robots=[self.record(), *self.team.others()],
                              options=options, history=self.history[-6:],
                              current_room=here.id if here else None)
+
+    def _rooms_with_team(self) -> list[RoomRecord]:
+        """S_i: this robot's rooms with what the team knows of them (the
+        larger explored share, every object seen)."""
+        team = {r.id: r for r in self.team.rooms()}
+        out = []
+        for r in self.room_records():
+            t = team.get(r.id)
+            if t is not None:
+                r = RoomRecord(id=r.id, type=r.type, description=r.description,
+                               explored=round(max(r.explored, t.explored), 3),
+                               objects=sorted(set(r.objects) | set(t.objects)), centroid=r.centroid,
+                               explored_by=sorted(set(r.explored_by) | set(t.explored_by)))
+            out.append(r)
+        return out
 
     async def _decide_room(self) -> Room | None:
         options = self.options()
@@ -121,6 +152,13 @@ class TeamLink:
         self.stats.decisions += 1
         room = assignment.room
         offered = {o.room for o in options}
+        if room not in offered and assignment.point is not None:
+            # A room only teammates have seen: walk to it and map it, then ask again.
+            self.target_room = None
+            self.locks = list(assignment.locks)
+            self._frontier, self._frontier_since = assignment.point, self.step
+            self._no_decision_until = self.step + POINT_STEPS
+            return None
         if room not in offered:
             # A room this robot has searched, cannot reach, or does not know
             # (a team id without a local alias): it would drop it at once and

@@ -6,3 +6,5 @@ ROOM_DONE = 0.9
 ROOMS_EVERY = 10  # steps between room segmentations
 DECISION_BACKOFF_STEPS = 8  # after a decision with nothing to go for, explore this long before the next
 PANORAMA_TURNS = 12
+RETRY_NEW_CELLS = 200  # a goal instance given up on is tried again after this much new map near it (0.5 m2)
+POINT_STEPS = 30  # sent to a room it has not mapped: walk there this long before asking again

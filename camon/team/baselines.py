@@ -57,7 +57,7 @@ class Baselines:
             for reply in await self._request(TeamKeys.ask(rid, self.me), req, "broadcast_ask"):
                 if reply.kind == "status" and reply.status is not None:
                     state = merge_status(state, reply.status, self.goals)
-        self._found |= set(state.found)
+        self._know_found(state.found)
         scratch = Leadership(self.me, self.goals, self.agents)
         scratch.lead_at(1, state)
         lctx, st = scratch.own_context(req, alive)
@@ -72,5 +72,5 @@ class Baselines:
         if req.asker not in self.alive() or req.asker == self.me:
             return False, encode(AskReply(kind="error", reason="not a live robot of this team"))
         if self.agent is not None:
-            self._found |= set(req.status.found)
+            self._know_found(req.status.found)
         return True, encode(AskReply(kind="status", status=self.status()))

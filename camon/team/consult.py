@@ -137,7 +137,7 @@ class Consultations:
         claim = msgspec.structs.replace(claim, round=self.agent.step if self.agent is not None else -1)
         self._state = claim.state
         if claim.state is not None:
-            self._found |= set(claim.state.found)
+            self._know_found(claim.state.found)
         self.stats.claims += 1
         # The claim and the leader queryable go out as soon as the robot's
         # task yields, not before its decision returns: the robot has its
@@ -246,7 +246,7 @@ class Consultations:
         if outcome in ("adopted", "stepped_down", "confirmed") and claim.state is not None \
                 and claim.epoch >= lead.epoch:
             self._state = claim.state
-            self._found |= set(claim.state.found)
+            self._know_found(claim.state.found)
         if outcome.startswith("dropped:"):
             self._drop(outcome.split(":", 1)[1], "claim for robot %s at epoch %s", claim.holder, claim.epoch)
         elif outcome == "refute":

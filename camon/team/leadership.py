@@ -412,8 +412,7 @@ class Leadership:
         new_state = apply_coordination(state, ctx, c)
         epoch = epoch_for(req.asker, max(self.epoch, req.epoch_seen), self.team_size)
         chain = ([*self.chain, self.me] if self.me not in self.chain[-1:] else list(self.chain))[-CHAIN_MAX:]
-        local = to_local_room(new_state, req.asker, c.response.action)
-        response = msgspec.structs.replace(c.response, action=local if local is not None else c.response.action)
+        response = _for_asker(new_state, req.asker, c.response)
         interrupts = self._interrupts(new_state, c.others, epoch)
         self.handed = new_state
         self.leading = False
@@ -432,9 +431,7 @@ class Leadership:
         room ids; the interrupts are for the others."""
         new_state = apply_coordination(state, ctx, c)
         self.state = new_state
-        local = to_local_room(new_state, ctx.asker, c.response.action)
-        response = msgspec.structs.replace(c.response, action=local if local is not None else c.response.action)
-        return response, self._interrupts(new_state, c.others, self.epoch)
+        return _for_asker(new_state, ctx.asker, c.response), self._interrupts(new_state, c.others, self.epoch)
 
     def own_context(self, req: AskRequest, alive: set[int]) -> tuple[LeaderContext | None, GlobalState | None]:
         state = merge_status(self.state or GlobalState(), req.status, self.goals)
@@ -461,3 +458,11 @@ class Leadership:
         return True
 
 
+def _for_asker(state: GlobalState, asker: int, response: Response) -> Response:
+    """The response in the asker's own room ids; a room it has no id for goes
+    with its centroid."""
+    local = to_local_room(state, asker, response.action)
+    if local is not None:
+        return msgspec.structs.replace(response, action=local, point=None)
+    room = next((r for r in state.rooms if r.id == response.action), None)
+    return msgspec.structs.replace(response, point=room.centroid if room is not None else None)

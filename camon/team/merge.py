@@ -11,6 +11,8 @@ from camon.planning.state import Coordination, LeaderContext, Progress
 from camon.protocol import AskRequest, GlobalState, Option, Proposal, RobotRecord, RoomRecord, Status, lock_violations
 
 SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
+TEAM_SEARCHED = 0.9  # a team room this explored is offered to nobody
+DETOUR = 1.4  # a path through a house is about this much longer than the straight line
 
 
 def merge_status(state: GlobalState, st: Status, goals: list[str]) -> GlobalState:
@@ -81,6 +83,16 @@ def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> Lea
             continue
         seen.add(gid)
         options.append(Option(room=gid, type=o.type, description=o.description, distance=o.distance))
+    # Rooms only teammates know are options too (the asker is sent to their
+    # centroid): a room it knows but did not offer it has searched or cannot
+    # reach, so those stay out.
+    known_to_asker = {gid for key, gid in state.aliases.items() if key.partition(":")[0] == str(req.asker)}
+    here = req.status.record.position
+    for room in state.rooms:
+        if room.id in seen or room.id in known_to_asker or room.explored >= TEAM_SEARCHED:
+            continue
+        options.append(Option(room=room.id, type=room.type, description=room.description or "known to the team",
+                              distance=round(DETOUR * math.dist(here, room.centroid), 2)))
     prop = req.proposal
     action = _to_team_room(state, req.asker, prop.action)
     proposal = Proposal(locks=prop.locks, action=action if action is not None else (options[0].room if options

@@ -27,9 +27,12 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import msgspec
+
 from camon.bus import Bus, BusStats, Presence, Sample, Subscription
 from camon.planning import Planner, Turn
 from camon.protocol import (
+    Finding,
     GlobalState,
     Interrupt,
     MalformedMessage,
@@ -48,6 +51,7 @@ from camon.robot.team_link import Assignment
 from camon.team.baselines import Baselines
 from camon.team.consult import Consultations
 from camon.team.leadership import Leadership, Timing
+from camon.team.merge import to_local_room
 
 log = logging.getLogger("camon.runtime")
 BOOTSTRAP_WAIT_S = 30.0  # lockstep: how long the bootstrap waits for every robot's token
@@ -93,6 +97,9 @@ class TeamRuntime(Consultations, Baselines):
         self.stats = RuntimeStats()
         self.agent: Agent | None = None
         self._found: set[str] = set()
+        self._found_rounds: dict[str, int] = {}  # goal -> this robot's round when it first knew
+        # Goals a teammate saw and goes for: goal -> (robot, where it saw it).
+        self._sightings: dict[str, tuple[int, tuple[float, float] | None]] = {}
         self._state: GlobalState | None = None  # the last S_g seen (claims, grants)
         self._leader_q = None
         self._closed = False
@@ -117,6 +124,7 @@ class TeamRuntime(Consultations, Baselines):
         if self.org == Organization.CAMON:
             self._listen(bus.subscribe(TeamKeys.CLAIMS, "claim"), self._on_claim)
             self._listen(bus.subscribe(TeamKeys.interrupt(self.me, "*"), "interrupt"), self._on_interrupt)
+            self._listen(bus.subscribe(TeamKeys.FINDINGS, "finding"), self._on_finding)
 
     def _listen(self, sub: Subscription, handler: Callable) -> None:
         def handle(item) -> None:
@@ -137,22 +145,90 @@ class TeamRuntime(Consultations, Baselines):
     def found(self) -> set[str]:
         return self._found
 
+    def _know_found(self, goals) -> None:
+        """Goals found by the team, from whichever message told this robot first."""
+        new = set(goals) - self._found
+        if not new:
+            return
+        now = self.agent.step if self.agent is not None else -1
+        for g in new:
+            self._found_rounds.setdefault(g, now)
+            self._sightings.pop(g, None)
+        self._found |= new
+
+    def sightings(self) -> dict[str, int]:
+        """Goals a live teammate has seen and goes for: goal -> robot."""
+        alive = self.alive()
+        return {g: rid for g, (rid, _) in self._sightings.items() if rid in alive and g not in self._found}
+
     def others(self) -> list[RobotRecord]:
+        st = self._state
+        held: dict[int, list[str]] = {}
+        for g, rid in (st.locks if st is not None else []):
+            held.setdefault(rid, []).append(g)
+        # A goal a teammate saw and goes for is as good as locked by it.
+        for g, rid in self.sightings().items():
+            if g not in held.get(rid, []):
+                held.setdefault(rid, []).append(g)
+        robots = {r.id: r for r in st.robots} if st is not None else {}
+        alive = self.alive()
+        # Targets in this robot's own room ids, where it knows the room.
+        return [RobotRecord(id=rid, position=robots[rid].position if rid in robots else (0.0, 0.0),
+                            target=to_local_room(st, self.me, robots[rid].target) if rid in robots else None,
+                            locks=sorted(held.get(rid, [])),
+                            alive=robots[rid].alive if rid in robots else rid in alive)
+                for rid in sorted(set(robots) | set(held)) if rid != self.me]
+
+    def rooms(self) -> list[RoomRecord]:
+        """The team's record of each room this robot knows, in its own ids:
+        how much of it the team has seen, and what."""
         st = self._state
         if st is None:
             return []
-        held: dict[int, list[str]] = {}
-        for g, rid in st.locks:
-            held.setdefault(rid, []).append(g)
-        # Only locks and positions: room ids in S_g are the team's, not ours.
-        return [RobotRecord(id=r.id, position=r.position, locks=sorted(held.get(r.id, [])), alive=r.alive)
-                for r in st.robots if r.id != self.me]
-
-    def rooms(self) -> list[RoomRecord]:
-        return []
+        team = {r.id: r for r in st.rooms}
+        out = []
+        for key, gid in st.aliases.items():
+            robot, _, local = key.partition(":")
+            if robot == str(self.me) and gid in team:
+                out.append(msgspec.structs.replace(team[gid], id=int(local)))
+        return out
 
     def report_found(self, agent: Agent, category: str) -> None:
-        self._found.add(category)
+        self._know_found([category])
+        self._tell(Finding(robot=self.me, category=category, kind="found", round=agent.step))
+
+    def report_sighting(self, agent: Agent, category: str, position: tuple[float, float] | None,
+                        gave_up: bool = False) -> None:
+        """This robot saw a remaining goal and goes for it (or gave up on it)."""
+        self._tell(Finding(robot=self.me, category=category, kind="gave_up" if gave_up else "sighted",
+                           round=agent.step, position=position))
+
+    def _tell(self, finding: Finding) -> None:
+        # CAMON only: the paper's baselines learn what the team found the way
+        # they always did (the fixed leader's answers, a broadcast round).
+        if self.org == Organization.CAMON and not self._closed:
+            self.bus.put(TeamKeys.finding(self.me), encode(finding), "finding")
+
+    def _on_finding(self, s: Sample) -> None:
+        try:
+            f = decode(s.payload, Finding)
+        except MalformedMessage:
+            self.stats.malformed["finding"] += 1
+            return
+        if TeamKeys.sender(s.key) != f.robot:
+            self._drop("finding_not_from_sender", "finding for robot %s on %s", f.robot, s.key)
+            return
+        if f.robot == self.me:
+            return  # our own, back from the bus
+        if not 0 <= f.robot < self.agents or f.category not in self.goals:
+            self._drop("finding_foreign", "finding of %s by robot %s", f.category, f.robot)
+            return
+        if f.kind == "found":
+            self._know_found([f.category])
+        elif f.kind == "sighted" and f.category not in self._found:
+            self._sightings[f.category] = (f.robot, f.position)
+        elif f.kind == "gave_up" and self._sightings.get(f.category, (None,))[0] == f.robot:
+            del self._sightings[f.category]
 
     def status(self) -> Status:
         a = self.agent
@@ -264,9 +340,9 @@ class TeamRuntime(Consultations, Baselines):
     def _assignment(self, response, state: GlobalState | None) -> Assignment:
         if state is not None:
             self._state = state
-            self._found |= set(state.found)
+            self._know_found(state.found)
         return Assignment(response.action, [g for g in response.locks if g not in self._found], "leader",
-                          response.thoughts)
+                          response.thoughts, point=response.point)
 
     # ------------------------------------------------------------- listening
 
@@ -316,6 +392,7 @@ class TeamRuntime(Consultations, Baselines):
                          organization=self.org.value, holder=self.lead.holder, epoch=self.lead.epoch,
                          leading=self.lead.leading, locks=list(agent.locks),
                          found=sorted(self._found | agent.my_found), target=agent.target_room, asks=s.asks,
+                         found_rounds=dict(self._found_rounds),
                          asks_new=new, fallbacks=dict(s.fallbacks), sent=dict(st.sent),
                          sent_bytes=dict(st.sent_bytes), received=dict(st.received),
                          received_bytes=dict(st.received_bytes), done=done, llm_ms_new=[round(x, 3) for x in llm],

@@ -30,7 +30,8 @@ class Chaos:
     (`forge-obs`) a final observation for robot 0 far in the future,
     (`forge-reset`) a reset of the episode without the operator's token,
     (`forge-alive`) liveliness tokens for robots no team has, or
-    (`forge-garbage`) random bytes on every leader and team key."""
+    (`forge-garbage`) random bytes on every leader and team key, and
+    findings from the wrong party."""
 
     action: str
     at: int  # the simulator round
@@ -129,16 +130,23 @@ async def _forge_other(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         rnd = random.Random(ch.at)
         junk = [b"", b"\xc1", bytes(rnd.getrandbits(8) for _ in range(64)), b"\x93\x01\x02\x03"]
         keys_put = [TeamKeys.claim(0), TeamKeys.interrupt(0, 1), TeamKeys.telemetry(cfg.agents + 7),
-                    TeamKeys.telemetry(0)]
+                    TeamKeys.telemetry(0), TeamKeys.finding(1)]
         for k in keys_put:
             for j in junk:
                 bus.put(k, j, "forged_garbage")
+        # Well-formed findings from the wrong party: in robot 2's name on
+        # robot 1's key, and from a robot no team has.
+        from camon.protocol import Finding
+
+        ghost = cfg.agents + 3
+        bus.put(TeamKeys.finding(1), encode(Finding(robot=2, category="bed", kind="found")), "forged_garbage")
+        bus.put(TeamKeys.finding(ghost), encode(Finding(robot=ghost, category="bed", kind="found")), "forged_garbage")
         replies = []
         for k in (TeamKeys.leader_ask(0), TeamKeys.ask(0, 1), TeamKeys.ask(1, 0)):
             for j in junk:
                 replies += [("ok" if r.ok else "error")
                             for r in await bus.request(k, j, "forged_garbage", timeout=2.0)]
-        entry["puts"] = len(keys_put) * len(junk)
+        entry["puts"] = len(keys_put) * len(junk) + 2
         entry["replies"] = replies
     sys.stderr.write(f"\nchaos: {ch.action} at round {entry['round']}\n")
     return entry

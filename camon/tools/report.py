@@ -27,7 +27,7 @@ def _percentiles(values: list[float]) -> dict:
 
 TEAM_KINDS = ("ask", "ask_reply", "leader_ask", "leader_ask_reply", "recover_ask", "recover_ask_reply",
               "direct_ask", "direct_ask_reply", "broadcast_ask", "broadcast_ask_reply", "claim", "interrupt",
-              "status_get", "status_get_reply", "status", "status_reply")
+              "status_get", "status_get_reply", "status", "status_reply", "finding")
 
 
 def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0: float) -> dict:
@@ -52,10 +52,11 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
     consultations = sum(t.asks for t in tel.values())
     # The bootstrap (everyone's status, the first claim) is paid once, not
     # per consultation. A consultation's own messages are the request, the
-    # replies and the handoff's claim; interrupts are the leader's directives
-    # to others and are counted on their own.
+    # replies and the handoff's claim; interrupts (the leader's directives to
+    # others) and findings (a find or sighting told to the team) are counted
+    # on their own.
     bootstrap = sum(n for k, n in sent.items() if k.startswith("status")) + (1 if claims else 0)
-    consult_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS and k != "interrupt"
+    consult_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS and k not in ("interrupt", "finding")
                        and not k.startswith("status")) - (1 if claims else 0)
     interrupts = sent.get("interrupt", 0)
     # A leader deciding for itself sends nothing: that is the point of the
@@ -107,7 +108,8 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             "messages_per_remote_consultation": round(consult_msgs / remote, 3) if remote else None,
             "bootstrap_messages": bootstrap,
             "asks": consultations, "handoffs": max(0, len(leaders) - 1),
-            "interrupts": wire_msgs.get("interrupt", 0), "recoveries": recoveries, "fallbacks": fallbacks,
+            "interrupts": wire_msgs.get("interrupt", 0), "findings": sent.get("finding", 0), "recoveries": recoveries,
+            "fallbacks": fallbacks,
             "supersessions": sum(t.supersessions for t in tel.values()),
             "refutations": sum(t.refutations for t in tel.values()),
             "grants_taken_back": sum(t.grants_taken_back for t in tel.values()),
@@ -119,6 +121,7 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
         "leaders": leaders,
         "agents": [{"id": r.id, "steps": r.steps, "path_length": r.path_length, "collisions": r.collisions,
                     "found": list(tel[r.id].found) if r.id in tel else [],
+                    "found_rounds": dict(tel[r.id].found_rounds) if r.id in tel else {},
                     # Exited cleanly, or still running and still in the simulator's sight: a
                     # SIGSTOPped robot is a running process but gone from the team.
                     "alive": bool(group.returncode(f"agent{r.id}") == 0

@@ -16,7 +16,7 @@ may subscribe to, and receive, everything of its own team and nothing of
 another's):
 
 - robot N: puts under its own keys only (`leader/claim/N`, `agent/N/act`,
-  `agent/*/interrupt/N`, `telemetry/N`), asks naming itself
+  `agent/*/interrupt/N`, `telemetry/N`, `team/finding/N`), asks naming itself
   (`leader/ask/N`, `agent/*/ask/N`, `agent/*/status/N`, `agent/N/observe`,
   `sim/episode`), serves the leader's asks (`leader/ask/*`, any robot may
   lead) and its own queryables, and holds the token `alive/agent/N`;
@@ -66,7 +66,8 @@ def team_rules(team: str, agents: int) -> tuple[list[dict], list[dict], list[dic
         me = f"{team} robot {n}"
         identity(f"robot-{n}", [
             rule(f"{me} puts", ["put"], [f"{r}/leader/claim/{n}", f"{r}/agent/{n}/act",
-                                         f"{r}/agent/*/interrupt/{n}", f"{r}/telemetry/{n}"]),
+                                         f"{r}/agent/*/interrupt/{n}", f"{r}/telemetry/{n}",
+                                         f"{r}/team/finding/{n}"]),
             rule(f"{me} asks", ["query"], [f"{r}/leader/ask/{n}", f"{r}/agent/*/ask/{n}",
                                            f"{r}/agent/*/status/{n}", f"{r}/agent/{n}/observe",
                                            f"{r}/sim/episode"]),
