@@ -8,7 +8,7 @@ import networkx as nx
 import numpy as np
 import pytest
 
-from camon.planning import Option
+from camon.planning import Option, RobotRecord
 from camon.robot.agent import Agent, AgentObservation
 from camon.robot.motion import (
     PlanGrid,
@@ -329,3 +329,83 @@ def test_an_interrupt_to_a_room_already_searched_is_ignored_and_counted():
     a.rooms.rooms[5] = Room(id=5, mask=np.zeros((1, 1), bool), explored=0.1)
     a.assign(5, None, ["bed"])
     assert a.target_room == 5 and a.locks == ["bed"] and a.stats.ignored_interrupts == 1
+
+
+class _Teammates(IndependentTeam):
+    """Another robot's locks and sightings, and what this robot tells the team."""
+
+    def __init__(self, locks=(), sighted=None):
+        super().__init__()
+        self._locks, self._sighted, self.told = list(locks), dict(sighted or {}), []
+
+    def others(self):
+        return [RobotRecord(id=1, locks=self._locks)]
+
+    def sightings(self):
+        return dict(self._sighted)
+
+    def report_sighting(self, agent, category, position, gave_up=False):
+        self.told.append((category, "gave_up" if gave_up else "sighted"))
+
+
+def _agent_seeing_a_bed(team, robot=0):
+    from camon.robot.perception.mapping import ObjectInstance
+
+    a = Agent(robot, ["bed", "sofa"], team=team)
+    a.map.instances[7] = ObjectInstance(7, "bed", cells={(40, 40)})  # 2 m from the robot at the origin
+    return a
+
+
+def test_a_teammates_lock_never_keeps_a_robot_from_a_goal_it_mapped():
+    team = _Teammates(locks=["bed"])
+    a = _agent_seeing_a_bed(team)
+    assert "bed" not in a.remaining()  # not searched for: robot 1 holds it
+    assert a._goal_instance() == 7  # but approached once mapped, and the team is told
+    assert team.told == [("bed", "sighted")]
+    a._goal_instance()
+    assert team.told == [("bed", "sighted")]  # once
+
+
+def test_a_goal_a_teammate_goes_for_is_left_to_it_and_a_given_up_one_is_withdrawn():
+    a = _agent_seeing_a_bed(_Teammates(sighted={"bed": 1}))
+    assert a._goal_instance() is None
+    # Both told the team in one round: the lower id keeps it.
+    b = _agent_seeing_a_bed(_Teammates(sighted={"bed": 1}), robot=0)
+    b._sighted.add("bed")
+    assert b._goal_instance() == 7
+    c = _agent_seeing_a_bed(_Teammates(sighted={"bed": 0}), robot=2)
+    c._sighted.add("bed")
+    assert c._goal_instance() is None and c.team.told == [("bed", "gave_up")]
+    # Rejected twice: given up and withdrawn, then tried again once the map around it has grown.
+    team = _Teammates()
+    d = _agent_seeing_a_bed(team)
+    assert d._goal_instance() == 7
+    d.rejected[7] = 2
+    d.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 3.14)  # looking away: nothing new near it
+    assert d._goal_instance() is None and team.told == [("bed", "sighted"), ("bed", "gave_up")]
+    d.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)  # the floor around it comes into view
+    assert d._goal_instance() == 7 and d.rejected[7] == 0
+
+
+def test_a_room_only_teammates_know_is_walked_to():
+    class _Point(_Answers):
+        async def decide(self, agent, ctx, proposal):
+            self.asked += 1
+            return Assignment(12, ["bed"], "leader", "", point=(4.0, 2.0))
+
+    a = _agent_with_options(_Point(room=None))
+    a.step = 10
+    assert asyncio.run(a._decide_room()) is None
+    assert a._frontier == (4.0, 2.0) and a.locks == ["bed"] and a.target_room is None
+    assert a.stats.unusable_assignments == 0 and a._no_decision_until > 10
+
+
+def test_with_nothing_left_a_camon_robot_holds_still_and_the_greedy_one_walks():
+    depth = np.full((240, 320), 0.6, np.float32)  # boxed in: no frontier worth going to
+    for explorer, mode in (("camon", "hold"), ("greedy", "wander")):
+        a = Agent(0, ["bed"], explorer=explorer)
+        a.map.update(depth, 0.0, 0.0, 0.0)
+        a._sync_collisions()
+        a.step = 30
+        a.mode = "frontier"
+        assert asyncio.run(a._plan_action(None))[1] == mode

@@ -151,6 +151,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._recent: deque = deque(maxlen=40)
         self._wander: tuple[float, float] | None = None
         self._wander_since = 0
+        self._hold_since = 0
         self._grid_key: tuple | None = None
         self._grid_cache: PlanGrid | None = None
         self._coll_marks = 0
@@ -182,7 +183,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
             self._update_rooms()
         # Turning in place counts as trying to move, except when looking
         # around or claiming a goal on purpose.
-        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start")
+        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start", "hold")
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
@@ -260,5 +261,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
                 return act
         act = self._frontier_action()
         if act[0] == "noop":
-            return self._wander_action()
+            # The greedy explorer keeps walking, as published; a CAMON robot
+            # holds still and leaves the rest to its team.
+            return self._hold_action() if self.explorer == "camon" else self._wander_action()
         return act

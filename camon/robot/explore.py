@@ -16,7 +16,7 @@ from camon.robot.motion import (
     frontier_targets,
     next_action,
 )
-from camon.robot.tuning import ROOM_DONE
+from camon.robot.tuning import HOLD_RECHECK_STEPS, ROOM_DONE
 
 
 class Exploration:
@@ -27,9 +27,7 @@ class Exploration:
         """Nothing left to search that we know of: forgive the targets given
         up on, and meanwhile walk to a far part of the known floor, which
         shows the map from new angles. A robot is never idle."""
-        self._bad_frontiers.clear()
-        self._fails.clear()
-        self.done_rooms = {r.id for r in self.rooms.rooms.values() if r.explored >= ROOM_DONE}
+        self._forgive()
         grid = self._grid()
         if self._wander is None or math.dist(self._wander, self.pose[:2]) < 0.5 or self.step - self._wander_since > 60:
             cells = np.argwhere(grid.traversable)
@@ -45,6 +43,22 @@ class Exploration:
             self.queue = [(a, "wander") for a in escape_plan(self.rng, grid, *self.pose)]
             return self.queue.pop(0)
         return step.action, "wander"
+
+    def _hold_action(self) -> tuple[str, str]:
+        """Nothing left to search that this robot knows of: it holds still,
+        since walking about only lengthens the team's path. Now and then it
+        forgives the targets it gave up on and looks again."""
+        if self.mode != "hold":
+            self._hold_since = self.step
+        elif self.step - self._hold_since >= HOLD_RECHECK_STEPS:
+            self._hold_since = self.step
+            self._forgive()
+        return "noop", "hold"
+
+    def _forgive(self) -> None:
+        self._bad_frontiers.clear()
+        self._fails.clear()
+        self.done_rooms = {r.id for r in self.rooms.rooms.values() if r.explored >= ROOM_DONE}
 
     def _frontier_action(self, within: int | None = None) -> tuple[str, str]:
         x, y, yaw = self.pose
