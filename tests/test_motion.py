@@ -402,10 +402,27 @@ def test_a_room_only_teammates_know_is_walked_to():
 
 def test_with_nothing_left_a_camon_robot_holds_still_and_the_greedy_one_walks():
     depth = np.full((240, 320), 0.6, np.float32)  # boxed in: no frontier worth going to
-    for explorer, mode in (("camon", "hold"), ("greedy", "wander")):
-        a = Agent(0, ["bed"], explorer=explorer)
+    for explorer, team, mode in (("camon", _Teammates(), "hold"), ("greedy", _Teammates(), "wander"),
+                                 ("camon", IndependentTeam(), "wander")):  # alone: nobody to leave it to
+        a = Agent(0, ["bed"], explorer=explorer, team=team)
         a.map.update(depth, 0.0, 0.0, 0.0)
         a._sync_collisions()
         a.step = 30
         a.mode = "frontier"
         assert asyncio.run(a._plan_action(None))[1] == mode
+
+
+def test_a_look_around_turns_only_towards_unknown_floor():
+    a = Agent(0, ["bed"])
+    a.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)  # open floor ahead, seen
+    # Everything but the view ahead is unknown: the shorter way round covers it all.
+    assert len(a._panorama_turns()) == 9
+    for yaw in (math.pi / 2, math.pi, -math.pi / 2):  # seen all round
+        a.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, yaw)
+    assert a._panorama_turns() == []
+    # Seen ahead and to the right: it turns left only, and not all the way round.
+    b = Agent(0, ["bed"])
+    b.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)
+    b.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, -math.pi / 2)
+    turns = b._panorama_turns()
+    assert turns and set(turns) == {"left"} and len(turns) < 9

@@ -20,8 +20,9 @@ from camon.planning.state import (
     Response,
     RoomRecord,
 )
+from camon.protocol.settings import SEARCHED
 
-EXPLORED = 0.9  # a room this explored has nothing left to find
+EXPLORED = SEARCHED  # a room this explored has nothing left to find
 DISTANCE_SCALE_M = 6.0  # a room this far away is worth half as much
 LOCK_AT = 0.5  # lock a goal when the room very likely holds it
 SHARED_ROOM_PENALTY = 0.3  # a room another robot is heading to is worth this much

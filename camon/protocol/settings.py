@@ -49,6 +49,10 @@ class DescriberName(_Choice):
 
 
 ROBOT_RADIUS = 0.18  # metres: the simulator's collisions and the robot's planning share it
+# A room with this share of its floor seen counts as searched, for the robot
+# that searches it and for the leader that sends robots there: the large
+# goal categories are in view well before the last corners are.
+SEARCHED = 0.75
 
 
 class Camera(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=False):

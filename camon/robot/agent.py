@@ -211,9 +211,13 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         if self.mode == "panorama" and self.describer is not None:
             await self._describe_here(obs)
         if self.step == 0 or (self.explorer == "camon" and self._new_room_here()):
-            self.stats.panoramas += 1
-            self.queue = [("left", "panorama")] * (PANORAMA_TURNS - 1)
-            return "left", "panorama"
+            # The first look is all round; later ones turn only as far as
+            # there is unknown floor to see (none: no panorama at all).
+            turns = ["left"] * PANORAMA_TURNS if self.step == 0 else self._panorama_turns()
+            if turns:
+                self.stats.panoramas += 1
+                self.queue = [(a, "panorama") for a in turns[1:]]
+                return turns[0], "panorama"
         t0 = time.perf_counter()
         try:
             act = await self._plan_action(obs)
@@ -261,7 +265,9 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
                 return act
         act = self._frontier_action()
         if act[0] == "noop":
-            # The greedy explorer keeps walking, as published; a CAMON robot
-            # holds still and leaves the rest to its team.
-            return self._hold_action() if self.explorer == "camon" else self._wander_action()
+            # A CAMON robot with teammates holds still and leaves the rest to
+            # them; alone (or greedy, as published) it keeps walking, which
+            # shows its map from new angles.
+            teamed = self.explorer == "camon" and any(r.alive for r in self.team.others())
+            return self._hold_action() if teamed else self._wander_action()
         return act

@@ -7,6 +7,8 @@ import logging
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from camon.planning import RoomRecord
 from camon.robot.describe import semantic_description
 from camon.robot.motion import (
@@ -14,7 +16,13 @@ from camon.robot.motion import (
     nearest_room_point,
 )
 from camon.robot.perception.rooms import Room
-from camon.robot.tuning import DECISION_BACKOFF_STEPS, ROOM_DONE
+from camon.robot.tuning import (
+    DECISION_BACKOFF_STEPS,
+    PANORAMA_RANGE_M,
+    PANORAMA_TURNS,
+    PANORAMA_UNKNOWN_CELLS,
+    ROOM_DONE,
+)
 
 if TYPE_CHECKING:
     from camon.robot.agent import AgentObservation
@@ -54,6 +62,34 @@ class RoomSearch:
         self.panorama_rooms.add(room.id)
         # A room first entered gets a look around, unless mostly seen already.
         return room.explored < 0.7
+
+    def _panorama_turns(self) -> list[str]:
+        """The turns of a look around that see something new: a ray every
+        30 degrees, out to the camera's range or the first obstacle, and the
+        directions whose rays cross enough unknown floor; then the shorter
+        way round that brings each of them into view (the view spans the
+        ray ahead and one either side)."""
+        x, y, yaw = self.pose
+        m = self.map
+        known = m.explored | m.obstacle
+        rng = min(PANORAMA_RANGE_M, m.camera.depth_max)
+        steps = np.arange(m.res, rng, m.res)
+        need = []
+        for s in range(PANORAMA_TURNS):
+            a = yaw + s * 2 * math.pi / PANORAMA_TURNS
+            r, c = m.world_to_cell(x + steps * math.cos(a), y + steps * math.sin(a))
+            inside = (r >= 0) & (r < m.shape[0]) & (c >= 0) & (c < m.shape[1])
+            r, c = r[inside], c[inside]
+            hit = np.flatnonzero(m.obstacle[r, c])
+            end = hit[0] if hit.size else r.size
+            if int((~known[r[:end], c[:end]]).sum()) + (len(steps) - r.size) >= PANORAMA_UNKNOWN_CELLS:
+                need.append(s)
+        need = [s for s in need if s not in (0, 1, PANORAMA_TURNS - 1)]  # in view already
+        if not need:
+            return []
+        left = max(s - 1 for s in need)
+        right = max(PANORAMA_TURNS - s - 1 for s in need)
+        return ["left"] * left if left <= right else ["right"] * right
 
     def _room_done(self, room: Room | None) -> bool:
         return room is None or room.id in self.done_rooms or room.explored >= ROOM_DONE

@@ -1,11 +1,16 @@
 """The robot's tuning constants, shared by the parts of its loop."""
 
+from camon.protocol.settings import SEARCHED
+
 REACH_M = 0.95  # call `found` this near to the mapped surface (the simulator allows 1 m to the footprint)
 VISIBLE_PX = 20
-ROOM_DONE = 0.9
+
+ROOM_DONE = SEARCHED  # a room this explored is searched
 ROOMS_EVERY = 10  # steps between room segmentations
 DECISION_BACKOFF_STEPS = 8  # after a decision with nothing to go for, explore this long before the next
 PANORAMA_TURNS = 12
+PANORAMA_RANGE_M = 3.0  # a look around counts the unknown floor this far
+PANORAMA_UNKNOWN_CELLS = 10  # a direction worth turning to: this many unknown cells along its ray (0.5 m)
 RETRY_NEW_CELLS = 200  # a goal instance given up on is tried again after this much new map near it (0.5 m2)
 POINT_STEPS = 30  # sent to a room it has not mapped: walk there this long before asking again
 HOLD_RECHECK_STEPS = 25  # holding still with nothing left: look again (targets given up on forgiven) this often

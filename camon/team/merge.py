@@ -8,10 +8,19 @@ import math
 import msgspec
 
 from camon.planning.state import Coordination, LeaderContext, Progress
-from camon.protocol import AskRequest, GlobalState, Option, Proposal, RobotRecord, RoomRecord, Status, lock_violations
+from camon.protocol import (
+    SEARCHED,
+    AskRequest,
+    GlobalState,
+    Option,
+    Proposal,
+    RobotRecord,
+    RoomRecord,
+    Status,
+    lock_violations,
+)
 
 SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
-TEAM_SEARCHED = 0.9  # a team room this explored is offered to nobody
 DETOUR = 1.4  # a path through a house is about this much longer than the straight line
 
 
@@ -89,7 +98,7 @@ def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> Lea
     known_to_asker = {gid for key, gid in state.aliases.items() if key.partition(":")[0] == str(req.asker)}
     here = req.status.record.position
     for room in state.rooms:
-        if room.id in seen or room.id in known_to_asker or room.explored >= TEAM_SEARCHED:
+        if room.id in seen or room.id in known_to_asker or room.explored >= SEARCHED:
             continue
         options.append(Option(room=room.id, type=room.type, description=room.description or "known to the team",
                               distance=round(DETOUR * math.dist(here, room.centroid), 2)))
