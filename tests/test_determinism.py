@@ -49,7 +49,7 @@ def run_episode(tmp_path, organization: str, i: int) -> dict:
     team = f"det{os.getpid()}{organization.replace('-', '')}"  # the same in every run: it is in the result
     out = tmp_path / f"{organization}{i}.json"
     r = subprocess.run([CAMON, "run", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--house", "small",
-                        "--max-steps", "60", "--organization", organization, "--team", team, "--quiet",
+                        "--max-steps", "100", "--organization", organization, "--team", team, "--quiet",
                         "--out", str(out), "--log-dir", str(tmp_path / f"logs-{organization}{i}")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
