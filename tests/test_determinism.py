@@ -13,6 +13,7 @@ import pytest
 BIN = os.path.dirname(sys.executable)
 CAMON = os.path.join(BIN, "camon")
 HOG = "import time\nwhile True: sum(range(10000))"
+STEPS = 100  # rounds of every episode here: enough for 4 consultations and 2 handoffs
 
 
 def comparable(result: dict) -> dict:
@@ -49,7 +50,7 @@ def run_episode(tmp_path, organization: str, i: int) -> dict:
     team = f"det{os.getpid()}{organization.replace('-', '')}"  # the same in every run: it is in the result
     out = tmp_path / f"{organization}{i}.json"
     r = subprocess.run([CAMON, "run", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--house", "small",
-                        "--max-steps", "100", "--organization", organization, "--team", team, "--quiet",
+                        "--max-steps", str(STEPS), "--organization", organization, "--team", team, "--quiet",
                         "--out", str(out), "--log-dir", str(tmp_path / f"logs-{organization}{i}")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -109,7 +110,7 @@ def test_a_kept_team_gives_the_episodes_of_fresh_processes(tmp_path):
     from camon.tools.launcher import RunConfig, Team
 
     team = f"det{os.getpid()}camon"
-    cfg = RunConfig(agents=4, seed=1, house="small", max_steps=60, team=team, log_dir=str(tmp_path / "kept"))
+    cfg = RunConfig(agents=4, seed=1, house="small", max_steps=STEPS, team=team, log_dir=str(tmp_path / "kept"))
     with Team(cfg) as kept:
         first = kept.run(1)
         second = kept.run(3)
@@ -123,5 +124,5 @@ def test_a_kept_team_gives_the_episodes_of_fresh_processes(tmp_path):
         return c
 
     assert first["config"]["seed"] == 1 and first["goals"] != fresh["goals"]
-    assert episode(second)["comm"]["by_kind"]["act"] == 4 * 60  # this episode's own traffic, not the team's
+    assert episode(second)["comm"]["by_kind"]["act"] == 4 * STEPS  # this episode's own traffic, not the team's
     assert differences(episode(fresh), episode(second)) == []
