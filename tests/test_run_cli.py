@@ -137,11 +137,15 @@ def test_a_find_reaches_every_robot_within_one_round(tmp_path):
                         "--quiet"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
-    assert res["found"], "seed 5 finds something in 200 rounds"
-    for goal in res["found"]:
-        rounds = [a["found_rounds"].get(goal) for a in res["agents"]]
-        assert None not in rounds, (goal, rounds)
-        assert max(rounds) - min(rounds) <= 1, (goal, rounds)
+    rounds = {g: [a["found_rounds"].get(g) for a in res["agents"]] for g in res["found"]}
+    # The find that completes the task ends the episode before anyone acts
+    # again, its finder included: nobody is told of that one.
+    untold = [g for g, r in rounds.items() if r == [None] * len(r)]
+    assert len(untold) <= (1 if res["metrics"]["success"] == 1.0 else 0), rounds
+    told = {g: r for g, r in rounds.items() if g not in untold}
+    assert told, f"seed 5 finds something before the end: {rounds}"
+    for goal, r in told.items():
+        assert None not in r and max(r) - min(r) <= 1, (goal, r)
     # One put per find or sighting, counted with the team's messages.
     assert res["comm"]["findings"] >= len(res["found"])
     assert res["comm"]["by_kind"]["finding"] == res["comm"]["findings"]
