@@ -180,7 +180,7 @@ def bench_perception(seeds: list[int], out=sys.stderr) -> list[dict]:
                     rooms_ms.append((time.perf_counter() - t) * 1000)
     limit = float(np.median(render_ms))
     params = {"seeds": seeds, "width": 320, "height": 240, "resolution_m": 0.05,
-              "limit_is": "simulator render time of one observation"}
+              "limit_is": "simulator render time of one observation, measured in the same run"}
     rows = []
     for name, values in (("map_update_ms", map_ms), ("topology_update_ms", topo_ms),
                          ("room_segmentation_ms", rooms_ms)):
@@ -213,9 +213,34 @@ def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list
             step_ms.append((time.perf_counter() - t0) * 1000 / 20)
     limit = float(np.median(step_ms))
     params = {"seeds": seeds, "max_steps": max_steps, "samples": len(motion),
-              "limit_is": "simulator time for one robot step"}
+              "limit_is": "simulator time for one robot step, measured in the same run"}
     return [row("motion_step_ms", float(np.percentile(motion, q)), "ms", limit, {**params, "stat": stat})
             for stat, q in (("p50", 50), ("p95", 95))]
+
+
+HOUSE_LIMIT_MS = 1000.0  # the houses issue's bound: one house in under a second
+
+
+def bench_houses(seeds: list[int], out=sys.stderr) -> list[dict]:
+    """Milliseconds to generate one house (layout, doors, furniture), per
+    size, over the given seeds. The limit is a fixed bound, not a same-run
+    reference: a test would break on a loaded machine, a benchmark reports."""
+    import numpy as np
+
+    from sim_server.houses import HOUSE_SIZES, generate_house
+
+    rows = []
+    for size in HOUSE_SIZES:
+        print(f"bench houses: {len(seeds)} {size} houses ...", file=out, flush=True)
+        ms = []
+        for seed in seeds:
+            t0 = time.perf_counter()
+            generate_house(seed, size)
+            ms.append((time.perf_counter() - t0) * 1000)
+        params = {"size": size, "seeds": seeds, "samples": len(ms), "limit_is": "a fixed 1 s per house"}
+        rows += [row("house_generation_ms", float(v), "ms", HOUSE_LIMIT_MS, {**params, "stat": stat})
+                 for stat, v in (("p50", np.percentile(ms, 50)), ("max", max(ms)))]
+    return rows
 
 
 def _greedy(args) -> int:
@@ -253,6 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--max-steps", type=int, default=400)
     pe = sub.add_parser("bench-perception", help="camon bench perception's rows as JSON")
     pe.add_argument("--seeds", type=_seed_range, default=[0, 1, 2])
+    ho = sub.add_parser("bench-houses", help="camon bench houses' rows as JSON")
+    ho.add_argument("--seeds", type=_seed_range, default=list(range(20)))
     return p
 
 
@@ -265,7 +292,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "raw-render":
         print(raw_render_rate(args.robots, args.seed, args.rounds, args.width, args.height))
         return 0
-    rows = bench_motion(args.seeds, args.max_steps) if args.cmd == "bench-motion" else bench_perception(args.seeds)
+    if args.cmd == "bench-houses":
+        rows = bench_houses(args.seeds)
+    else:
+        rows = bench_motion(args.seeds, args.max_steps) if args.cmd == "bench-motion" else bench_perception(args.seeds)
     print(json.dumps(rows))
     return 0
 

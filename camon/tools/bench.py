@@ -136,14 +136,15 @@ def print_ms_rows(rows: list[dict], as_json: bool, targets: dict[tuple[str, str]
     if as_json:
         print(json.dumps(rows))
         return
-    print(f"{'figure':<24}{'stat':<6}{'value ms':>10}{'limit ms':>10}{'ratio':>8}  target")
+    print(f"{'figure':<28}{'stat':<6}{'value ms':>10}{'limit ms':>10}{'ratio':>8}  target")
     for r in rows:
         stat = r["params"].get("stat", "")
         target = (targets or {}).get((r["figure"], stat))
         t = "" if target is None else f"< {target} ms " + ("ok" if r["value"] < target else "ABOVE")
-        print(f"{r['figure']:<24}{stat:<6}{r['value']:>10.2f}{(r['limit'] or 0):>10.2f}{(r['ratio'] or 0):>9.3f}  {t}")
+        name = r["figure"] + (f"[{r['params']['size']}]" if "size" in r["params"] else "")
+        print(f"{name:<28}{stat:<6}{r['value']:>10.2f}{(r['limit'] or 0):>10.2f}{(r['ratio'] or 0):>9.3f}  {t}")
     if rows:
-        print(f"limit: {rows[0]['params']['limit_is']}, measured in the same run")
+        print(f"limit: {rows[0]['params']['limit_is']}")
 
 
 def _raw_get_ms(endpoint: str, team: str, n: int, gap_s: float = 0.0) -> list[float]:
@@ -288,3 +289,8 @@ def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list
 def bench_perception(seeds: list[int], out=sys.stderr) -> list[dict]:
     print(f"bench perception: the tours of seeds {seeds} ...", file=out, flush=True)
     return json.loads(inprocess("bench-perception", "--seeds", ",".join(map(str, seeds))))
+
+
+def bench_houses(seeds: list[int], out=sys.stderr) -> list[dict]:
+    print(f"bench houses: generating the houses of seeds {seeds[0]}..{seeds[-1]} ...", file=out, flush=True)
+    return json.loads(inprocess("bench-houses", "--seeds", ",".join(map(str, seeds))))

@@ -143,6 +143,9 @@ def build_parser() -> argparse.ArgumentParser:
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
     perc.add_argument("--seeds", type=_seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
     perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
+    hou = bsub.add_parser("houses", help="milliseconds to generate one house, per size, vs the 1 s bound")
+    hou.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds (default 0-19)")
+    hou.add_argument("--json", action="store_true", help="print one JSON list of rows")
     solo = sub.add_parser("solo", help="in-process episodes of one team without communication (independent "
                                        "robots, or the greedy frontier explorer), as a table")
     solo.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 or 1,4,7")
@@ -346,6 +349,10 @@ def _bench(args) -> int:
     if args.bench == "motion":
         rows = bench.bench_motion(args.seeds, args.max_steps)
         bench.print_ms_rows(rows, args.json, targets={("motion_step_ms", "p50"): 15.0})
+        return 0
+    if args.bench == "houses":
+        rows = bench.bench_houses(args.seeds)
+        bench.print_ms_rows(rows, args.json)
         return 0
     if args.bench == "perception":
         rows = bench.bench_perception(args.seeds)
