@@ -426,3 +426,47 @@ def test_a_look_around_turns_only_towards_unknown_floor():
     b.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, -math.pi / 2)
     turns = b._panorama_turns()
     assert turns and set(turns) == {"left"} and len(turns) < 9
+
+
+def _room_with_a_gap(offset_cells: int, gap_cells: int) -> Agent:
+    """A known room x in [-1.5, 1] m, y in [-1.5, 1.5] m, walled, with a gap
+    `gap_cells` map cells wide in its wall at x = 1 m, unknown beyond."""
+    a = Agent(0, ["bed"])
+    m = a.map
+    m._ensure(-2.5, -2.5, 2.5, 2.5)
+    h, w = m.shape
+    wx, wy = m.cell_to_world(*np.mgrid[0:h, 0:w])
+    inside = (wx > -1.5) & (wx < 1.0) & (np.abs(wy) < 1.5)
+    wall = ((wx > -1.6) & (wx < 1.1) & (np.abs(wy) < 1.6)) & ~inside
+    r0 = int(m.world_to_cell(0.0, 0.0)[0]) + offset_cells
+    gap = (wx > 1.0) & (wx < 1.1) & (np.arange(h)[:, None] >= r0) & (np.arange(h)[:, None] < r0 + gap_cells)
+    m.explored[:] = inside | gap
+    m.obstacle[:] = wall & ~gap
+    m._bbox = (m.origin[0], m.origin[0] + h, m.origin[1], m.origin[1] + w)
+    a._sync_collisions()
+    a.pose, a.step = (0.0, 0.0, 0.0), 30
+    return a
+
+
+def test_a_gap_the_coarse_grid_closes_is_found_on_the_fine_one():
+    from camon.robot.motion import build_grid, frontier_targets
+
+    def coarse_reaches(a: Agent) -> bool:
+        g = build_grid(a.map, a.collisions)
+        (tx, ty, _), = frontier_targets(a.map)
+        return bool(np.isfinite(distance_field(g.traversable, a._here(g), g.res)[g.cell(tx, ty)]))
+
+    # 0.5 m is wide enough for the robot (0.36 m across, 0.22 m planned
+    # clearance each side at 5 cm), but pooled to 10 cm in one of the two
+    # alignments it is not.
+    closed = [a for a in (_room_with_a_gap(k, 10) for k in (-5, -4)) if not coarse_reaches(a)]
+    assert closed, "pooling should close a 0.5 m gap in one alignment"
+    a = closed[0]
+    action, mode = a._frontier_action()
+    assert mode == "frontier" and action != "noop" and a.stats.fine_plans == 1
+    assert a._grid().res == pytest.approx(a.map.res)  # planning on the fine grid for a while
+    a.step += 100
+    assert a._grid().res == pytest.approx(2 * a.map.res)  # then coarse again
+    # A gap too narrow for the robot on any grid: nothing to go to, tried once.
+    b = _room_with_a_gap(-3, 6)
+    assert b._frontier_action() == ("noop", "idle") and b.stats.fine_plans == 1

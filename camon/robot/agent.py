@@ -96,6 +96,7 @@ class AgentStats:
     decisions: int = 0
     panoramas: int = 0
     escapes: int = 0
+    fine_plans: int = 0  # times the coarse planning grid found no way and the fine one was tried
     found_calls: int = 0
     failed_found: int = 0
     unusable_assignments: int = 0  # a team answer naming a room this robot had not offered
@@ -154,6 +155,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._hold_since = 0
         self._grid_key: tuple | None = None
         self._grid_cache: PlanGrid | None = None
+        self._fine_until = 0  # plans on the map's own cells before this step (explore._coarse_failed)
         self._coll_marks = 0
         self._bad_frontiers: list[tuple[float, float]] = []
         self._midterm_since = 0

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from camon.robot.motion import (
+    POOL,
     PlanGrid,
     Step,
     build_grid,
@@ -16,7 +17,7 @@ from camon.robot.motion import (
     frontier_targets,
     next_action,
 )
-from camon.robot.tuning import HOLD_RECHECK_STEPS, ROOM_DONE
+from camon.robot.tuning import FINE_STEPS, HOLD_RECHECK_STEPS, ROOM_DONE
 
 
 class Exploration:
@@ -83,7 +84,7 @@ class Exploration:
             if cost < best_cost:
                 best, best_cost = (tx, ty), cost
         if best is None:
-            return "noop", "idle"
+            return self._frontier_action(within) if self._coarse_failed() else ("noop", "idle")
         self._frontier, self._frontier_since = best, self.step
         step = self._go(grid, best)
         if not step.reachable or step.reached:
@@ -111,11 +112,21 @@ class Exploration:
 
     def _grid(self, extra: list[tuple[float, float]] = ()) -> PlanGrid:
         """The planning grid of this step (built once per step and target)."""
-        key = (self.step, self.map.version, int(self._coll_marks), tuple(extra))
+        fine = self.step < self._fine_until
+        key = (self.step, self.map.version, int(self._coll_marks), tuple(extra), fine)
         if self._grid_key != key:
-            self._grid_cache = build_grid(self.map, self.collisions, extra=list(extra))
+            self._grid_cache = build_grid(self.map, self.collisions, extra=list(extra), pool=1 if fine else POOL)
             self._grid_key = key
         return self._grid_cache
+
+    def _coarse_failed(self) -> bool:
+        """A target the coarse grid finds no way to: plan on the map's own
+        cells for a while (True: try again), unless that is what failed."""
+        if self.step < self._fine_until:
+            return False
+        self._fine_until = self.step + FINE_STEPS
+        self.stats.fine_plans += 1
+        return True
 
     def _follow(self, step: Step, mode: str | None) -> Step:
         """Queue the actions a step commits to (a turn round a corner, then

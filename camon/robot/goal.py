@@ -150,6 +150,8 @@ class GoalApproach:
         if not target.any():
             target = disk(REACH_M - 0.1) & grid.traversable
         if not target.any():
+            if self._coarse_failed():
+                return self._goal_action(obs)
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
             return None
         step = self._follow(next_action(grid, cost_field(grid, target, (x, y)), x, y, yaw, tolerance_m=0.05),
@@ -162,6 +164,8 @@ class GoalApproach:
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
             return None
         if not step.reachable:
+            if self._coarse_failed():
+                return self._goal_action(obs)
             self.rejected[inst_id] = self.rejected.get(inst_id, 0) + 1
             return None
         return step.action, "goto_object"

@@ -56,8 +56,11 @@ class PlanGrid:
 
 
 def build_grid(smap: SemanticMap, collisions: np.ndarray | None = None, extra: list[tuple[float, float]] = (),
-               radius: float = ROBOT_RADIUS + CLEARANCE) -> PlanGrid:
-    """Obstacles (and collision marks) dilated by the robot's radius; unknown is free."""
+               radius: float = ROBOT_RADIUS + CLEARANCE, pool: int = POOL) -> PlanGrid:
+    """Obstacles (and collision marks) dilated by the robot's radius; unknown is free.
+    `pool` 1 plans on the map's own cells: slower, but pooling loses up to a
+    coarse cell of each gap, and a 0.6 m gap between a table and a cabinet
+    closes at 10 cm."""
     box = smap.known_bbox() or (smap.shape[0] // 2, smap.shape[0] // 2 + 1, smap.shape[1] // 2,
                                 smap.shape[1] // 2 + 1)
     m = int(MARGIN_M / smap.res)
@@ -69,18 +72,18 @@ def build_grid(smap: SemanticMap, collisions: np.ndarray | None = None, extra: l
         r0, r1 = max(0, min(r0, int(r) - 4)), min(smap.shape[0], max(r1, int(r) + 5))
         c0, c1 = max(0, min(c0, int(c) - 4)), min(smap.shape[1], max(c1, int(c) + 5))
     # Whole planning cells only.
-    r1 = r0 + (r1 - r0) // POOL * POOL
-    c1 = c0 + (c1 - c0) // POOL * POOL
+    r1 = r0 + (r1 - r0) // pool * pool
+    c1 = c0 + (c1 - c0) // pool * pool
     obst = smap.obstacle[r0:r1, c0:c1]
     if collisions is not None:
         obst = obst | collisions[r0:r1, c0:c1]
     h, w = obst.shape
-    # Max-pooling as POOL*POOL strided ORs: ten times faster than any(axis=(1, 3)).
-    coarse = np.zeros((h // POOL, w // POOL), bool)
-    for i in range(POOL):
-        for j in range(POOL):
-            coarse |= obst[i::POOL, j::POOL]
-    res = smap.res * POOL
+    # Max-pooling as pool*pool strided ORs: ten times faster than any(axis=(1, 3)).
+    coarse = np.zeros((h // pool, w // pool), bool)
+    for i in range(pool):
+        for j in range(pool):
+            coarse |= obst[i::pool, j::pool]
+    res = smap.res * pool
     free = (~coarse).astype(np.uint8)
     dist = cv2.distanceTransform(free, cv2.DIST_L2, 5) * res if coarse.any() else np.full(coarse.shape, np.inf)
     # A cell centre is traversable when the nearest obstacle cell's edge is

@@ -133,6 +133,8 @@ class RoomSearch:
             step = self._go(grid, point)
         if not step.reachable or step.reached:
             if not step.reachable:
+                if self._coarse_failed():
+                    return await self._room_action()
                 self.done_rooms.add(target.id)
                 self.target_room = None
                 return None

@@ -13,4 +13,5 @@ PANORAMA_RANGE_M = 3.0  # a look around counts the unknown floor this far
 PANORAMA_UNKNOWN_CELLS = 10  # a direction worth turning to: this many unknown cells along its ray (0.5 m)
 RETRY_NEW_CELLS = 200  # a goal instance given up on is tried again after this much new map near it (0.5 m2)
 POINT_STEPS = 30  # sent to a room it has not mapped: walk there this long before asking again
+FINE_STEPS = 60  # a way the coarse grid lost: plan on the map's own cells this long
 HOLD_RECHECK_STEPS = 25  # holding still with nothing left: look again (targets given up on forgiven) this often
