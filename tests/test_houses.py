@@ -5,6 +5,7 @@ import pytest
 from camon.protocol.categories import HM3D_CATEGORIES, OBJECT_CATEGORIES
 from sim_server.episodes import sample_episode
 from sim_server.houses import HOUSE_SIZES, ROBOT_RADIUS, generate_house
+from tests.helpers.bench import bench_rows
 
 SEEDS = range(50)
 ROOM_TYPES = {"living_room", "kitchen", "dining_room", "bedroom", "bathroom", "office", "hallway"}
@@ -19,16 +20,7 @@ def houses(request):
 def test_bench_houses_reports_each_size_against_the_bound():
     # Generation time is a benchmark figure (a loaded machine would break a
     # wall-clock assertion); here only that the figures are there and sane.
-    import json
-    import os
-    import subprocess
-    import sys
-
-    camon = os.path.join(os.path.dirname(sys.executable), "camon")
-    r = subprocess.run([camon, "bench", "houses", "--seeds", "0-2", "--json"], capture_output=True, text=True,
-                       timeout=300)
-    assert r.returncode == 0, r.stderr
-    rows = json.loads(r.stdout)
+    rows = bench_rows("houses", "--seeds", "0-2")
     assert {(x["params"]["size"], x["params"]["stat"]) for x in rows} == {(s, st) for s in HOUSE_SIZES
                                                                          for st in ("p50", "max")}
     for x in rows:

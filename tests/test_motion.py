@@ -25,6 +25,7 @@ from camon.robot.perception.mapping import SemanticMap
 from camon.robot.team_link import Assignment, IndependentTeam
 from sim_server.inprocess import run_solo
 from sim_server.world import World, WorldConfig
+from tests.helpers.bench import bench_rows
 
 
 def grid_of(rows: list[str], res=0.1) -> PlanGrid:
@@ -262,10 +263,7 @@ def test_solo_and_bench_motion_commands(tmp_path):
     assert "camon" in r.stdout and "greedy" in r.stdout and "progress" in r.stdout
     res = json.loads(out.read_text())
     assert [x["explorer"] for x in res] == ["camon", "greedy"]
-    r = subprocess.run([camon, "bench", "motion", "--seeds", "5", "--max-steps", "60", "--json"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    rows = json.loads(r.stdout)
+    rows = bench_rows("motion", "--seeds", "5", "--max-steps", "60")
     assert [x["params"]["stat"] for x in rows] == ["p50", "p95"]
     assert all(x["figure"] == "motion_step_ms" and x["value"] > 0 and x["limit"] > 0 for x in rows)
     r = subprocess.run([camon, "solo", "--seeds", "3-1"], capture_output=True, text=True, timeout=60)

@@ -284,15 +284,9 @@ def test_openai_describer_over_http(world):
 
 
 def test_bench_perception_json():
-    import os
-    import subprocess
-    import sys
+    from tests.helpers.bench import bench_rows
 
-    camon = os.path.join(os.path.dirname(sys.executable), "camon")
-    r = subprocess.run([camon, "bench", "perception", "--seeds", "11", "--json"], capture_output=True, text=True,
-                       timeout=300)
-    assert r.returncode == 0, r.stderr
-    rows = json.loads(r.stdout)
+    rows = bench_rows("perception", "--seeds", "11")
     figures = {(x["figure"], x["params"]["stat"]) for x in rows}
     assert figures == {(f, s) for f in ("map_update_ms", "topology_update_ms", "room_segmentation_ms")
                        for s in ("p50", "p95")}
