@@ -85,9 +85,11 @@ def test_gets_end_with_their_replies_or_when_given_up(endpoint):
         give_up_at = time.monotonic() + 0.1
         replies = await bus.request("silent", b"x", "silent", timeout=3.0,
                                     abandon=lambda: time.monotonic() > give_up_at)
-        # Given up, not timed out (that would be Zenoh's error reply).
+        # Given up before the timeout.
         assert replies == []
         assert bus.stats.received["silent_abandoned"] == 1
+        # Timed out: Zenoh's own error reply is no reply, not a bad one.
+        assert await bus.request("silent", b"x", "silent", timeout=0.5) == []
         assert await bus.alive("nothing/**", timeout=0.3) == []
         bus.token("alive/me")
         await asyncio.sleep(0.2)

@@ -44,7 +44,7 @@ class SimClient:
         raise SimError(f"no simulator answered {req.op} on {key} within {timeout:g} s")
 
     async def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
-                    timeout: float = 30.0, house: str = "small", token: str = "",
+                    timeout: float = 120.0, house: str = "small", token: str = "",
                     turns: bool | None = None, rgb: bool = True) -> EpisodeInfo:
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
                              house=house, token=token, turns=turns, rgb=rgb)

@@ -13,6 +13,10 @@ from collections.abc import Callable, Coroutine
 from camon.bus import BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
 
 log = logging.getLogger("camon.bus")
+# The error reply Zenoh itself gives a get that a matching queryable did not
+# answer in time: no reply at all to the bus's users, not a bad one (it was
+# counted as a malformed answer, and read as "the simulator refused: Timeout").
+_TIMED_OUT = b"Timeout"
 
 
 class _Bridge:
@@ -112,8 +116,8 @@ class ZenohBus:
         def on_reply(r) -> None:  # Zenoh's thread
             if r.ok is not None:
                 replies.append(Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr))))
-            else:
-                replies.append(Reply(False, r.err.payload.to_bytes()))
+            elif (err := r.err.payload.to_bytes()) != _TIMED_OUT:
+                replies.append(Reply(False, err))
 
         self.session.get(self._k(key), payload=payload, timeout=timeout,
                          handler=self._cb(on_reply, lambda: self.bridge.push(_settle, done)))
