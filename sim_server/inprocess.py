@@ -292,10 +292,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.cmd == "raw-render":
         print(raw_render_rate(args.robots, args.seed, args.rounds, args.width, args.height))
         return 0
-    if args.cmd == "bench-houses":
-        rows = bench_houses(args.seeds)
-    else:
-        rows = bench_motion(args.seeds, args.max_steps) if args.cmd == "bench-motion" else bench_perception(args.seeds)
+    benches = {"bench-motion": lambda: bench_motion(args.seeds, args.max_steps),
+               "bench-perception": lambda: bench_perception(args.seeds),
+               "bench-houses": lambda: bench_houses(args.seeds)}
+    rows = benches[args.cmd]()
     print(json.dumps(rows))
     return 0
 
