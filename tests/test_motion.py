@@ -468,3 +468,20 @@ def test_a_gap_the_coarse_grid_closes_is_found_on_the_fine_one():
     # A gap too narrow for the robot on any grid: nothing to go to, tried once.
     b = _room_with_a_gap(-3, 6)
     assert b._frontier_action() == ("noop", "idle") and b.stats.fine_plans == 1
+
+
+def test_collision_marks_that_shut_the_robot_in_are_forgotten():
+    # A 0.7 m gap, open on any grid, with a bump marked in it (a teammate
+    # passing out of view): no way out on either grid until the marks go.
+    a = _room_with_a_gap(-7, 14)
+    a._mark_collision(0.75, 0.0, 0.0)
+    assert a.collisions.any()
+    action, mode = a._frontier_action()
+    assert mode == "frontier" and action != "noop"
+    assert a.stats.fine_plans == 1 and a.stats.marks_cleared == 1 and not a.collisions.any()
+    # Shut in by the walls themselves: the marks are dropped once, then nothing.
+    b = _room_with_a_gap(-3, 6)
+    b._mark_collision(0.0, 0.0, math.pi)
+    assert b._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
+    assert b._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
+

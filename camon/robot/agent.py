@@ -97,6 +97,7 @@ class AgentStats:
     panoramas: int = 0
     escapes: int = 0
     fine_plans: int = 0  # times the coarse planning grid found no way and the fine one was tried
+    marks_cleared: int = 0  # times the collision marks shut the robot in and were forgotten
     found_calls: int = 0
     failed_found: int = 0
     unusable_assignments: int = 0  # a team answer naming a room this robot had not offered

@@ -121,12 +121,21 @@ class Exploration:
 
     def _coarse_failed(self) -> bool:
         """A target the coarse grid finds no way to: plan on the map's own
-        cells for a while (True: try again), unless that is what failed."""
-        if self.step < self._fine_until:
-            return False
-        self._fine_until = self.step + FINE_STEPS
-        self.stats.fine_plans += 1
-        return True
+        cells for a while (True: try again). When the fine grid finds none
+        either and collision marks are on the map, the marks go (True: try
+        again): a bump into a teammate out of view leaves a mark where
+        nothing stands, and one in a doorway or a hallway shuts the robot
+        in for good. A real low obstacle is bumped into and marked again."""
+        if self.step >= self._fine_until:
+            self._fine_until = self.step + FINE_STEPS
+            self.stats.fine_plans += 1
+            return True
+        if self.collisions.any():
+            self.collisions[:] = False
+            self._coll_marks += 1  # a new planning grid
+            self.stats.marks_cleared += 1
+            return True
+        return False
 
     def _follow(self, step: Step, mode: str | None) -> Step:
         """Queue the actions a step commits to (a turn round a corner, then
