@@ -485,3 +485,57 @@ def test_collision_marks_that_shut_the_robot_in_are_forgotten():
     assert b._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
     assert b._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
 
+
+def test_a_teammate_in_view_is_placed_where_it_stands():
+    from camon.robot.perception.mapping import robots_in_view
+
+    with World(WorldConfig(num_robots=2, num_goals=1)) as w:
+        w.reset(seed=3)
+        rng = np.random.default_rng(0)
+        checked = 0
+        for _ in range(4000):
+            room = w.house.rooms[int(rng.integers(len(w.house.rooms)))].rect
+            x, y = rng.uniform(room.x0, room.x1), rng.uniform(room.y0, room.y1)
+            yaw, dist, off = rng.uniform(-math.pi, math.pi), rng.uniform(0.8, 3.5), rng.uniform(-0.5, 0.5)
+            tx, ty = x + dist * math.cos(yaw + off), y + dist * math.sin(yaw + off)
+            line = [(x + t * (tx - x), y + t * (ty - y)) for t in np.linspace(0, 1, 20)]
+            if any(w._blocked_static(px, py, margin=0.05) for px, py in line):
+                continue
+            w.teleport(1, tx, ty, 0.0)
+            o = w.teleport(0, x, y, yaw)
+            seen = robots_in_view(w.config.camera, o.depth, o.semantic, x, y, yaw)
+            assert len(seen) == 1, (x, y, yaw, tx, ty)
+            assert math.dist(seen[0], (tx, ty)) < 0.25
+            checked += 1
+            if checked == 5:
+                break
+        assert checked == 5
+        # No robot pixels: nobody placed.
+        assert robots_in_view(w.config.camera, o.depth, np.zeros_like(o.semantic), x, y, yaw) == []
+
+
+def test_a_frontier_a_teammate_is_nearer_to_is_left_to_it():
+    def room() -> Agent:
+        # Gaps east (x = 1 m) and west (x = -1.5 m), the robot nearer the east one.
+        a = _room_with_a_gap(-7, 14)
+        m = a.map
+        h, w = m.shape
+        wx, wy = m.cell_to_world(*np.mgrid[0:h, 0:w])
+        west = (wx > -1.6) & (wx < -1.5) & (np.abs(wy) < 0.35)
+        m.obstacle[west] = False
+        m.explored[west] = True
+        a.pose = (0.3, 0.0, 0.0)
+        return a
+
+    def heading(a: Agent) -> float:
+        action, mode = a._frontier_action()
+        assert mode == "frontier"
+        return a._frontier[0]
+
+    assert heading(room()) > 0.5  # alone: the nearer, east gap
+    b = room()
+    b.teammates_seen = [(b.step, 0.9, 0.0)]  # a teammate right at the east gap
+    assert heading(b) < -1.0
+    c = room()
+    c.teammates_seen = [(c.step, -0.2, 0.8)]  # one farther from it than this robot
+    assert heading(c) > 0.5

@@ -33,12 +33,12 @@ from camon.robot.motion import (
     StuckDetector,
     escape_plan,
 )
-from camon.robot.perception.mapping import SemanticMap
+from camon.robot.perception.mapping import SemanticMap, robots_in_view
 from camon.robot.perception.rooms import RoomSegmenter
 from camon.robot.perception.topology import Topology
 from camon.robot.rooms import RoomSearch
 from camon.robot.team_link import IndependentTeam, Team, TeamLink
-from camon.robot.tuning import PANORAMA_TURNS, ROOMS_EVERY
+from camon.robot.tuning import PANORAMA_TURNS, ROOMS_EVERY, TEAMMATE_MEMORY_STEPS
 
 log = logging.getLogger("camon.agent")
 
@@ -166,6 +166,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._last_rooms = -ROOMS_EVERY
         self._no_decision_until = 0
         self._last_obs: AgentObservation | None = None
+        self.teammates_seen: list[tuple[int, float, float]] = []  # (step, x, y) of teammates in recent frames
 
     async def act(self, obs: AgentObservation) -> str:
         """The action for an observation; awaits only when the robot consults
@@ -175,6 +176,8 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._last_obs = obs
         self.map.update(obs.depth, obs.x, obs.y, obs.yaw, obs.semantic, obs.instance)
         self._sync_collisions()
+        if self.explorer == "camon":
+            self._see_teammates(obs)
         if obs.collided and self.last_action == "forward" and not _teammate_ahead(obs):
             # (A teammate in the way moves on: marked, it would wall off a
             # doorway for good.)
@@ -207,6 +210,13 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self.last_action = action
         self.trajectory.append(TrajectoryStep(obs.step, obs.x, obs.y, obs.yaw, action, mode, obs.collided))
         return action
+
+    def _see_teammates(self, obs: AgentObservation) -> None:
+        """Remember where teammates were seen lately (a frontier one of them
+        is nearer to is left to it: `Exploration._frontier_action`)."""
+        keep = [t for t in self.teammates_seen if self.step - t[0] < TEAMMATE_MEMORY_STEPS]
+        seen = robots_in_view(self.map.camera, obs.depth, obs.semantic, obs.x, obs.y, obs.yaw)
+        self.teammates_seen = keep + [(self.step, tx, ty) for tx, ty in seen]
 
     async def _decide_action(self, obs: AgentObservation) -> tuple[str, str]:
         if self.queue:

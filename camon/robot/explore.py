@@ -17,7 +17,13 @@ from camon.robot.motion import (
     frontier_targets,
     next_action,
 )
-from camon.robot.tuning import FINE_STEPS, HOLD_RECHECK_STEPS, ROOM_DONE
+from camon.robot.tuning import (
+    FINE_STEPS,
+    HOLD_RECHECK_STEPS,
+    ROOM_DONE,
+    TEAMMATE_NEARER_M,
+    TEAMMATE_PENALTY_M,
+)
 
 
 class Exploration:
@@ -80,7 +86,7 @@ class Exploration:
             d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
             if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self._bad_frontiers):
                 continue
-            cost = d - 0.02 * min(size, 100)
+            cost = d - 0.02 * min(size, 100) + self._teammate_cost(tx, ty)
             if cost < best_cost:
                 best, best_cost = (tx, ty), cost
         if best is None:
@@ -91,6 +97,15 @@ class Exploration:
             self._frontier = None
             return ("left", "frontier") if not step.reached else ("noop", "idle")
         return step.action, "frontier"
+
+    def _teammate_cost(self, tx: float, ty: float) -> float:
+        """A frontier a teammate seen lately is nearer to will be its own
+        (robots that start together and each take the nearest frontier walk
+        the house as a pack, seeing the same floor)."""
+        mine = math.dist((tx, ty), self.pose[:2]) - TEAMMATE_NEARER_M
+        if any(math.dist((tx, ty), (ox, oy)) < mine for _, ox, oy in self.teammates_seen):
+            return TEAMMATE_PENALTY_M
+        return 0.0
 
     def _go(self, grid: PlanGrid, point: tuple[float, float]):
         """Towards the traversable cells nearest the point (within 0.6 m)."""

@@ -15,3 +15,6 @@ RETRY_NEW_CELLS = 200  # a goal instance given up on is tried again after this m
 POINT_STEPS = 30  # sent to a room it has not mapped: walk there this long before asking again
 FINE_STEPS = 60  # a way the coarse grid lost: plan on the map's own cells this long
 HOLD_RECHECK_STEPS = 25  # holding still with nothing left: look again (targets given up on forgiven) this often
+TEAMMATE_MEMORY_STEPS = 30  # a teammate seen this recently still counts where it was seen
+TEAMMATE_NEARER_M = 0.5  # a frontier a teammate is this much nearer to (straight line) is its own
+TEAMMATE_PENALTY_M = 3.0  # ... and costs this much more to go to (so the team spreads out)

@@ -318,3 +318,27 @@ def cells_by_label(lab: np.ndarray, n: int) -> list[np.ndarray]:
     cells = np.stack([rr[order], cc[order]], axis=1)
     bounds = np.searchsorted(ks[order], np.arange(1, n + 1))
     return [cells[bounds[k - 1]:bounds[k]] for k in range(1, n)]
+
+
+def robots_in_view(camera: Camera, depth: np.ndarray, semantic: np.ndarray, x: float, y: float, yaw: float,
+                   min_px: int = 20) -> list[tuple[float, float]]:
+    """Where the teammates in a frame stand: each blob of robot pixels, along
+    the ray of its middle column at its median depth, plus a robot's radius
+    (the camera sees the near side). A blob too near to read (depth 0) is
+    put at the sensor's minimum range."""
+    mask = (semantic == ROBOT).astype(np.uint8)
+    if int(mask.sum()) < min_px:
+        return []
+    n, lab, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    out = []
+    for k in range(1, n):
+        if stats[k, cv2.CC_STAT_AREA] < min_px:
+            continue
+        d = depth[lab == k]
+        d = d[d > 0]
+        z = float(np.median(d)) if d.size else camera.depth_min * 0.8
+        right = (cents[k][0] - camera.width / 2) / camera.fx
+        bearing = math.atan2(-right, 1.0)  # left of the optical axis is positive
+        rng = z * math.hypot(1.0, right) + ROBOT_RADIUS
+        out.append((x + rng * math.cos(yaw + bearing), y + rng * math.sin(yaw + bearing)))
+    return out
