@@ -325,7 +325,7 @@ def robots_in_view(camera: Camera, depth: np.ndarray, semantic: np.ndarray, x: f
     """Where the teammates in a frame stand: each blob of robot pixels, along
     the ray of its middle column at its median depth, plus a robot's radius
     (the camera sees the near side). A blob too near to read (depth 0) is
-    put at the sensor's minimum range."""
+    put just inside the sensor's minimum range."""
     mask = (semantic == ROBOT).astype(np.uint8)
     if int(mask.sum()) < min_px:
         return []
