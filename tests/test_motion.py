@@ -539,3 +539,54 @@ def test_a_frontier_a_teammate_is_nearer_to_is_left_to_it():
     c = room()
     c.teammates_seen = [(c.step, -0.2, 0.8)]  # one farther from it than this robot
     assert heading(c) > 0.5
+
+
+def test_the_way_into_a_target_room_is_kept_while_the_robot_walks():
+    a = Agent(0, ["bed"])
+    a.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)
+    smap = a.map
+    a._labels = np.zeros(smap.shape, np.int32)
+    r, c = smap.world_to_cell(np.array([3.0, 4.0]), np.array([-1.0, 1.0]))
+    a._labels[r[0]:r[1], c[0]:c[1]] = 8  # room 7 spans x 3..4, y -1..1
+    g = a.topology.graph
+    for n in [(3.2, 0.8), (3.2, -0.8)]:
+        g.add_node(n, cell=tuple(int(v) for v in smap.world_to_cell(*n)))
+    a.pose = (0.0, 0.5, 0.0)
+    assert a._entry_point(7) == (3.2, 0.8)
+    # Walked to where the other waypoint is the nearer: the first is kept.
+    a.pose = (0.5, -0.6, 0.0)
+    assert a._entry_point(7) == (3.2, 0.8)
+    # The rooms segmented anew, the kept point no longer in the room: the
+    # nearest is chosen again.
+    a._labels[int(smap.world_to_cell(0.0, 0.0)[0]):, :] = 0  # the room's half at y > 0
+    assert a._entry_point(7) == (3.2, -0.8)
+
+
+def _teammate_frame(depth_m: float) -> AgentObservation:
+    """A frame with a teammate's pixels in the middle of the view, `depth_m` away."""
+    from camon.protocol.categories import ROBOT
+
+    depth = np.full((60, 80), 3.0, np.float32)
+    sem = np.zeros((60, 80), np.int32)
+    depth[20:50, 30:50] = depth_m
+    sem[20:50, 30:50] = ROBOT
+    return AgentObservation(5, 0.0, 0.0, 0.0, None, depth, sem, np.zeros_like(sem))
+
+
+def test_a_robot_waits_for_a_teammate_just_ahead_a_few_steps_at_most():
+    a = Agent(0, ["bed"], seed=3)
+    near = _teammate_frame(0.4)
+    waited = 0
+    while a._yield_to_teammate(near):
+        waited += 1
+        assert waited <= 4
+    assert 1 <= waited and a.stats.yields == waited
+    # Still there: it walks on (and bumps, and the usual recovery takes over).
+    assert not a._yield_to_teammate(near)
+    # Gone, and back again: a new wait.
+    assert not a._yield_to_teammate(_teammate_frame(1.5))
+    assert a._yield_to_teammate(near)
+    # One farther off is no reason to wait.
+    b = Agent(0, ["bed"], seed=3)
+    assert not b._yield_to_teammate(_teammate_frame(1.0))
+

@@ -38,7 +38,13 @@ from camon.robot.perception.rooms import RoomSegmenter
 from camon.robot.perception.topology import Topology
 from camon.robot.rooms import RoomSearch
 from camon.robot.team_link import IndependentTeam, Team, TeamLink
-from camon.robot.tuning import PANORAMA_TURNS, ROOMS_EVERY, TEAMMATE_MEMORY_STEPS
+from camon.robot.tuning import (
+    PANORAMA_TURNS,
+    ROOMS_EVERY,
+    TEAMMATE_MEMORY_STEPS,
+    YIELD_MAX_STEPS,
+    YIELD_WITHIN_M,
+)
 
 log = logging.getLogger("camon.agent")
 
@@ -102,6 +108,7 @@ class AgentStats:
     failed_found: int = 0
     unusable_assignments: int = 0  # a team answer naming a room this robot had not offered
     ignored_interrupts: int = 0  # an interrupt sending it to a room it has searched
+    yields: int = 0  # steps waited for a teammate just ahead to move on
     motion_ms: list[float] = field(default_factory=list)
 
 
@@ -161,6 +168,9 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._bad_frontiers: list[tuple[float, float]] = []
         self._midterm_since = 0
         self._midterm_for: tuple[float, float] | None = None
+        self._entry: tuple[int, tuple[float, float]] | None = None  # the target room and where to enter it
+        self._yields = 0  # steps waited in a row for a teammate just ahead
+        self._yield_limit = 0
         self._frontier_since = 0
         self._labels = np.zeros((0, 0), np.int32)
         self._last_rooms = -ROOMS_EVERY
@@ -189,7 +199,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
             self._update_rooms()
         # Turning in place counts as trying to move, except when looking
         # around or claiming a goal on purpose.
-        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start", "hold")
+        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start", "hold", "yield")
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
@@ -206,10 +216,29 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
                     self._give_up(self._target_key(self.mode))
                     self._recent.clear()
         action, mode = await self._decide_action(obs)
+        if action == "forward" and self.explorer == "camon" and self._yield_to_teammate(obs):
+            action, mode = "noop", "yield"
         self.mode = mode
         self.last_action = action
         self.trajectory.append(TrajectoryStep(obs.step, obs.x, obs.y, obs.yaw, action, mode, obs.collided))
         return action
+
+    def _yield_to_teammate(self, obs: AgentObservation) -> bool:
+        """A teammate just ahead: wait a step or a few for it to move on
+        rather than walk into it (robots going the same way down a hallway
+        bumped and backed off in turn for 70 steps in seed 27 at 6 robots).
+        The wait's length is the robot's own draw, so two robots face to face
+        do not wait and push in step."""
+        if not _teammate_ahead(obs, YIELD_WITHIN_M):
+            self._yields = 0
+            return False
+        if self._yields == 0:
+            self._yield_limit = int(self.rng.integers(1, YIELD_MAX_STEPS + 1))
+        if self._yields >= self._yield_limit:
+            return False
+        self._yields += 1
+        self.stats.yields += 1
+        return True
 
     def _see_teammates(self, obs: AgentObservation) -> None:
         """Remember where teammates were seen lately (a frontier one of them

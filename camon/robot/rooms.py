@@ -117,7 +117,7 @@ class RoomSearch:
                 self.target_room = None
                 return None
             return act[0], "explore_room"
-        point = nearest_room_point(self.topology.graph, self._labels, target.id, self.map, x, y)
+        point = self._entry_point(target.id)
         if point is None:
             self.done_rooms.add(target.id)
             self.target_room = None
@@ -141,6 +141,22 @@ class RoomSearch:
             act = self._frontier_action(within=target.id)
             return act if act[0] != "noop" else None
         return step.action, "goto_room"
+
+    def _entry_point(self, room_id: int) -> tuple[float, float] | None:
+        """Where to enter the target room: its waypoint nearest the robot,
+        chosen once per target and kept while the room's map still holds it.
+        (Chosen afresh every step, the nearest waypoint flips between two as
+        the robot moves, and so does the way there: seed 27 at 6 robots, one
+        robot paced a metre back and forth for 100 steps.)"""
+        kept = self._entry
+        if kept is not None and kept[0] == room_id:
+            r, c = self.map.world_to_cell(*kept[1])
+            lab = self._labels
+            if 0 <= r < lab.shape[0] and 0 <= c < lab.shape[1] and lab[int(r), int(c)] == room_id + 1:
+                return kept[1]
+        point = nearest_room_point(self.topology.graph, self._labels, room_id, self.map, *self.pose[:2])
+        self._entry = None if point is None else (room_id, point)
+        return point
 
     def describe(self, room: Room) -> str:
         note = self.room_notes.get(room.id)
