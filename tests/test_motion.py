@@ -590,3 +590,25 @@ def test_a_robot_waits_for_a_teammate_just_ahead_a_few_steps_at_most():
     b = Agent(0, ["bed"], seed=3)
     assert not b._yield_to_teammate(_teammate_frame(1.0))
 
+
+def test_a_room_is_searched_once_nothing_left_is_likely_in_what_is_unseen_of_it():
+    from camon.robot.perception.rooms import Room
+
+    def done(goals: list[str], kind: str, explored: float, seen: tuple[str, ...] = (), found: tuple[str, ...] = ()):
+        a = Agent(0, goals)
+        a.my_found = set(found)
+        return a._room_done(Room(id=4, mask=np.zeros((1, 1), bool), explored=explored, categories=list(seen),
+                                 type=kind))
+
+    # Half a bedroom seen, only an oven left (prior 0.00): searched.
+    assert done(["oven"], "bedroom", 0.5)
+    # A bed left: not (0.98 x 0.5).
+    assert not done(["oven", "bed"], "bedroom", 0.5)
+    # ... unless the bed was found already.
+    assert done(["oven", "bed"], "bedroom", 0.5, found=("bed",))
+    # A plant (0.30 in a bedroom): searched only once 5/6 of it is seen, so at the usual 0.75.
+    assert not done(["plant"], "bedroom", 0.7)
+    assert done(["plant"], "bedroom", 0.75)
+    # Of unknown type, or with a goal left seen in it: never by this rule.
+    assert not done(["oven"], "unknown", 0.6)
+    assert not done(["oven"], "bedroom", 0.5, seen=("oven",))

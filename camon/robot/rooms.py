@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from camon.planning import RoomRecord
+from camon.planning.priors import prior
 from camon.robot.describe import semantic_description
 from camon.robot.motion import (
     midterm_goal,
@@ -22,6 +23,7 @@ from camon.robot.tuning import (
     PANORAMA_TURNS,
     PANORAMA_UNKNOWN_CELLS,
     ROOM_DONE,
+    ROOM_WORTH_MIN,
 )
 
 if TYPE_CHECKING:
@@ -92,7 +94,22 @@ class RoomSearch:
         return ["left"] * left if left <= right else ["right"] * right
 
     def _room_done(self, room: Room | None) -> bool:
-        return room is None or room.id in self.done_rooms or room.explored >= ROOM_DONE
+        if room is None or room.id in self.done_rooms or room.explored >= ROOM_DONE:
+            return True
+        return self._room_worthless(room)
+
+    def _room_worthless(self, room: Room) -> bool:
+        """Searched enough for what is still sought: each goal left is this
+        unlikely in what is unseen of a room of its type (a bedroom seen half
+        when only an oven is left). A room of unknown type, or with a goal
+        left seen in it, is never."""
+        kind = self._room_type(room)
+        if kind == "unknown":
+            return False
+        left = [g for g in self.goals if g not in self.my_found and g not in self.team.found()]
+        if any(g in room.categories for g in left):
+            return False
+        return all(prior(g, kind) * (1.0 - room.explored) < ROOM_WORTH_MIN for g in left)
 
     async def _room_action(self) -> tuple[str, str] | None:
         rooms = self.rooms.rooms

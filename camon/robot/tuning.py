@@ -6,6 +6,7 @@ REACH_M = 0.95  # call `found` this near to the mapped surface (the simulator al
 VISIBLE_PX = 20
 
 ROOM_DONE = SEARCHED  # a room this explored is searched
+ROOM_WORTH_MIN = 0.05  # ... and one where no goal left is likelier than this in its unseen part
 ROOMS_EVERY = 10  # steps between room segmentations
 DECISION_BACKOFF_STEPS = 8  # after a decision with nothing to go for, explore this long before the next
 PANORAMA_TURNS = 12
