@@ -13,7 +13,8 @@ import pytest
 BIN = os.path.dirname(sys.executable)
 CAMON = os.path.join(BIN, "camon")
 HOG = "import time\nwhile True: sum(range(10000))"
-STEPS = 100  # rounds of every episode here: enough for 4 consultations and 2 handoffs
+STEPS = 100  # rounds of every episode here
+SEED = 2  # a small house where 100 rounds hold 5 consultations and 4 handoffs (camon)
 
 
 def comparable(result: dict) -> dict:
@@ -46,10 +47,10 @@ def differences(a, b, path: str = "") -> list[str]:
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
 
 
-def run_episode(tmp_path, organization: str, i: int) -> dict:
+def run_episode(tmp_path, organization: str, i: int, seed: int = SEED) -> dict:
     team = f"det{os.getpid()}{organization.replace('-', '')}"  # the same in every run: it is in the result
     out = tmp_path / f"{organization}{i}.json"
-    r = subprocess.run([CAMON, "run", "--clock", "lockstep", "--agents", "4", "--seed", "3", "--house", "small",
+    r = subprocess.run([CAMON, "run", "--clock", "lockstep", "--agents", "4", "--seed", str(seed), "--house", "small",
                         "--max-steps", str(STEPS), "--organization", organization, "--team", team, "--quiet",
                         "--out", str(out), "--log-dir", str(tmp_path / f"logs-{organization}{i}")],
                        capture_output=True, text=True, timeout=300)
@@ -114,7 +115,7 @@ def test_a_kept_team_gives_the_episodes_of_fresh_processes(tmp_path):
     with Team(cfg) as kept:
         first = kept.run(1)
         second = kept.run(3)
-    fresh = run_episode(tmp_path, "camon", 0)
+    fresh = run_episode(tmp_path, "camon", 0, seed=3)
 
     def episode(r: dict) -> dict:
         c = comparable(r)
