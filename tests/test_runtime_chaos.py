@@ -51,7 +51,9 @@ def test_kill_leader_after_a_handoff(tmp_path):
 
 
 def test_two_leaders_killed_one_after_the_other(tmp_path):
-    res = run(tmp_path, "--chaos", "kill-leader@40", "--chaos", "kill-leader@80", agents=4, seed=4, goals=5)
+    # The second kill comes after the first ask that follows the first (round 111 or so): until a robot asks,
+    # the leader key names the dead robot and the kill is skipped.
+    res = run(tmp_path, "--chaos", "kill-leader@40", "--chaos", "kill-leader@140", agents=4, seed=4, goals=5)
     check(res)
     done = [c for c in res["chaos"] if "skipped" not in c]
     assert len(done) == 2 and done[0]["target"] != done[1]["target"]
