@@ -612,3 +612,27 @@ def test_a_room_is_searched_once_nothing_left_is_likely_in_what_is_unseen_of_it(
     # Of unknown type, or with a goal left seen in it: never by this rule.
     assert not done(["oven"], "unknown", 0.6)
     assert not done(["oven"], "bedroom", 0.5, seen=("oven",))
+
+
+def test_a_found_that_fails_at_the_edge_of_reach_is_called_again_from_nearer():
+    from camon.robot.tuning import REACH_M, REACH_MIN_M
+
+    a = Agent(0, ["washing_machine"])
+    a._goal_instance = lambda: 5
+    fail = AgentObservation(step=1, x=0.0, y=0.0, yaw=0.0, rgb=None, depth=np.zeros((1, 1)),
+                            semantic=np.zeros((1, 1), int), instance=np.zeros((1, 1), int), found=False)
+    # Called with the map's nearest cell 0.95 m away, the object 1.01 m away in truth: refused.
+    a._found_try = (5, 0.95)
+    a._on_found(fail)
+    assert a.reach[5] == pytest.approx(0.80) and a.rejected[5] == 1 and a._found_try is None
+    # Failing again from nearer brings it nearer still, never under the floor.
+    a._found_try = (5, 0.70)
+    a._on_found(fail)
+    assert a.reach[5] == REACH_MIN_M and a.rejected[5] == 2
+    # A failure for another instance than the one tried leaves reach alone.
+    b = Agent(0, ["washing_machine"])
+    b._goal_instance = lambda: 6
+    b._found_try = (5, 0.95)
+    b._on_found(fail)
+    assert b.reach == {} and b.rejected[6] == 1
+    assert REACH_M > 0.80

@@ -134,6 +134,8 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._coll_origin = (0, 0)
         self.my_found: set[str] = set()
         self.rejected: dict[int, int] = {}  # instance -> failed `found`s
+        self.reach: dict[int, float] = {}  # instance -> how near its map to call `found` (after one failed)
+        self._found_try: tuple[int, float] | None = None  # the instance `found` was called for, how far
         self._rejected_view: dict[int, int] = {}  # instance given up on -> known cells around it then
         self._sighted: set[str] = set()  # goals this robot told the team it goes for
         self.locks: list[str] = []

@@ -15,7 +15,7 @@ from camon.robot.motion import (
     next_action,
     turn_towards,
 )
-from camon.robot.tuning import REACH_M, RETRY_NEW_CELLS, VISIBLE_PX
+from camon.robot.tuning import REACH_M, REACH_MIN_M, RETRY_NEW_CELLS, VISIBLE_PX
 
 if TYPE_CHECKING:
     from camon.robot.agent import AgentObservation
@@ -56,6 +56,13 @@ class GoalApproach:
             inst = self._goal_instance()
             if inst is not None:
                 self.rejected[inst] = self.rejected.get(inst, 0) + 1
+                tried = self._found_try
+                if tried is not None and tried[0] == inst:
+                    # The map put the object a little nearer than it is (seed
+                    # 44 at 6 robots: mapped 0.95 m away, 1.01 m in truth, and
+                    # two robots gave it up): come nearer before calling again.
+                    self.reach[inst] = max(REACH_MIN_M, min(self.reach.get(inst, REACH_M), tried[1] - 0.15))
+        self._found_try = None
 
     def _goal_instance(self) -> int | None:
         best, best_d = None, math.inf
@@ -115,10 +122,12 @@ class GoalApproach:
         x, y, yaw = self.pose
         dists = np.hypot(wx - x, wy - y)
         d = float(dists.min())
-        if d <= REACH_M:
+        reach = self.reach.get(inst_id, REACH_M)
+        if d <= reach:
             visible = int((obs.instance == inst_id).sum()) if obs.instance is not None else 0
             if visible >= VISIBLE_PX:
                 self.stats.found_calls += 1
+                self._found_try = (inst_id, d)
                 return "found", "found"
             near = dists <= d + 0.3
             heading = math.atan2(float(wy[near].mean()) - y, float(wx[near].mean()) - x)
@@ -146,9 +155,9 @@ class GoalApproach:
 
         # A ring 0.6-0.85 m from the object: near enough for `found`, far
         # enough to have it in view.
-        target = disk(REACH_M - 0.1) & ~disk(0.6) & grid.traversable
+        target = disk(reach - 0.1) & ~disk(min(0.6, reach - 0.2)) & grid.traversable
         if not target.any():
-            target = disk(REACH_M - 0.1) & grid.traversable
+            target = disk(reach - 0.1) & grid.traversable
         if not target.any():
             if self._coarse_failed():
                 return self._goal_action(obs)

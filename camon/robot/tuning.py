@@ -4,6 +4,7 @@ from camon.protocol.settings import SEARCHED
 
 REACH_M = 0.95  # call `found` this near to the mapped surface (the simulator allows 1 m to the footprint)
 VISIBLE_PX = 20
+REACH_MIN_M = 0.65  # a `found` that failed at the edge of reach is tried again at most this near
 
 ROOM_DONE = SEARCHED  # a room this explored is searched
 ROOM_WORTH_MIN = 0.05  # ... and one where no goal left is likelier than this in its unseen part
