@@ -636,3 +636,31 @@ def test_a_found_that_fails_at_the_edge_of_reach_is_called_again_from_nearer():
     b._on_found(fail)
     assert b.reach == {} and b.rejected[6] == 1
     assert REACH_M > 0.80
+
+
+
+def test_a_frontier_next_to_a_room_teammates_have_mostly_seen_costs_more():
+    from camon.planning import RoomRecord
+    from camon.robot.tuning import TEAMMATE_PENALTY_M
+
+    class _TeamRooms(IndependentTeam):
+        def __init__(self, rooms):
+            super().__init__()
+            self._rooms = rooms
+
+        def unknown_rooms(self):
+            return list(self._rooms)
+
+    seen = RoomRecord(id=7, type="kitchen", explored=0.8, centroid=(4.0, 0.0))
+    barely = RoomRecord(id=8, type="bedroom", explored=0.2, centroid=(-4.0, 0.0))
+    a = Agent(0, ["bed"], team=_TeamRooms([seen, barely]))
+    covered = a._covered_by_team()
+    assert covered == [(4.0, 0.0)]
+    assert Agent(0, ["bed"], team=_TeamRooms([seen]), explorer="greedy")._covered_by_team() == []
+    # Next to the room teammates have mostly seen: the teammate penalty.
+    assert a._teammate_cost(3.0, 1.0, covered) == TEAMMATE_PENALTY_M
+    # Next to the one they barely saw, or far from both: nothing.
+    assert a._teammate_cost(-3.0, 1.0, covered) == 0.0
+    assert a._teammate_cost(0.0, 8.0, covered) == 0.0
+    # An independent robot's team knows no rooms.
+    assert Agent(0, ["bed"]).team.unknown_rooms() == []

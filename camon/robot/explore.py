@@ -21,6 +21,8 @@ from camon.robot.tuning import (
     FINE_STEPS,
     HOLD_RECHECK_STEPS,
     ROOM_DONE,
+    TEAM_ROOM_NEAR_M,
+    TEAM_ROOM_SEEN,
     TEAMMATE_NEARER_M,
     TEAMMATE_PENALTY_M,
 )
@@ -80,13 +82,14 @@ class Exploration:
         if not targets:
             return "noop", "idle"
         dist = distance_field(grid.traversable, self._here(grid), grid.res)
+        covered = self._covered_by_team()
         best, best_cost = None, math.inf
         for tx, ty, size in targets:
             tr, tc = grid.cell(tx, ty)
             d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
             if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self._bad_frontiers):
                 continue
-            cost = d - 0.02 * min(size, 100) + self._teammate_cost(tx, ty)
+            cost = d - 0.02 * min(size, 100) + self._teammate_cost(tx, ty, covered)
             if cost < best_cost:
                 best, best_cost = (tx, ty), cost
         if best is None:
@@ -98,12 +101,22 @@ class Exploration:
             return ("left", "frontier") if not step.reached else ("noop", "idle")
         return step.action, "frontier"
 
-    def _teammate_cost(self, tx: float, ty: float) -> float:
+    def _covered_by_team(self) -> list[tuple[float, float]]:
+        """Centroids of the rooms only teammates have mapped, mostly seen by them."""
+        if self.explorer != "camon":
+            return []
+        return [r.centroid for r in self.team.unknown_rooms() if r.explored >= TEAM_ROOM_SEEN]
+
+    def _teammate_cost(self, tx: float, ty: float, covered: list[tuple[float, float]] = ()) -> float:
         """A frontier a teammate seen lately is nearer to will be its own
         (robots that start together and each take the nearest frontier walk
-        the house as a pack, seeing the same floor)."""
+        the house as a pack, seeing the same floor); one next to a room the
+        team's state says teammates have mostly seen (and this robot has not
+        mapped) opens onto floor they covered."""
         mine = math.dist((tx, ty), self.pose[:2]) - TEAMMATE_NEARER_M
         if any(math.dist((tx, ty), (ox, oy)) < mine for _, ox, oy in self.teammates_seen):
+            return TEAMMATE_PENALTY_M
+        if any(math.dist((tx, ty), c) < TEAM_ROOM_NEAR_M for c in covered):
             return TEAMMATE_PENALTY_M
         return 0.0
 

@@ -45,6 +45,10 @@ class Team(Protocol):
     def rooms(self) -> list[RoomRecord]:
         """Rooms described by the others."""
 
+    def unknown_rooms(self) -> list[RoomRecord]:
+        """Rooms in the team's state that this robot has no id for (team
+        ids; their centroids say where they are)."""
+
     async def decide(self, agent: Agent, ctx: MemberContext, proposal: Decision) -> Assignment:
         """Turn this robot's proposal into an assignment."""
 
@@ -71,6 +75,9 @@ class IndependentTeam:
         return []
 
     def rooms(self) -> list[RoomRecord]:
+        return []
+
+    def unknown_rooms(self) -> list[RoomRecord]:
         return []
 
     async def decide(self, agent: Agent, ctx: MemberContext, proposal: Decision) -> Assignment:

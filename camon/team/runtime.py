@@ -193,6 +193,14 @@ class TeamRuntime(Consultations, Baselines):
                 out.append(msgspec.structs.replace(team[gid], id=int(local)))
         return out
 
+    def unknown_rooms(self) -> list[RoomRecord]:
+        """The team's rooms this robot has no alias for, as S_g holds them."""
+        st = self._state
+        if st is None:
+            return []
+        mine = {gid for key, gid in st.aliases.items() if key.partition(":")[0] == str(self.me)}
+        return [r for r in st.rooms if r.id not in mine]
+
     def report_found(self, agent: Agent, category: str) -> None:
         self._know_found([category])
         self._tell(Finding(robot=self.me, category=category, kind="found", round=agent.step))
