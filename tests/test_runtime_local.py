@@ -156,3 +156,24 @@ def test_claims_and_interrupts_on_another_robots_key_change_nothing():
         assert r2._pending_interrupt is not None
 
     run(go())
+
+
+def test_the_claim_tells_each_robot_the_rooms_only_its_teammates_have_mapped():
+    async def go():
+        net, (r0, r1, r2) = await team(3)
+        study = RoomRecord(id=3, type="office", explored=0.6, centroid=(20.0, 0.0))
+        r0.status = lambda: Status(robot=0, record=RobotRecord(id=0, position=(0.0, 0.0)), rooms=[*ROOMS, study],
+                                   steps=5, max_steps=100)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        # Robot 0 mapped the study; robots 1 and 2 know it only from S_g (its
+        # team id, centroid and explored share), robot 0 has an id for it.
+        assert r0.unknown_rooms() == []
+        for rt in (r1, r2):
+            (room,) = rt.unknown_rooms()
+            assert room.centroid == (20.0, 0.0) and room.explored == 0.6 and room.type == "office"
+        for rt in (r0, r1, r2):
+            rt.close()
+        await net.settle()
+
+    run(go())
