@@ -35,7 +35,7 @@ def check(res):
 
 
 def test_kill_leader_after_a_handoff(tmp_path):
-    res = run(tmp_path, "--chaos", "kill-leader@40", seed=4, goals=5)
+    res = run(tmp_path, "--chaos", "kill-leader@80", seed=4, goals=5)
     check(res)
     (ch,) = res["chaos"]
     assert "skipped" not in ch, ch
