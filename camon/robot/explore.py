@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -107,7 +108,7 @@ class Exploration:
             return []
         return [r.centroid for r in self.team.unknown_rooms() if r.explored >= TEAM_ROOM_SEEN]
 
-    def _teammate_cost(self, tx: float, ty: float, covered: list[tuple[float, float]] = ()) -> float:
+    def _teammate_cost(self, tx: float, ty: float, covered: Sequence[tuple[float, float]] = ()) -> float:
         """A frontier a teammate seen lately is nearer to will be its own
         (robots that start together and each take the nearest frontier walk
         the house as a pack, seeing the same floor); one next to a room the

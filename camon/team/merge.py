@@ -72,6 +72,11 @@ def to_local_room(state: GlobalState, robot: int, team_room: int | None) -> int 
     return None
 
 
+def rooms_known_to(state: GlobalState, robot: int) -> set[int]:
+    """The team room ids this robot has an alias for (rooms on its own map)."""
+    return {gid for key, gid in state.aliases.items() if key.partition(":")[0] == str(robot)}
+
+
 def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> LeaderContext:
     """Pr*'s input in team-wide room ids. The asker's robot record points at
     team rooms too, and each robot carries its current locks from S_g."""
@@ -95,7 +100,7 @@ def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> Lea
     # Rooms only teammates know are options too (the asker is sent to their
     # centroid): a room it knows but did not offer it has searched or cannot
     # reach, so those stay out.
-    known_to_asker = {gid for key, gid in state.aliases.items() if key.partition(":")[0] == str(req.asker)}
+    known_to_asker = rooms_known_to(state, req.asker)
     here = req.status.record.position
     for room in state.rooms:
         if room.id in seen or room.id in known_to_asker or room.explored >= SEARCHED:

@@ -51,7 +51,7 @@ from camon.robot.team_link import Assignment
 from camon.team.baselines import Baselines
 from camon.team.consult import Consultations
 from camon.team.leadership import Leadership, Timing
-from camon.team.merge import to_local_room
+from camon.team.merge import rooms_known_to, to_local_room
 
 log = logging.getLogger("camon.runtime")
 BOOTSTRAP_WAIT_S = 30.0  # lockstep: how long the bootstrap waits for every robot's token
@@ -198,7 +198,7 @@ class TeamRuntime(Consultations, Baselines):
         st = self._state
         if st is None:
             return []
-        mine = {gid for key, gid in st.aliases.items() if key.partition(":")[0] == str(self.me)}
+        mine = rooms_known_to(st, self.me)
         return [r for r in st.rooms if r.id not in mine]
 
     def report_found(self, agent: Agent, category: str) -> None:
