@@ -200,6 +200,33 @@ def test_merge_status_drops_locks_on_found_goals():
     assert s.found == ["bed"] and s.locks == [("sofa", 2)]
 
 
+def test_robot_records_in_the_global_state_use_team_room_ids():
+    """A robot reports its room and target in its own ids; S_g (and the
+    leader reading it) must see them in the team's. Robot 1's local room 0 is
+    the team's room 1: when robot 0 proposes that room, the leader sees
+    robot 1 heading there and sends robot 0 to the other free room."""
+    from camon.team.merge import leader_context
+    bedroom, bathroom, kitchen = (0.0, 0.0), (4.0, 0.0), (12.0, 0.0)
+    s = merge_status(GlobalState(), status(0, rooms=[
+        RoomRecord(id=0, type="bedroom", explored=0.1, centroid=bedroom),
+        RoomRecord(id=1, type="bathroom", explored=0.1, centroid=bathroom)]), GOALS)
+    one = Status(robot=1, record=RobotRecord(id=1, position=(12.0, 1.0), room=1, target=0),
+                 rooms=[RoomRecord(id=0, type="bathroom", explored=0.1, centroid=bathroom),
+                        RoomRecord(id=1, type="kitchen", explored=0.1, centroid=kitchen)],
+                 found=[], steps=10, max_steps=500)
+    s = merge_status(s, one, GOALS)
+    assert s.aliases == {"0:0": 0, "0:1": 1, "1:0": 1, "1:1": 2}
+    assert (s.robot(1).room, s.robot(1).target) == (2, 1)
+    m = Leadership(0, GOALS, 2)
+    st0 = status(0, rooms=s.rooms[:2])
+    req = m.make_ask(Proposal(locks=["toilet"], action=1, thoughts="a bathroom"), st0,
+                     [Option(room=0, type="bedroom", distance=2.0), Option(room=1, type="bathroom", distance=3.0)])
+    ctx = leader_context(s, req, GOALS)
+    assert {r.id: r.target for r in ctx.robots}[1] == 1
+    c = coordinate(ctx)
+    assert c.response.stance == "oppose" and c.response.action == 0
+
+
 # ------------------------------------------------------------------ properties
 
 events = st.lists(st.tuples(st.sampled_from(["ask", "deliver", "kill", "find", "deliver", "ask"]),

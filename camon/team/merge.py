@@ -26,9 +26,9 @@ DETOUR = 1.4  # a path through a house is about this much longer than the straig
 
 def merge_status(state: GlobalState, st: Status, goals: list[str]) -> GlobalState:
     """S_g with one robot's status folded in: its record, its rooms (matched
-    to known rooms by centroid), its finds. Locks on found goals are dropped."""
-    robots = [r for r in state.robots if r.id != st.robot] + [st.record]
-    robots.sort(key=lambda r: r.id)
+    to known rooms by centroid), its finds. Locks on found goals are dropped.
+    The record's room and target come in the robot's own ids and are kept in
+    the team's, as every other room id in S_g is."""
     rooms = {r.id: r for r in state.rooms}
     aliases = dict(state.aliases)
     for room in st.rooms:
@@ -51,6 +51,9 @@ def merge_status(state: GlobalState, st: Status, goals: list[str]) -> GlobalStat
                 description=room.description if better else old.description,
                 explored=max(old.explored, room.explored), objects=sorted(set(old.objects) | set(room.objects)),
                 centroid=old.centroid, explored_by=sorted(set(old.explored_by) | set(room.explored_by)))
+    record = msgspec.structs.replace(st.record, room=_team_id(aliases, st.robot, st.record.room),
+                                     target=_team_id(aliases, st.robot, st.record.target))
+    robots = sorted([r for r in state.robots if r.id != st.robot] + [record], key=lambda r: r.id)
     found = sorted(set(state.found) | set(st.found))
     locks = [(g, rid) for g, rid in state.locks if g not in found and g in goals]
     return GlobalState(robots=robots, rooms=sorted(rooms.values(), key=lambda r: r.id), aliases=aliases,
@@ -58,8 +61,12 @@ def merge_status(state: GlobalState, st: Status, goals: list[str]) -> GlobalStat
                        max_steps=max(state.max_steps, st.max_steps))
 
 
+def _team_id(aliases: dict[str, int], robot: int, local: int | None) -> int | None:
+    return None if local is None else aliases.get(f"{robot}:{local}")
+
+
 def _to_team_room(state: GlobalState, robot: int, local: int | None) -> int | None:
-    return None if local is None else state.aliases.get(f"{robot}:{local}")
+    return _team_id(state.aliases, robot, local)
 
 
 def to_local_room(state: GlobalState, robot: int, team_room: int | None) -> int | None:
@@ -78,17 +85,13 @@ def rooms_known_to(state: GlobalState, robot: int) -> set[int]:
 
 
 def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> LeaderContext:
-    """Pr*'s input in team-wide room ids. The asker's robot record points at
-    team rooms too, and each robot carries its current locks from S_g."""
+    """Pr*'s input in team-wide room ids (S_g's robot records are in them
+    already), each robot with its current locks from S_g."""
     held: dict[int, list[str]] = {}
     for g, rid in state.locks:
         held.setdefault(rid, []).append(g)
-    robots = []
-    for r in state.robots:
-        target = _to_team_room(state, r.id, r.target) if r.id == req.asker else r.target
-        room = _to_team_room(state, r.id, r.room) if r.id == req.asker else r.room
-        robots.append(RobotRecord(id=r.id, position=r.position, room=room, target=target,
-                                  locks=sorted(held.get(r.id, [])), alive=r.alive))
+    robots = [RobotRecord(id=r.id, position=r.position, room=r.room, target=r.target,
+                          locks=sorted(held.get(r.id, [])), alive=r.alive) for r in state.robots]
     options = []
     seen = set()
     for o in req.options:
