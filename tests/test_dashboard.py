@@ -58,6 +58,23 @@ def view_with_team() -> tuple[TeamView, Clock]:
     return v, clock
 
 
+def test_a_robots_target_is_shown_in_the_team_s_room_ids():
+    """Telemetry names the target in the robot's own room ids; the room list
+    (from the claim's S_g) is in the team's: the robot table translates
+    through S_g's aliases, and says so when it cannot."""
+    v, _ = view_with_team()
+    state = GlobalState(rooms=[RoomRecord(id=4, type="kitchen", centroid=(1.0, 1.0))], aliases={"2:0": 4})
+    v.on_sample(f"{ROOT}/leader/claim/0", encode(Claim(holder=0, epoch=3, state=state)))
+    for rid in (1, 2):
+        t = Telemetry(robot=rid, t=0.0, step=3, x=0.0, y=0.0, organization="camon", holder=0, epoch=3,
+                      leading=False, locks=[], found=[], target=0, asks=0)
+        v.on_sample(f"{ROOT}/telemetry/{rid}", encode(t))
+    robots = {r["id"]: r for r in v.snapshot()["robots"]}
+    assert (robots[2]["target"], robots[2]["target_own"]) == (4, 0)
+    assert (robots[1]["target"], robots[1]["target_own"]) == (None, 0)
+    assert robots[0]["target"] is None and robots[0]["target_own"] is None
+
+
 def test_counts_by_kind_and_by_robot_from_the_wire():
     v, _ = view_with_team()
     v.on_sample(f"{ROOT}/agent/1/act", b"x" * 10)

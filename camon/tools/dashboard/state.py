@@ -128,6 +128,10 @@ class TeamView:
         self.epoch = -1
         self.holder: int | None = None
         self.state_rooms: list[dict] = []
+        # "robot:local id" -> team room id, from the last claim's S_g: a
+        # robot's telemetry names its target in its own ids, the room list
+        # is in the team's.
+        self.aliases: dict[str, int] = {}
         self.conversation: deque[dict] = deque(maxlen=KEEP_TURNS)
         self.score: dict | None = None
         self.score_at: float | None = None
@@ -228,6 +232,7 @@ class TeamView:
             self.state_rooms = [{"id": r.id, "type": r.type, "x": r.centroid[0], "y": r.centroid[1],
                                  "explored": round(r.explored, 2), "by": list(r.explored_by)}
                                 for r in c.state.rooms]
+            self.aliases = dict(c.state.aliases)
 
     def _on_score(self, s: Score, now: float) -> None:
         if self.episode is not None and s.episode != self.episode:
@@ -246,6 +251,7 @@ class TeamView:
         self.events.clear()
         self.epoch, self.holder = -1, None
         self.state_rooms = []
+        self.aliases = {}
 
     def on_alive(self, key: str, present: bool) -> None:
         """A liveliness token of camon/<team>/alive/... appeared or went."""
@@ -291,7 +297,8 @@ class TeamView:
                 robots.append({"id": r.id, "alive": r.alive, "lost_at": r.lost_at, "step": r.step,
                                "x": round(r.x, 2), "y": round(r.y, 2), "leading": r.leading,
                                "holder": r.id == self.holder, "locks": r.locks, "found": r.found,
-                               "target": r.target, "asks": r.asks, "handoffs": r.handoffs,
+                               "target": None if r.target is None else self.aliases.get(f"{r.id}:{r.target}"),
+                               "target_own": r.target, "asks": r.asks, "handoffs": r.handoffs,
                                "recoveries": r.recoveries, "done": r.done,
                                "report_age_s": None if r.last_report is None else round(now - r.last_report, 2),
                                "sent": r.sent, "sent_bytes": r.sent_bytes, "wire": dict(r.wire),
