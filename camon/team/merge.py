@@ -14,7 +14,6 @@ from camon.protocol import (
     GlobalState,
     Option,
     Proposal,
-    RobotRecord,
     RoomRecord,
     Status,
     lock_violations,
@@ -65,10 +64,6 @@ def _team_id(aliases: dict[str, int], robot: int, local: int | None) -> int | No
     return None if local is None else aliases.get(f"{robot}:{local}")
 
 
-def _to_team_room(state: GlobalState, robot: int, local: int | None) -> int | None:
-    return _team_id(state.aliases, robot, local)
-
-
 def to_local_room(state: GlobalState, robot: int, team_room: int | None) -> int | None:
     if team_room is None:
         return None
@@ -90,12 +85,11 @@ def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> Lea
     held: dict[int, list[str]] = {}
     for g, rid in state.locks:
         held.setdefault(rid, []).append(g)
-    robots = [RobotRecord(id=r.id, position=r.position, room=r.room, target=r.target,
-                          locks=sorted(held.get(r.id, [])), alive=r.alive) for r in state.robots]
+    robots = [msgspec.structs.replace(r, locks=sorted(held.get(r.id, []))) for r in state.robots]
     options = []
     seen = set()
     for o in req.options:
-        gid = _to_team_room(state, req.asker, o.room)
+        gid = _team_id(state.aliases, req.asker, o.room)
         if gid is None or gid in seen:
             continue
         seen.add(gid)
@@ -111,7 +105,7 @@ def leader_context(state: GlobalState, req: AskRequest, goals: list[str]) -> Lea
         options.append(Option(room=room.id, type=room.type, description=room.description or "known to the team",
                               distance=round(DETOUR * math.dist(here, room.centroid), 2)))
     prop = req.proposal
-    action = _to_team_room(state, req.asker, prop.action)
+    action = _team_id(state.aliases, req.asker, prop.action)
     proposal = Proposal(locks=prop.locks, action=action if action is not None else (options[0].room if options
                                                                                     else -1),
                         thoughts=prop.thoughts)
