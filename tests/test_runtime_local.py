@@ -58,9 +58,14 @@ def test_bootstrap_and_handoff_over_the_bus():
         await net.settle()
         assert r0.lead.leading and r0.lead.epoch == 3  # epoch e is robot (e mod 3)'s
         assert r1.lead.holder == 0 and r2.lead.holder == 0  # the claim reached them
+        # The bootstrap costs one message, the claim: S_g starts from robot
+        # 0's own status, and learns the others' from their asks.
+        assert sum(sum(rt.bus.stats.sent.values()) for rt in (r0, r1, r2)) == 1 and r0.bus.stats.sent["claim"] == 1
+        assert [r.id for r in r0.lead.state.robots] == [0]
         a = await decide(r1, net)
         assert a.source == "leader" and a.room in {o.room for o in OPTIONS}
         assert r1.lead.leading and r1.lead.epoch == 4 and not r0.lead.leading
+        assert [r.id for r in r1.lead.state.robots] == [0, 1]
         assert r2.lead.holder == 1 and r2.lead.epoch == 4
         # Robot 1's claim confirmed the grant: robot 0 holds nothing pending.
         assert not r0.lead.handing_over
@@ -166,6 +171,8 @@ def test_the_claim_tells_each_robot_the_rooms_only_its_teammates_have_mapped():
                                    steps=5, max_steps=100)
         await r0.maybe_bootstrap()
         await net.settle()
+        for rt in (r1, r2):  # their asks bring their own rooms into S_g
+            await decide(rt, net, locks=())
         # Robot 0 mapped the study; robots 1 and 2 know it only from S_g (its
         # team id, centroid and explored share), robot 0 has an id for it.
         assert r0.unknown_rooms() == []

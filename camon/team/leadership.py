@@ -2,8 +2,9 @@
 machine: events in, messages and state out. No Zenoh, no threads, no clocks:
 the process code (camon/team/runtime.py) feeds it and sends what it returns.
 
-- Bootstrap: the robot with the lowest id collects every robot's first status
-  and becomes leader at epoch 1.
+- Bootstrap: the robot with the lowest id becomes leader at its first epoch
+  with its own status (the runtime passes no other: S_g learns each robot's
+  from its first ask).
 - Ask: a member sends its proposal and its own state to the holder; the
   holder merges the state into the global state S_g, coordinates (the planner
   runs outside, between `serve` and `grant`), and replies with the response,
@@ -145,8 +146,8 @@ class Leadership:
         return self.me == min(alive | {self.me})
 
     def bootstrap(self, statuses: list[Status], alive: set[int]) -> Claim | None:
-        """The lowest-id live robot takes the lead at epoch 1 from everyone's
-        first status. Nothing happens once any leadership was seen."""
+        """The lowest-id live robot takes the lead at its first epoch from the
+        statuses it has. Nothing happens once any leadership was seen."""
         if self.epoch > 0 or not self.is_bootstrapper(alive):
             return None
         state = GlobalState()

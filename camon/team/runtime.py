@@ -55,7 +55,6 @@ from camon.team.merge import rooms_known_to, to_local_room
 
 log = logging.getLogger("camon.runtime")
 BOOTSTRAP_WAIT_S = 30.0  # lockstep: how long the bootstrap waits for every robot's token
-BOOTSTRAP_TRIES = 3  # lockstep: status requests until every live robot answered
 
 
 @dataclass
@@ -275,46 +274,26 @@ class TeamRuntime(Consultations, Baselines):
     # ------------------------------------------------------------- bootstrap
 
     async def maybe_bootstrap(self) -> None:
-        """The lowest live robot collects everyone's first status and leads."""
+        """The lowest live robot takes the lead with its own status: S_g
+        learns every other robot's from its first ask, which it sends anyway.
+        (Collecting every status first cost a get and a reply per robot, 8 of
+        a 6-robot episode's 39 messages, and the asks carried the same
+        states a few rounds later.)"""
         if self.org != Organization.CAMON or self.lead.epoch > 0:
             return
-        alive = self.alive()
-        if not self.lead.is_bootstrapper(alive):
+        if not self.lead.is_bootstrapper(self.alive()):
             return
         if self.lockstep:
-            # From every robot of the team, or the first S_g would depend on
-            # who was up in time. A robot missing for this long is not coming.
+            # Who is the lowest live robot must not depend on who was up in
+            # time. A robot missing for this long is not coming.
             loop = asyncio.get_running_loop()
             until = loop.time() + BOOTSTRAP_WAIT_S
             while len(self.alive()) < self.agents and loop.time() < until:
                 await asyncio.sleep(0.05)
-        statuses = await self._statuses()
-        for _ in range(BOOTSTRAP_TRIES - 1):
-            if not self.lockstep or {s.robot for s in statuses} >= self.alive():
-                break
-            statuses = await self._statuses()
-        claim = self.lead.bootstrap(statuses, self.alive())
+        claim = self.lead.bootstrap([self.status()], self.alive())
         if claim is not None:
-            log.info("robot %d leads at epoch %d (bootstrap from %d statuses)", self.me, claim.epoch, len(statuses))
+            log.info("robot %d leads at epoch %d (bootstrap)", self.me, claim.epoch)
             self._became_leader(claim)
-
-    async def _statuses(self) -> list[Status]:
-        """This robot's status and every teammate's that answers."""
-        statuses = [self.status()]
-        # In lockstep as long as an ask may take: a reply late on a loaded
-        # machine must not change the first S_g (the get ends as soon as
-        # every robot has answered).
-        timeout = self.lead.timing.ask_timeout_s if self.lockstep else 1.0
-        for r in await self.bus.request(TeamKeys.status("*", self.me), b"", "status_get", timeout=timeout):
-            if r.ok:
-                try:
-                    st = decode(r.payload, Status)
-                except MalformedMessage:
-                    self.stats.malformed["status"] += 1
-                    continue
-                if st.robot != self.me and st.robot not in {s.robot for s in statuses}:
-                    statuses.append(st)
-        return statuses
 
     # ------------------------------------------------------------- deciding
 

@@ -50,8 +50,8 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             sent_bytes[k] = sent_bytes.get(k, 0) + n
     team_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS)
     consultations = sum(t.asks for t in tel.values())
-    # The bootstrap (everyone's status, the first claim) is paid once, not
-    # per consultation. A consultation's own messages are the request, the
+    # The bootstrap (the first claim; status gets, should a tool send any)
+    # is paid once, not per consultation. A consultation's own messages are the request, the
     # replies and the handoff's claim; interrupts (the leader's directives to
     # others) and findings (a find or sighting told to the team) are counted
     # on their own.
