@@ -81,6 +81,43 @@ def test_bootstrap_and_handoff_over_the_bus():
     run(go())
 
 
+def test_a_proposal_the_leader_can_only_support_is_not_asked():
+    async def go():
+        net, (r0, r1, r2) = await team(3)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        # Robot 1's first decision: S_g's rooms are robot 0's, which robot 1
+        # has no id for yet, so the leader could send it elsewhere: it asks.
+        await decide(r1, net)
+        assert r1.stats.asks == 1 and r1.lead.leading
+        await decide(r2, net)  # robot 2 leads now
+        assert ("toilet", 2) in r1._state.locks
+        sent = sum(sum(rt.bus.stats.sent.values()) for rt in (r0, r1, r2))
+        # One option, and every room of S_g is one of robot 1's: nothing to
+        # choose. It goes ahead without a message, leaving out the goal
+        # robot 2 holds.
+        one = MemberContext(agent=1, goals=GOALS, progress=Progress(steps=9, max_steps=100), rooms=ROOMS,
+                            robots=[RobotRecord(id=1)], options=OPTIONS[:1])
+        prop = Proposal(locks=["bed", "toilet"], action=OPTIONS[0].room, thoughts="only room left")
+        a = await r1.decide(Scratch(), one, type("P", (), {"value": prop})())
+        await net.settle()
+        assert (a.room, a.locks, a.source) == (OPTIONS[0].room, ["bed"], "self")
+        assert r1.stats.foregone == 1 and r1.stats.asks == 1
+        assert sum(sum(rt.bus.stats.sent.values()) for rt in (r0, r1, r2)) == sent
+        # A room only teammates know, not yet searched: the leader could send
+        # robot 1 there, so the same proposal is asked.
+        study = RoomRecord(id=3, type="office", explored=0.2, centroid=(20.0, 0.0))
+        r2.status = lambda: Status(robot=2, record=RobotRecord(id=2, position=(2.0, 0.0)), rooms=[*ROOMS, study],
+                                   steps=9, max_steps=100)
+        await decide(r2, net)  # robot 2 leads: it decides for itself, S_g holds the study
+        await decide(r0, net)  # robot 0's ask moves the lead: the claim brings the study to every robot
+        a = await r1.decide(Scratch(), one, type("P", (), {"value": prop})())
+        await net.settle()
+        assert r1.stats.asks == 2 and r1.stats.foregone == 1
+
+    run(go())
+
+
 def test_queries_that_are_not_from_a_live_robot_change_nothing():
     async def go():
         net, (r0, r1) = await team(2)

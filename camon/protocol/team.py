@@ -135,6 +135,7 @@ class Telemetry(Message):
     supersessions: int = 0  # silent live holders this robot superseded
     refutations: int = 0  # forged claims in this robot's name it refuted
     grants_taken_back: int = 0  # grants never confirmed by their grantee's claim
+    foregone: int = 0  # decisions not asked: the leader could only have supported them
     dropped: dict[str, int] = {}  # team messages refused, by reason
     fallbacks: dict[str, int] = {}
     sent: dict[str, int] = {}

@@ -32,6 +32,7 @@ import msgspec
 from camon.bus import Bus, BusStats, Presence, Sample, Subscription
 from camon.planning import Planner, Turn
 from camon.protocol import (
+    SEARCHED,
     Finding,
     GlobalState,
     Interrupt,
@@ -73,6 +74,7 @@ class RuntimeStats:
     refutations: int = 0
     grants_taken_back: int = 0
     supersessions: int = 0
+    foregone: int = 0  # decisions the leader could not have changed: not asked
 
 
 class TeamRuntime(Consultations, Baselines):
@@ -304,6 +306,15 @@ class TeamRuntime(Consultations, Baselines):
         # The proposal is part of the conversation H_i, as the leader's answer is.
         agent.history.append(Turn(speaker=f"robot {self.me}", text=f"I propose room {p.action}, locking "
                                   f"{', '.join(p.locks) or 'nothing'}. {p.thoughts}".strip()))
+        if self.org == Organization.CAMON and self._foregone(ctx):
+            # Nothing for the leader to choose: its answer could only be the
+            # proposal. Going ahead costs no message.
+            self.stats.foregone += 1
+            held = {g for r in self.others() for g in r.locks}
+            a = Assignment(p.action, [g for g in p.locks if g not in self._found and g not in held], "self",
+                           p.thoughts)
+            agent.history.append(_turn(self.me, a))
+            return a
         t0 = time.perf_counter()
         start = time.time()
         self.stats.asks += 1
@@ -323,6 +334,14 @@ class TeamRuntime(Consultations, Baselines):
         self.stats.ask_log.append((start, (time.perf_counter() - t0) * 1000, outcome))
         agent.history.append(_turn(self.me, a))
         return a
+
+    def _foregone(self, ctx) -> bool:
+        """A member's proposal the leader can only support: its one option,
+        and no room of the team's state it could be sent to instead (one it
+        has no id for, not yet searched), as far as the last claim says."""
+        if self.lead.leading or self.lead.holder is None or len(ctx.options) != 1:
+            return False
+        return not any(r.explored < SEARCHED for r in self.unknown_rooms())
 
     def _assignment(self, response, state: GlobalState | None) -> Assignment:
         if state is not None:
@@ -385,7 +404,7 @@ class TeamRuntime(Consultations, Baselines):
                          received_bytes=dict(st.received_bytes), done=done, llm_ms_new=[round(x, 3) for x in llm],
                          turns_new=turns, handoffs=s.handoffs, recoveries=s.recoveries,
                          interrupts_sent=s.interrupts_sent, supersessions=s.supersessions,
-                         refutations=s.refutations, grants_taken_back=s.grants_taken_back,
+                         refutations=s.refutations, grants_taken_back=s.grants_taken_back, foregone=s.foregone,
                          dropped=dict(s.dropped) | {f"malformed_{k}": n for k, n in s.malformed.items()})
 
     def violations(self) -> tuple[int, int]:

@@ -113,6 +113,7 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             "supersessions": sum(t.supersessions for t in tel.values()),
             "refutations": sum(t.refutations for t in tel.values()),
             "grants_taken_back": sum(t.grants_taken_back for t in tel.values()),
+            "foregone": sum(t.foregone for t in tel.values()),
             "dropped_by_robots": team_dropped,
             "ask_latency_ms": _percentiles([a[1] for a in all_asks]),
             "by_kind": sent, "wire": {"messages": wire_msgs, "bytes": wire_bytes},
