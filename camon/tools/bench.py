@@ -17,6 +17,9 @@ from camon.protocol.sim import raw_observation_bytes
 from camon.tools.benchpeer import ASK_GAP_S
 from camon.tools.procgroup import ProcessGroup, python_cmd
 
+# The episode `bench comm` counts messages on (see bench_comm).
+COMM_SEED = 7
+
 
 def row(figure: str, value: float, unit: str, limit: float | None, params: dict) -> dict:
     return {"figure": figure, "value": round(value, 3), "unit": unit,
@@ -211,9 +214,10 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
     for org in organizations:
         for n in robot_counts:
             print(f"bench comm: {org}, {n} robots, {max_steps} steps ...", file=out, flush=True)
-            # The workload of the first rounds (a small house, 5 goals), so figures compare across versions
-            # (seed 6 since robots skip rooms nothing left is likely in: on seed 4, 2 robots no longer consult).
-            res = run_episode(RunConfig(agents=n, seed=6, goals=5, max_steps=max_steps, organization=org,
+            # The workload of the first rounds (a small house, 5 goals), so figures compare across versions.
+            # A camon member asks only when the leader has a choice to make, and in the small house two
+            # robots rarely give it one: on seed 7 they do once in 90 steps (4 robots 6 times, 8 robots 12).
+            res = run_episode(RunConfig(agents=n, seed=COMM_SEED, goals=5, max_steps=max_steps, organization=org,
                                         house="small", team=f"bc{org[:3]}{n}"), progress=False)
             c = res["comm"]
             per[(org, n)] = c["messages_per_consultation"] or 0.0
@@ -226,7 +230,8 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
                             "messages", None, {**params, "remote_consultations": c["remote_consultations"]}))
     for r in rows:
         p = r["params"]
-        if r["figure"] == "messages_per_consultation" and p["organization"] != "broadcast":
+        if r["figure"] in ("messages_per_consultation", "messages_per_remote_consultation") \
+                and p["organization"] != "broadcast":
             ref = per.get(("broadcast", p["robots"]))
             if ref:
                 r["limit"], r["ratio"] = round(ref, 3), round(r["value"] / ref, 3)
