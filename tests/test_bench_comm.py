@@ -29,7 +29,7 @@ def test_messages_per_consultation_by_team_size():
     assert max(camon) <= 2.0 * min(camon), camon
     assert bcast[0] < bcast[1] < bcast[2] and bcast[2] >= 2.5 * bcast[0], bcast
     assert camon[2] < bcast[2]
-    for n, c, b in zip((2, 4, 8), camon, bcast):
+    for n, c, b in zip((2, 4, 8), camon, bcast, strict=True):
         assert per[("camon", n)]["ratio"] == pytest.approx(c / b, abs=0.01)
     rtt = {x["params"]["stat"]: x for x in rows if x["figure"] == "ask_rtt_ms"}
     assert set(rtt) == {"p50", "p99"}
