@@ -3,6 +3,7 @@ robot process: bootstrap, handoff, claims, interrupt plumbing, and queries
 that must change nothing."""
 
 import asyncio
+import dataclasses
 
 import msgspec
 
@@ -39,9 +40,11 @@ async def team(n, org="camon"):
 
 
 async def decide(rt, net, locks=("bed",)):
+    """Robot `rt` proposes the planner's room, locking `locks`, and asks."""
     ctx = MemberContext(agent=rt.me, goals=GOALS, progress=Progress(steps=5, max_steps=100), rooms=ROOMS,
                         robots=[RobotRecord(id=rt.me)], options=OPTIONS)
     proposal = await rt.planner.propose(ctx)
+    proposal = dataclasses.replace(proposal, value=msgspec.structs.replace(proposal.value, locks=list(locks)))
     a = await rt.decide(Scratch(), ctx, proposal)
     await net.settle()
     return a
