@@ -250,6 +250,38 @@ def _greedy(args) -> int:
     return 0
 
 
+def _team(args) -> int:
+    import logging
+    import os
+    import tempfile
+
+    from camon.tools.launcher import RunConfig, RunError
+    from camon.tools.proc import stop_on_signals
+    from sim_server.local_team import run_team
+
+    try:
+        cfg = RunConfig(**json.loads(args.config))
+    except (TypeError, ValueError) as e:
+        print(f"sim_server.inprocess team: a bad --config: {e}", file=sys.stderr)
+        return 2
+    # The parts' logs go to a file, as each process's does under `camon run`.
+    cfg.log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-local-")
+    os.makedirs(cfg.log_dir, exist_ok=True)
+    logging.basicConfig(level=logging.INFO, filename=os.path.join(cfg.log_dir, "team.log"),
+                        format="%(asctime)s %(levelname)s [%(name)s] %(message)s")
+    stop = stop_on_signals()
+    try:
+        result = run_team(cfg, progress=args.progress, stop=stop)
+    except ValueError as e:
+        print(f"camon run: {e}", file=sys.stderr)
+        return 2
+    except RunError as e:
+        print(f"camon run: {e} (log: {cfg.log_dir}/team.log)", file=sys.stderr)
+        return 130 if stop.is_set() else 1
+    print(json.dumps(result))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from camon.protocol import HOUSE_SIZES
     from camon.tools.cli import _seed_range
@@ -278,6 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--max-steps", type=int, default=400)
     pe = sub.add_parser("bench-perception", help="camon bench perception's rows as JSON")
     pe.add_argument("--seeds", type=_seed_range, default=[0, 1, 2])
+    te = sub.add_parser("team", help="one `camon run` episode with every part a task of this process "
+                                     "(sim_server.local_team); its result JSON on the last line")
+    te.add_argument("--config", required=True, help="the RunConfig as a JSON object")
+    te.add_argument("--progress", action="store_true", help="the progress line on stderr")
     ho = sub.add_parser("bench-houses", help="camon bench houses' rows as JSON")
     ho.add_argument("--seeds", type=_seed_range, default=list(range(20)))
     return p
@@ -289,6 +325,8 @@ def main(argv: list[str] | None = None) -> int:
         return solo_command(args)
     if args.cmd == "greedy":
         return _greedy(args)
+    if args.cmd == "team":
+        return _team(args)
     if args.cmd == "raw-render":
         print(raw_render_rate(args.robots, args.seed, args.rounds, args.width, args.height))
         return 0

@@ -29,9 +29,10 @@ class LocalBus:
                     await asyncio.sleep(0)
                     return
 
-    def __init__(self, net: LocalBus.Net | None = None):
+    def __init__(self, net: LocalBus.Net | None = None, root: str = "camon/local"):
         self.net = net or LocalBus.Net()
         self.stats = BusStats()
+        self.root = root  # what ZenohBus prefixes to every key: wire_kind reads kinds off full keys
 
     @staticmethod
     def _intersects(a: str, b: str) -> bool:
@@ -72,6 +73,7 @@ class LocalBus:
                 ok, data = await server(key, payload)
                 if data is not None:
                     out.append(Reply(ok, data, concrete(key, pattern)))
+                    st.out(k + "_reply", len(data))  # the server's message, as ZenohBus counts it
                     self.stats.inc(kind + "_reply", len(data))
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out

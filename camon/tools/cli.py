@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="serve the live dashboard on http://127.0.0.1:PORT/ while the episode runs (default 8765)")
     run.add_argument("--dashboard-linger", type=float, default=0.0, metavar="S",
                      help="keep the dashboard up this many seconds after the episode (default 0)")
+    run.add_argument("--in-process", action="store_true",
+                     help="the simulator and every robot as tasks of one process over an in-process bus, not "
+                          "Zenoh: the same episode and result, on one core (no --chaos, no --dashboard)")
 
     ev = sub.add_parser("eval", help="organizations x team sizes x seeds as real episodes: a table and plots "
                                      "(resumable)")
@@ -99,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--fresh-processes", action="store_true",
                     help="start a simulator and robots for every episode (default: a team's processes are kept "
                          "for up to 10 seeds, each episode a reset over Zenoh; the same results, less start-up)")
+    ev.add_argument("--in-process", action="store_true",
+                    help="each team episode as one process over an in-process bus (`camon run --in-process`): "
+                         "the same results as real runs, about twice the episodes an hour with --jobs 2 on 2 cores")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
@@ -211,7 +217,8 @@ def _eval(args) -> int:
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
                      house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline,
-                     cluster=args.cluster, jobs=args.jobs, keep_processes=not args.fresh_processes)
+                     cluster=args.cluster, jobs=args.jobs, keep_processes=not args.fresh_processes,
+                     in_process=args.in_process)
     try:
         cfg.validate()
     except ValueError as e:
@@ -283,7 +290,7 @@ def _llm_check(args) -> int:
 
 
 def _run(args) -> int:
-    from camon.tools.launcher import RunConfig, RunError, run_episode
+    from camon.tools.launcher import RunConfig, RunError, in_process_check, run_episode, run_in_process
     from camon.tools.proc import stop_on_signals
     from camon.tools.report import format_table, write_json
 
@@ -294,12 +301,14 @@ def _run(args) -> int:
                     timeout_s=args.timeout, dashboard_port=args.dashboard, dashboard_linger_s=args.dashboard_linger)
     try:
         cfg.validate()
+        if args.in_process:
+            in_process_check(cfg)
     except ValueError as e:
         print(f"camon run: {e}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
     try:
-        result = run_episode(cfg, progress=not args.quiet, stop=stop)
+        result = (run_in_process if args.in_process else run_episode)(cfg, progress=not args.quiet, stop=stop)
     except RunError as e:
         print(f"camon run: {e}", file=sys.stderr)
         return 130 if stop.is_set() else 1

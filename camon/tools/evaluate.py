@@ -44,6 +44,9 @@ class EvalConfig:
     # A team's processes kept from seed to seed (launcher.Team): the same
     # episodes without starting a simulator and its robots for each one.
     keep_processes: bool = True
+    # Each team episode in one process over the in-process bus
+    # (`camon run --in-process`): the same results, several times faster.
+    in_process: bool = False
     extra: dict = field(default_factory=dict)
 
     @property
@@ -67,6 +70,8 @@ class EvalConfig:
             raise ValueError(f"--jobs must be 1..64, got {self.jobs}")
         if self.jobs > 1 and self.cluster:
             raise ValueError("--jobs is for this machine; with --cluster the cluster decides how many run at once")
+        if self.in_process and self.cluster:
+            raise ValueError("--in-process is for this machine; a cluster runs real episodes")
         if not 1 <= self.goals <= 8 or self.max_steps < 1:
             raise ValueError("--goals must be 1..8 and --max-steps positive")
         if self.house not in ("small", "medium", "large"):
@@ -111,9 +116,10 @@ def _run_one(cfg: EvalConfig, org: str, n: int, seed: int, stop: threading.Event
                 "goals": r["goals"], "found": r["found"], "metrics": {**r["metrics"], "steps": r["steps"]},
                 "comm": {"messages": 0, "bytes": 0, "consultations": 0, "messages_per_consultation": None},
                 "wall_s": round(r["wall_s"], 2)}
-    from camon.tools.launcher import run_episode
+    from camon.tools.launcher import run_episode, run_in_process
 
-    return run_episode(_run_config(cfg, org, n, seed), progress=False, stop=stop)
+    return (run_in_process if cfg.in_process else run_episode)(_run_config(cfg, org, n, seed), progress=False,
+                                                               stop=stop)
 
 
 def _run_config(cfg: EvalConfig, org: str, n: int, seed: int):
@@ -131,7 +137,7 @@ def _batches(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner) -> list[
     """Episodes grouped for one kept team each (same organization and size),
     at most KEPT_SEEDS to a batch; an episode alone where nothing is kept (a
     runner of the caller's own runs one episode at a time)."""
-    if not cfg.keep_processes or runner is not _run_one:
+    if not cfg.keep_processes or cfg.in_process or runner is not _run_one:
         return [[e] for e in todo]
     groups: dict[tuple[str, int], list] = {}
     for e in todo:

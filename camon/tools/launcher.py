@@ -172,6 +172,51 @@ def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | N
         return result
 
 
+def in_process_check(cfg: RunConfig) -> None:
+    """What an in-process episode (`--in-process`) cannot be asked for, as a ValueError."""
+    cfg.validate()
+    if cfg.chaos:
+        raise ValueError("--in-process runs no --chaos: there are no processes to kill or stop")
+    if cfg.dashboard_port is not None:
+        raise ValueError("--in-process runs no --dashboard: nothing outside the process can see its bus")
+    if cfg.clock != "lockstep":
+        raise ValueError("--in-process needs --clock lockstep: in one process a realtime episode measures "
+                         "nothing real")
+    if cfg.policy != "camon":
+        raise ValueError("--in-process runs the camon policy only")
+
+
+def run_in_process(cfg: RunConfig, progress: bool = True, stop: threading.Event | None = None) -> dict:
+    """`camon run --in-process`: the same episode with the simulator, the
+    robots and this driver as tasks of one process over the in-process bus
+    (sim_server.local_team), which is a child process, since `camon` never
+    imports the simulator. In turns the result is the real run's, on one
+    core rather than several processes; it runs no chaos and no dashboard."""
+    import json
+    import subprocess
+    from dataclasses import asdict
+
+    in_process_check(cfg)
+    stop = stop or threading.Event()
+    argv = [sys.executable, "-m", "sim_server.inprocess", "team", "--config", json.dumps(asdict(cfg))]
+    child = subprocess.Popen([*argv, *(["--progress"] if progress else [])], stdout=subprocess.PIPE, text=True)
+    try:
+        while child.poll() is None:
+            if stop.wait(0.2):
+                child.terminate()
+        out = child.stdout.read().strip().splitlines()
+    finally:
+        if child.poll() is None:
+            child.kill()
+        child.wait()
+        child.stdout.close()
+    if stop.is_set():
+        raise RunError("interrupted before the episode ended")
+    if child.returncode != 0 or not out:
+        raise RunError(f"the in-process episode failed (exit {child.returncode}): see the error above")
+    return json.loads(out[-1])
+
+
 class Team:
     """A simulator and its robots kept for episode after episode (`camon
     eval`): each episode is a reset over Zenoh, as `camon run` does, without
@@ -275,13 +320,16 @@ async def _drive_on_bus(cfg: RunConfig, group: ProcessGroup, session, keys: Keys
                         progress: bool, stop: threading.Event, token: str = "", stay: bool = False) -> dict:
     bus = ZenohBus(session, keys.root)
     try:
-        return await _drive(cfg, group, bus, log_dir, t0, progress, stop, token, stay)
+        return await drive(cfg, group, bus, log_dir, t0, progress, stop, token, stay)
     finally:
         bus.close()
 
 
-async def _drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0: float, progress: bool,
-                 stop: threading.Event, token: str = "", stay: bool = False) -> dict:
+async def drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0: float, progress: bool,
+                stop: threading.Event, token: str = "", stay: bool = False) -> dict:
+    """Reset the episode, follow its score to the end, and return its result:
+    the operator's part of `camon run`, over any bus (sim_server.local_team
+    drives a team of tasks with it)."""
     sim = SimClient(bus)
     deadline = time.monotonic() + 60.0
     while not await sim.sim_alive(timeout=0.5):
