@@ -6,11 +6,14 @@ import json
 import os
 import signal
 import subprocess
+import sys
+import threading
 import time
 
 import pytest
 
 from camon.tools.evaluate import EvalConfig, run_eval
+from camon.tools.launcher import RunError, child_result
 from camon.tools.report import TEAM_KINDS
 from tests.test_run_cli import CAMON, processes_with
 
@@ -106,3 +109,19 @@ def test_an_in_process_run_stops_on_a_signal(sig):
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_a_result_larger_than_the_pipe_is_read_while_the_child_runs():
+    # 500 kB before the result: a parent that read only after the child's exit
+    # would wait forever on a child blocked writing into a full pipe.
+    code = "import json; print('x' * 300000); print(json.dumps({'n': 7, 'pad': 'y' * 200000}))"
+    assert child_result([sys.executable, "-c", code], threading.Event())["n"] == 7
+
+
+@pytest.mark.parametrize("code,msg", [
+    ("print('no json here')", "not its result JSON"),
+    ("import sys; print('{}'); sys.exit(3)", "exit 3"),
+])
+def test_a_child_without_a_result_is_a_run_error(code, msg):
+    with pytest.raises(RunError, match=msg):
+        child_result([sys.executable, "-c", code], threading.Event())

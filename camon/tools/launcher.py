@@ -193,28 +193,47 @@ def run_in_process(cfg: RunConfig, progress: bool = True, stop: threading.Event 
     imports the simulator. In turns the result is the real run's, on one
     core rather than several processes; it runs no chaos and no dashboard."""
     import json
-    import subprocess
     from dataclasses import asdict
 
     in_process_check(cfg)
     stop = stop or threading.Event()
     argv = [sys.executable, "-m", "sim_server.inprocess", "team", "--config", json.dumps(asdict(cfg))]
-    child = subprocess.Popen([*argv, *(["--progress"] if progress else [])], stdout=subprocess.PIPE, text=True)
+    return child_result([*argv, *(["--progress"] if progress else [])], stop)
+
+
+def child_result(argv: list[str], stop: threading.Event) -> dict:
+    """Run a child that prints its result JSON on its last line of stdout;
+    SIGTERM to it when `stop` is set (SIGKILL 10 s later). RunError when it
+    fails or is stopped."""
+    import json
+    import subprocess
+
+    child = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+    asked_at = None
     try:
-        while child.poll() is None:
-            if stop.wait(0.2):
-                child.terminate()
-        out = child.stdout.read().strip().splitlines()
+        while True:
+            try:  # reading all along: a result larger than the pipe's buffer must not block the child
+                stdout, _ = child.communicate(timeout=0.2)
+                break
+            except subprocess.TimeoutExpired:
+                if stop.is_set() and asked_at is None:
+                    child.terminate()  # it ends its episode and exits 130
+                    asked_at = time.monotonic()
+                elif asked_at is not None and time.monotonic() - asked_at > 10.0:
+                    child.kill()
     finally:
         if child.poll() is None:
             child.kill()
-        child.wait()
-        child.stdout.close()
+            child.wait()
+    out = stdout.strip().splitlines()
     if stop.is_set():
         raise RunError("interrupted before the episode ended")
     if child.returncode != 0 or not out:
         raise RunError(f"the in-process episode failed (exit {child.returncode}): see the error above")
-    return json.loads(out[-1])
+    try:
+        return json.loads(out[-1])
+    except json.JSONDecodeError as e:
+        raise RunError(f"the in-process episode's last line is not its result JSON: {e}") from e
 
 
 class Team:
