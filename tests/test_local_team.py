@@ -85,6 +85,8 @@ def test_eval_in_process_writes_episodes_and_a_table(tmp_path):
             assert r["config"]["in_process"] is True and r["config"]["organization"] == org
             assert r["config"]["seed"] == seed and r["metrics"]["steps"] <= 40
     assert [(r["organization"], r["episodes"]) for r in table["rows"]] == [("camon", 2), ("independent", 2)]
+    md = (tmp_path / "table.md").read_text()
+    assert "(`--in-process`" in md and "camon 2 robots (2 of 2), independent 2 robots (2 of 2)" in md
 
 
 @pytest.mark.slow

@@ -301,6 +301,7 @@ def _by_seed(cfg: EvalConfig, org: str, n: int) -> tuple[list[int], dict[str, di
     series["messages_per_consultation"] = {s: float(r["comm"]["messages_per_consultation"]) for s, r in got
                                            if r["comm"].get("messages_per_consultation") is not None}
     series["wall_s"] = {s: float(r.get("wall_s", 0.0)) for s, r in got}
+    series["in_process"] = {s: float(bool(r.get("config", {}).get("in_process"))) for s, r in got}
     return [s for s, _ in got], series
 
 
@@ -357,6 +358,7 @@ def markdown(rows: list[dict], cfg: EvalConfig) -> str:
              "own with nothing on the wire (in process).", "",
              "Metrics as defined in docs/metrics.md: PPL counts the whole path, PPL (MultiON) the path up to "
              "the last find; makespan is in rounds, time SPL = success * T* / max(T*, makespan).", "",
+             *_in_process_line(rows),
              "| organization | robots | episodes | success | progress | SPL | PPL | PPL (MultiON) | makespan | "
              "time SPL | messages | msgs/consultation |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -366,6 +368,17 @@ def markdown(rows: list[dict], cfg: EvalConfig) -> str:
                      f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
                      f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} |")
     return "\n".join(lines + paired_markdown(rows, cfg)) + "\n"
+
+
+def _in_process_line(rows: list[dict]) -> list[str]:
+    """Which team rows ran in one process (`--in-process`), which gives the
+    real runs' results: said, so that a reader knows what ran how."""
+    mixed = [f"{r['organization']} {r['agents']} robots ({round(r['in_process'] * r['episodes'])} of "
+             f"{r['episodes']})" for r in rows if r["organization"] != GREEDY and r.get("in_process")]
+    if not mixed:
+        return []
+    return [f"Team episodes run in one process over the in-process bus (`--in-process`, the same results as a "
+            f"real `camon run`): {', '.join(mixed)}; the others are real runs.", ""]
 
 
 def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
