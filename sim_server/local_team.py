@@ -6,12 +6,11 @@ The parts are the ones `camon run` starts as processes (`SimServer`,
 `RobotLoop` with `CamonPolicy`, `launcher.drive`), given the same arguments
 their command lines parse to, so in the simulator's turns the episode and
 its result JSON are the real run's (tests/test_local_team.py checks one
-against `camon run`): only the transport differs. One episode takes about
-as long as a real one (one core busy rather than about 1.2), but on a small
-machine more of them fit at once: on this 2-core machine, six 3-robot
-episodes with `camon eval --jobs 2` took 63 s in process against 123 s as
-real runs. What it cannot do is what needs processes: chaos (kill -9, SIGSTOP, a cut
-link), a dashboard, a realtime clock whose outcome depends on speed.
+against `camon run`): only the transport differs. It is a little faster
+than real runs (twenty 3-robot episodes, two at once on 2 cores: 205 s
+against 248 s), and it needs no ports and no Zenoh. What it cannot do is
+what needs processes: chaos (kill -9, SIGSTOP, a cut link), a dashboard,
+a realtime clock whose outcome depends on speed.
 """
 
 from __future__ import annotations

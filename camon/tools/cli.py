@@ -104,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "for up to 10 seeds, each episode a reset over Zenoh; the same results, less start-up)")
     ev.add_argument("--in-process", action="store_true",
                     help="each team episode as one process over an in-process bus (`camon run --in-process`): "
-                         "the same results as real runs, about twice the episodes an hour with --jobs 2 on 2 cores")
+                         "the same results as real runs, a little faster")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
