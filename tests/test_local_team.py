@@ -8,14 +8,13 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
 from camon.tools.evaluate import EvalConfig, run_eval
 from camon.tools.launcher import RunError, child_result
 from camon.tools.report import TEAM_KINDS
-from tests.test_run_cli import CAMON, processes_with
+from tests.test_run_cli import CAMON, assert_all_gone, processes_with
 
 # Small house, 150 steps: 6 consultations, 3 handoffs and 7 findings on seed 3,
 # so the comparison covers the protocol's traffic, not only the motion.
@@ -103,10 +102,7 @@ def test_an_in_process_run_stops_on_a_signal(sig):
         rc = p.wait(timeout=30)
         assert rc == 130
         assert "interrupted" in p.stderr.read()
-        deadline = time.monotonic() + 10
-        while processes_with(team) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert processes_with(team) == []
+        assert_all_gone(team)
     finally:
         if p.poll() is None:
             p.kill()

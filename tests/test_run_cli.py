@@ -29,6 +29,14 @@ def processes_with(marker: str) -> list[int]:
     return found
 
 
+def assert_all_gone(marker: str, within_s: float = 10.0) -> None:
+    """Every process whose command line names `marker` exits within `within_s`."""
+    deadline = time.monotonic() + within_s
+    while processes_with(marker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert processes_with(marker) == []
+
+
 @pytest.mark.slow
 def test_camon_run_writes_a_result_and_leaves_nothing(tmp_path):
     team = f"runtest{os.getpid()}"
@@ -66,10 +74,7 @@ def test_camon_run_stops_everything_on_a_signal(tmp_path, sig):
         p.send_signal(sig)
         rc = p.wait(timeout=30)
         assert rc != 0  # interrupted, not a result
-        deadline = time.monotonic() + 10
-        while processes_with(team) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert processes_with(team) == []
+        assert_all_gone(team)
     finally:
         if p.poll() is None:
             p.kill()
