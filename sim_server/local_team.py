@@ -16,7 +16,6 @@ a realtime clock whose outcome depends on speed.
 from __future__ import annotations
 
 import asyncio
-import logging
 import os
 import secrets
 import tempfile
@@ -33,8 +32,6 @@ from camon.tools.launcher import RunConfig, RunError, drive, in_process_check
 from sim_server import cli as sim_cli
 from sim_server.server import SimServer
 from sim_server.world import WorldConfig
-
-log = logging.getLogger("camon.local")
 
 
 class TaskGroup:
