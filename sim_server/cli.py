@@ -40,6 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def world_config(args):
+    """The world the parsed arguments describe (also the in-process episode's)."""
+    from sim_server.world import WorldConfig
+
+    return WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
+                       camera=Camera(width=args.width, height=args.height))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, "sim")
@@ -60,12 +68,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{len(house.doors)} doors, {len(house.objects)} objects")
         return 0
 
-    from sim_server.world import WorldConfig
-
     try:
         keys = Keys(args.team)
-        config = WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
-                             camera=Camera(width=args.width, height=args.height))
+        config = world_config(args)
         conf = config_from_args(args)
     except (ConfigError, ValueError) as e:
         print(f"camon-sim: {e}", file=sys.stderr)

@@ -16,7 +16,6 @@ a realtime clock whose outcome depends on speed.
 from __future__ import annotations
 
 import asyncio
-import os
 import secrets
 import tempfile
 import threading
@@ -27,11 +26,10 @@ from agent_process import main as agent_main
 from agent_process.camon_policy import CamonPolicy
 from agent_process.robot import RobotLoop
 from camon.bus.local import LocalBus
-from camon.protocol import Camera, Keys
-from camon.tools.launcher import RunConfig, RunError, drive, in_process_check
+from camon.protocol import Keys
+from camon.tools.launcher import RunConfig, RunError, agent_args, drive, in_process_check, sim_args
 from sim_server import cli as sim_cli
 from sim_server.server import SimServer
-from sim_server.world import WorldConfig
 
 
 class TaskGroup:
@@ -63,22 +61,6 @@ def run_team(cfg: RunConfig, progress: bool = False, stop: threading.Event | Non
     return asyncio.run(_episode(cfg, progress, stop or threading.Event()))
 
 
-def _sim_args(cfg: RunConfig):
-    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
-    return sim_cli.build_parser().parse_args(["--team", cfg.team, "--clock", cfg.clock,
-                                              "--frame-hz", str(cfg.frame_hz), *lease])
-
-
-def _agent_args(cfg: RunConfig, rid: int, log_dir: str):
-    extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
-             "--conversation", os.path.join(log_dir, f"conversation-{rid}.jsonl")]
-    if "openai" in (cfg.planner, cfg.describer):
-        extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
-    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
-    return agent_main.build_parser().parse_args(["--id", str(rid), "--team", cfg.team, "--seed", str(cfg.seed),
-                                                 *lease, *extra])
-
-
 async def _episode(cfg: RunConfig, progress: bool, stop: threading.Event) -> dict:
     log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-local-")
     t0 = time.monotonic()
@@ -87,18 +69,16 @@ async def _episode(cfg: RunConfig, progress: bool, stop: threading.Event) -> dic
     token = secrets.token_hex(16)
     group = TaskGroup()
     done = asyncio.Event()
-    sa = _sim_args(cfg)
-    server = SimServer(LocalBus(net, root), cfg.team,
-                       WorldConfig(num_robots=sa.agents, num_goals=sa.goals, max_steps=sa.max_steps,
-                                   camera=Camera(width=sa.width, height=sa.height)),
-                       clock=sa.clock, frame_hz=sa.frame_hz, join_timeout_s=sa.join_timeout,
-                       rejoin_grace_s=sa.rejoin_grace, operator_token=token)
+    sa = sim_cli.build_parser().parse_args(sim_args(cfg))
+    server = SimServer(LocalBus(net, root), cfg.team, sim_cli.world_config(sa), clock=sa.clock,
+                       frame_hz=sa.frame_hz, join_timeout_s=sa.join_timeout, rejoin_grace_s=sa.rejoin_grace,
+                       operator_token=token)
     server.start()
     buses = []
     try:
         group.start("sim", server.run(done))
         for i in range(cfg.agents):
-            args = _agent_args(cfg, i, log_dir)
+            args = agent_main.build_parser().parse_args(agent_args(cfg, i, log_dir))
             bus = LocalBus(net, root)
             buses.append(bus)
             group.start(f"agent{i}", RobotLoop(bus, i, CamonPolicy(bus, i, args), wait_s=args.wait,

@@ -125,23 +125,34 @@ class _Progress:
             self.stream.write("\n")
 
 
+def sim_args(cfg: RunConfig) -> list[str]:
+    """`camon-sim`'s arguments for this episode, endpoints apart (the
+    in-process episode parses the same ones)."""
+    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
+    return ["--team", cfg.team, "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease]
+
+
+def agent_args(cfg: RunConfig, rid: int, log_dir: str, stay: bool = False) -> list[str]:
+    """`camon-agent`'s arguments for robot `rid`, endpoints apart."""
+    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
+    extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
+             "--conversation", os.path.join(log_dir, f"conversation-{rid}.jsonl")]
+    if "openai" in (cfg.planner, cfg.describer):
+        extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
+    # A robot that stays takes each episode's seed from the simulator.
+    seed = ["--stay"] if stay else ["--seed", str(cfg.seed)]
+    return ["--id", str(rid), "--team", cfg.team, "--policy", cfg.policy, *seed, *lease,
+            *(extra if cfg.policy == "camon" else [])]
+
+
 def _spawn_team(cfg: RunConfig, group: ProcessGroup, endpoint: str, token: str, log_dir: str,
                 stay: bool = False) -> None:
-    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
     # Only this launcher may reset the episode: the simulator wants its token.
-    group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", cfg.team,
-                                  "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease),
+    group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, *sim_args(cfg)),
                 env={"CAMON_OPERATOR_TOKEN": token})
     for i in range(cfg.agents):
-        extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
-                 "--conversation", os.path.join(log_dir, f"conversation-{i}.jsonl")]
-        if "openai" in (cfg.planner, cfg.describer):
-            extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
-        # A robot that stays takes each episode's seed from the simulator.
-        seed = ["--stay"] if stay else ["--seed", str(cfg.seed)]
-        group.spawn(f"agent{i}", python_cmd("agent_process.main", "--id", str(i), "--connect", endpoint,
-                                            "--team", cfg.team, "--policy", cfg.policy, *seed,
-                                            *lease, *(extra if cfg.policy == "camon" else [])))
+        group.spawn(f"agent{i}", python_cmd("agent_process.main", "--connect", endpoint,
+                                            *agent_args(cfg, i, log_dir, stay)))
 
 
 def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | None = None) -> dict:
