@@ -17,7 +17,7 @@ import cv2
 import pytest
 
 from camon.tools.evaluate import EvalConfig, aggregate, episode_name, markdown, run_eval
-from camon.tools.paired import Paired, paired, sentence
+from camon.tools.paired import Paired, paired, pairs_for_power, sentence
 
 
 def _episode(progress: float, messages: int, mpc: float | None) -> dict:
@@ -107,6 +107,20 @@ def test_paired_statistics_by_hand():
         paired([], [])
 
 
+def test_pairs_for_power_by_hand():
+    # d = (0.1, -0.2, 0.3, 0.0): mean 0.05, squared deviations sum to 0.13,
+    # sd = sqrt(0.13 / 3) = 0.2082. z_0.975 + z_0.8 = 1.95996 + 0.84162 =
+    # 2.80158; (2.80158 * 0.2082 / 0.05)^2 = 136.04, so 137 pairs.
+    c = paired([0.6, 0.3, 0.8, 0.5], [0.5] * 4)
+    assert c.sd == pytest.approx(0.2082, abs=1e-4) and c.pairs_for_power == 137
+    assert pairs_for_power(-0.05, c.sd) == 137  # the direction does not matter
+    # Twice the difference needs a quarter of the pairs: (11.66 / 2)^2 = 34.01 -> 35.
+    assert pairs_for_power(0.1, c.sd) == 35
+    assert pairs_for_power(0.0, 0.2) is None and pairs_for_power(0.1, 0.0) is None
+    assert paired([0.3], [0.1]).pairs_for_power is None  # one pair: no spread to judge by
+    assert pairs_for_power(10.0, 0.1) == 2  # never fewer than two pairs
+
+
 def test_significance_in_words():
     yes = Paired(0.031, 0.005, 0.06, 0.021, 30)
     assert sentence("camon", "independent", 3, "spl", yes) == (
@@ -139,11 +153,17 @@ def test_the_table_pairs_rows_by_seed_against_the_baseline(tmp_path):
     assert spl["n"] == 4 and spl["delta"] == pytest.approx(0.1375)  # (0.1 + 0.2 - 0.05 + 0.3) / 4
     assert spl["p"] == pytest.approx(0.25)  # W- = 1 of 4: 2 * 2/16
     assert rows["camon"]["paired"]["messages"]["delta"] == 1.5  # 0, 1, 2, 3 more messages
-    assert rows["camon"]["paired"]["progress"] == {"delta": 0.0, "ci95": [0.0, 0.0], "p": 1.0, "n": 4}
+    assert rows["camon"]["paired"]["progress"] == {"delta": 0.0, "ci95": [0.0, 0.0], "p": 1.0, "n": 4,
+                                                    "sd": 0.0, "pairs_for_power": None}
+    # sd of (0.1, 0.2, -0.05, 0.3): squared deviations from 0.1375 sum to
+    # 0.066875, / 3 -> sd 0.1493; (2.8016 * 0.1493 / 0.1375)^2 = 9.25 -> 10 pairs.
+    assert spl["sd"] == pytest.approx(0.1493, abs=1e-4) and spl["pairs_for_power"] == 10
     md = markdown(list(rows.values()), cfg)
     assert "## Paired differences against independent" in md
     assert "| camon | 2 | 4 | +0.000 [+0.000, +0.000] p 1.000 | +0.138 [" in md
     assert "No difference is significant at the 5% level" in md
+    assert "- camon against independent, 2 robots, SPL: +0.138 (sd 0.149, 4 pairs): about 10 pairs." in md
+    assert "2 robots, Progress:" not in md.split("Not significant, with the pairs")[1]  # no difference to detect
     # With ten seeds the same kind of gain is significant, and the table says so in words.
     cfg10 = EvalConfig(organizations=["camon", "independent"], agents=[2], seeds=list(range(10)),
                        out=str(tmp_path / "ten"), greedy=False)

@@ -396,7 +396,7 @@ def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
            "many the table makes.", "",
            "| organization | robots | pairs | " + " | ".join(LABELS[k] for k in shown) + " |",
            "|---|---:|---:|" + "---:|" * len(shown)]
-    said = []
+    said, unresolved = [], []
     for r in compared:
         cells = []
         for k in shown:
@@ -413,11 +413,26 @@ def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
             pc = Paired(c["delta"], c["ci95"][0], c["ci95"][1], c["p"], c["n"])
             if pc.significant:
                 said.append(sentence(r["organization"], base, r["agents"], k, pc))
+            elif k in shown and k != "messages" and c.get("pairs_for_power"):
+                unresolved.append(_unresolved(r, base, k, c))
     out += ["", "Significant at the 5% level:" if said else
             "No difference is significant at the 5% level: on these seeds, the organizations cannot be told "
             "apart from the baseline.", ""]
     out += [f"- {x}" for x in said]
+    if unresolved:
+        out += ["", "Not significant, with the pairs that would detect a difference of the size measured with 80% "
+                "power (normal approximation with the measured standard deviation; for fixing the seeds of the "
+                "next evaluation in advance, not a test of these):", ""]
+        out += [f"- {x}" for x in unresolved]
     return out
+
+
+def _unresolved(row: dict, base: str, metric: str, c: dict) -> str:
+    from camon.tools.paired import LABELS
+
+    d = 1 if metric == "makespan" else 3
+    return (f"{row['organization']} against {base}, {row['agents']} robots, {LABELS[metric]}: "
+            f"{c['delta']:+.{d}f} (sd {c['sd']:.{d}f}, {c['n']} pairs): about {c['pairs_for_power']} pairs.")
 
 
 def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:

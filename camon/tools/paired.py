@@ -8,16 +8,25 @@ reproducible), and the two-sided Wilcoxon signed-rank p-value (scipy; zero
 differences dropped, exact for small samples without ties). A difference is
 called significant when p < 0.05; each comparison is tested on its own, with
 no correction for how many the table makes, which the table says.
+
+For planning the next evaluation, each comparison also gives the standard
+deviation of its differences and the number of pairs a two-sided test at
+the 5% level would need to detect a difference of the size measured with
+80% power: n = ((z_0.975 + z_0.8) * sd / |mean|)^2, the normal
+approximation. It is a guide to how many seeds to fix in advance, not a
+test of these ones.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 ALPHA = 0.05
+POWER = 0.8
 N_BOOT = 10_000
 # The metrics compared, with the direction that is better.
 PAIRED_METRICS: dict[str, str] = {"success": "higher", "progress": "higher", "spl": "higher", "ppl": "higher",
@@ -34,6 +43,12 @@ class Paired:
     hi: float
     p: float | None  # None with fewer than two pairs
     n: int
+    sd: float | None = None  # of the differences; None with fewer than two pairs
+
+    @property
+    def pairs_for_power(self) -> int | None:
+        """Pairs that would detect a difference of this size with 80% power."""
+        return pairs_for_power(self.delta, self.sd)
 
     @property
     def significant(self) -> bool:
@@ -41,7 +56,21 @@ class Paired:
 
     def as_dict(self) -> dict:
         return {"delta": round(self.delta, 4), "ci95": [round(self.lo, 4), round(self.hi, 4)],
-                "p": None if self.p is None else round(self.p, 4), "n": self.n}
+                "p": None if self.p is None else round(self.p, 4), "n": self.n,
+                "sd": None if self.sd is None else round(self.sd, 4), "pairs_for_power": self.pairs_for_power}
+
+
+def pairs_for_power(delta: float, sd: float | None, power: float = POWER, alpha: float = ALPHA) -> int | None:
+    """Pairs a two-sided paired test at level alpha needs to detect a mean
+    difference delta with this power, when the differences have standard
+    deviation sd (normal approximation); None when there is no difference
+    to detect or no spread to judge it by."""
+    from statistics import NormalDist
+
+    if sd is None or sd <= 0 or delta == 0:
+        return None
+    z = NormalDist().inv_cdf(1 - alpha / 2) + NormalDist().inv_cdf(power)
+    return max(2, math.ceil((z * sd / abs(delta)) ** 2))
 
 
 def paired(x: Sequence[float], baseline: Sequence[float], seed: int = 0, n_boot: int = N_BOOT) -> Paired:
@@ -55,7 +84,7 @@ def paired(x: Sequence[float], baseline: Sequence[float], seed: int = 0, n_boot:
         return Paired(mean, mean, mean, None, 1)
     idx = np.random.default_rng(seed).integers(0, n, (n_boot, n))
     lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
-    return Paired(mean, float(lo), float(hi), wilcoxon_p(d), n)
+    return Paired(mean, float(lo), float(hi), wilcoxon_p(d), n, float(d.std(ddof=1)))
 
 
 def wilcoxon_p(d: np.ndarray) -> float:
