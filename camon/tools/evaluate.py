@@ -383,7 +383,7 @@ def _in_process_line(rows: list[dict]) -> list[str]:
 
 def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
     """The paired differences against the baseline, and in words the ones that are significant."""
-    from camon.tools.paired import LABELS, Paired, sentence
+    from camon.tools.paired import LABELS, Paired, digits, sentence
 
     base = cfg.baseline_org
     compared = [r for r in rows if r.get("paired")]
@@ -404,7 +404,7 @@ def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
             if c is None:
                 cells.append("-")
                 continue
-            d = 1 if k in ("makespan", "messages") else 3
+            d = digits(k)
             p = "-" if c["p"] is None else f"{c['p']:.3f}"
             cells.append(f"{c['delta']:+.{d}f} [{c['ci95'][0]:+.{d}f}, {c['ci95'][1]:+.{d}f}] p {p}")
         n = max((c["n"] for c in r["paired"].values()), default=0)
@@ -428,9 +428,9 @@ def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
 
 
 def _unresolved(row: dict, base: str, metric: str, c: dict) -> str:
-    from camon.tools.paired import LABELS
+    from camon.tools.paired import LABELS, digits
 
-    d = 1 if metric == "makespan" else 3
+    d = digits(metric)
     return (f"{row['organization']} against {base}, {row['agents']} robots, {LABELS[metric]}: "
             f"{c['delta']:+.{d}f} (sd {c['sd']:.{d}f}, {c['n']} pairs): about {c['pairs_for_power']} pairs.")
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -65,8 +66,6 @@ def pairs_for_power(delta: float, sd: float | None, power: float = POWER, alpha:
     difference delta with this power, when the differences have standard
     deviation sd (normal approximation); None when there is no difference
     to detect or no spread to judge it by."""
-    from statistics import NormalDist
-
     if sd is None or sd <= 0 or delta == 0:
         return None
     z = NormalDist().inv_cdf(1 - alpha / 2) + NormalDist().inv_cdf(power)
@@ -96,11 +95,17 @@ def wilcoxon_p(d: np.ndarray) -> float:
     return float(wilcoxon(d, zero_method="wilcox", alternative="two-sided").pvalue)
 
 
+def digits(metric: str) -> int:
+    """Decimals a metric's differences are printed with: rounds and message
+    counts with one, the rates with three."""
+    return 1 if metric in ("makespan", "messages") else 3
+
+
 def sentence(org: str, baseline: str, agents: int, metric: str, c: Paired) -> str:
     """What a comparison says, in words."""
-    digits = 1 if metric in ("makespan", "messages") else 3
-    head = (f"{org} against {baseline}, {agents} robots, {LABELS.get(metric, metric)}: {c.delta:+.{digits}f} "
-            f"[{c.lo:+.{digits}f}, {c.hi:+.{digits}f}]")
+    d = digits(metric)
+    head = (f"{org} against {baseline}, {agents} robots, {LABELS.get(metric, metric)}: {c.delta:+.{d}f} "
+            f"[{c.lo:+.{d}f}, {c.hi:+.{d}f}]")
     if c.p is None:
         return f"{head}, one pair only: no test."
     if not c.significant:
