@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 
 import pytest
 
@@ -11,6 +12,24 @@ from camon.bus.zconf import free_port
 from camon.tools.procgroup import ProcessGroup
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _temp_folder(tmp_path_factory):
+    """The temp folder of this process and every process it starts is one
+    under pytest's base temp, which pytest prunes: the logs of a `camon run`
+    without --log-dir, say, leave no folder behind in /tmp."""
+    folder = str(tmp_path_factory.mktemp("tmp"))
+    before_env, before = os.environ.get("TMPDIR"), tempfile.tempdir
+    os.environ["TMPDIR"], tempfile.tempdir = folder, folder
+    try:
+        yield folder
+    finally:
+        tempfile.tempdir = before
+        if before_env is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = before_env
 
 
 @pytest.fixture

@@ -83,6 +83,40 @@ def test_a_failed_episode_is_recorded_and_retried(tmp_path):
     assert t["rows"][0]["episodes"] == 2
 
 
+def test_logs_stay_only_for_failed_episodes(tmp_path):
+    from camon.tools.evaluate import log_dir_of
+
+    cfg = EvalConfig(organizations=["camon"], agents=[2], seeds=[0, 1, 2], out=str(tmp_path), greedy=False)
+    calls = []
+
+    def runner(cfg, org, n, seed, stop):
+        calls.append(seed)
+        logs = log_dir_of(cfg, episode_name(org, n, seed))
+        logs.mkdir(parents=True, exist_ok=True)
+        (logs / "team.log").write_text(f"seed {seed}\n")
+        if seed == 1 and calls.count(1) == 1:
+            raise RuntimeError("robot 1 exited")
+        return {**_episode(1.0, 5, 2.0), "config": {"log_dir": str(logs)}}
+
+    stale = log_dir_of(cfg, "camon-2r-team-seed7")  # a stopped run's kept team, say
+    stale.mkdir(parents=True)
+    run_eval(cfg, runner=runner, out=open(os.devnull, "w"))
+    logs = tmp_path / "logs"
+    assert sorted(p.name for p in logs.iterdir()) == ["camon-2r-seed1"]
+    assert (logs / "camon-2r-seed1" / "team.log").read_text() == "seed 1\n"
+    err = json.loads((tmp_path / "episodes" / "camon-2r-seed1.json").read_text())
+    assert err["log_dir"] == str(logs / "camon-2r-seed1")
+    ok = json.loads((tmp_path / "episodes" / "camon-2r-seed0.json").read_text())
+    assert ok["config"]["log_dir"] is None  # the result says its logs were not kept
+    run_eval(cfg, runner=runner, out=open(os.devnull, "w"))  # the retry succeeds: nothing is left
+    assert not logs.exists()
+    kept = EvalConfig(**{**cfg.__dict__, "out": str(tmp_path / "k"), "keep_logs": True})
+    run_eval(kept, runner=runner, out=open(os.devnull, "w"))
+    assert sorted(p.name for p in (tmp_path / "k" / "logs").iterdir()) == [f"camon-2r-seed{s}" for s in (0, 1, 2)]
+    ok = json.loads((tmp_path / "k" / "episodes" / "camon-2r-seed0.json").read_text())
+    assert ok["config"]["log_dir"] == str(tmp_path / "k" / "logs" / "camon-2r-seed0")
+
+
 def test_paired_statistics_by_hand():
     # d = (0.1, 0.2, -0.05, 0.3, 0.15): mean 0.14. Ranks of |d|: 0.05 -> 1,
     # 0.1 -> 2, 0.15 -> 3, 0.2 -> 4, 0.3 -> 5, so W- = 1. Of the 2^5 sign
@@ -269,6 +303,11 @@ def test_two_organizations_two_sizes_three_seeds_interrupted_and_resumed(tmp_pat
         assert c["n"] == 3 and c["delta"] == pytest.approx(row["messages"] - greedy[row["agents"]]["messages"],
                                                              abs=1e-3)
         assert c["ci95"][0] <= c["delta"] <= c["ci95"][1]
+    # The episodes' logs were in DIR/logs and went with their success (the
+    # interrupted run's too); none were left in the temp folder.
+    assert not (out / "logs").exists()
+    assert all(x["config"]["log_dir"] is None for x in map(json.loads, map(Path.read_text, files))
+               if "config" in x and x["config"].get("organization") != "greedy")
     for name in ("progress.png", "ppl.png", "messages.png", "paired_spl.png", "paired_makespan.png"):
         img = cv2.imread(str(Path(out) / name))
         assert img is not None and img.shape[0] > 200 and img.shape[1] > 300, name

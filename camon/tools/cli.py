@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="each team episode as one process over an in-process bus (`camon run --in-process`): "
                          "the same results as real runs, a little faster")
     ev.add_argument("--timeout", type=float, help="give up on an episode after this many seconds")
+    ev.add_argument("--keep-logs", action="store_true",
+                    help="keep every episode's logs in DIR/logs/<episode>/ (default: only those of failed ones)")
     ev.add_argument("--out", required=True, metavar="DIR",
                     help="where episodes/, table.md, table.json and the PNG plots go; run again to resume")
 
@@ -218,7 +220,7 @@ def _eval(args) -> int:
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
                      house=args.house, greedy=args.greedy, timeout_s=args.timeout, baseline=args.baseline,
                      cluster=args.cluster, jobs=args.jobs, keep_processes=not args.fresh_processes,
-                     in_process=args.in_process)
+                     in_process=args.in_process, keep_logs=args.keep_logs)
     try:
         cfg.validate()
     except ValueError as e:

@@ -5,13 +5,16 @@ explorer without communication as a baseline row.
 Every episode's result goes to DIR/episodes/<name>.json as soon as it ends
 (the same JSON as `camon run --out`), so an interrupted evaluation resumes
 where it stopped: episodes with a result are not run again; failed ones are.
-The table and the plots are computed from those files only.
+The table and the plots are computed from those files only. An episode's
+logs go to DIR/logs/<name>/ and stay there only when it failed (or with
+`keep_logs`), so a long evaluation leaves no trail of temp folders.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import statistics
 import sys
 import threading
@@ -47,6 +50,7 @@ class EvalConfig:
     # Each team episode in one process over the in-process bus
     # (`camon run --in-process`): the same results, several times faster.
     in_process: bool = False
+    keep_logs: bool = False  # every episode's DIR/logs/<name>/, not only the failed ones'
     extra: dict = field(default_factory=dict)
 
     @property
@@ -122,12 +126,44 @@ def _run_one(cfg: EvalConfig, org: str, n: int, seed: int, stop: threading.Event
                                                                stop=stop)
 
 
-def _run_config(cfg: EvalConfig, org: str, n: int, seed: int):
+def _run_config(cfg: EvalConfig, org: str, n: int, seed: int, logs: str | None = None):
     from camon.tools.launcher import RunConfig
 
+    # On a cluster the worker's own temp folder: DIR is on this machine.
+    log_dir = None if cfg.cluster else str(log_dir_of(cfg, logs or episode_name(org, n, seed)))
     return RunConfig(agents=n, seed=seed, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house,
                      organization=org, planner=cfg.planner, team=f"eval{os.getpid()}{org[:3]}{n}s{seed}",
-                     timeout_s=cfg.timeout_s, **cfg.extra)
+                     timeout_s=cfg.timeout_s, log_dir=log_dir, **cfg.extra)
+
+
+def log_dir_of(cfg: EvalConfig, name: str) -> Path:
+    return Path(cfg.out) / "logs" / name
+
+
+def _drop_logs(cfg: EvalConfig, name: str) -> None:
+    if not cfg.keep_logs:
+        shutil.rmtree(log_dir_of(cfg, name), ignore_errors=True)
+
+
+def _sweep_logs(cfg: EvalConfig) -> None:
+    """Every log folder no failed episode's record points to goes: those of
+    episodes that were stopped, or that failed before and have run since."""
+    logs = Path(cfg.out) / "logs"
+    if not logs.is_dir():
+        return
+    wanted = set()
+    for f in (Path(cfg.out) / "episodes").glob("*.json"):
+        try:
+            d = json.loads(f.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(d, dict) and "error" in d and d.get("log_dir"):
+            wanted.add(Path(d["log_dir"]).name)
+    for d in logs.iterdir():
+        if d.name not in wanted:
+            shutil.rmtree(d, ignore_errors=True)
+    if not any(logs.iterdir()):
+        logs.rmdir()
 
 
 KEPT_SEEDS = 10  # seeds per kept team: long enough to pay for its start, short enough to share out
@@ -152,27 +188,34 @@ def _batches(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner) -> list[
 def _run_batch(cfg: EvalConfig, batch: list[tuple[str, int, int]], runner, on_result, on_error,
                stop: threading.Event) -> None:
     """The episodes of one batch in order: on one kept team when the batch
-    has several, a new team after an episode that failed."""
+    has several, a new team after an episode that failed. `on_error` also
+    gets the name of the logs that tell why (DIR/logs/<name>)."""
     rest = list(batch)
     while rest and not stop.is_set():
         org, n, seed = rest[0]
+        logs = episode_name(org, n, seed)
         try:
             if len(batch) == 1:
-                _run_seeds(rest, lambda key: runner(cfg, *key, stop), on_result, on_error, stop)
+                _run_seeds(rest, lambda key: runner(cfg, *key, stop), on_result,
+                           lambda key, e: on_error(key, e, episode_name(*key)), stop)
             else:
                 from camon.tools.launcher import Team
 
-                with Team(_run_config(cfg, org, n, seed), stop) as team:
-                    _run_seeds(rest, lambda key: team.run(key[2]), on_result, on_error, stop)
+                logs = f"{org}-{n}r-team-seed{seed}"  # the kept processes' logs, for all its episodes
+                with Team(_run_config(cfg, org, n, seed, logs), stop) as team:
+                    failed = _run_seeds(rest, lambda key: team.run(key[2]), on_result,
+                                        lambda key, e, logs=logs: on_error(key, e, logs), stop)
+                if not failed:
+                    _drop_logs(cfg, logs)
         except Exception as e:  # the team did not start
             if not stop.is_set():
-                on_error(rest.pop(0), e)
+                on_error(rest.pop(0), e, logs)
 
 
-def _run_seeds(rest: list, run_one, on_result, on_error, stop: threading.Event) -> None:
+def _run_seeds(rest: list, run_one, on_result, on_error, stop: threading.Event) -> bool:
     """Run and record the episodes in `rest`, taking each off as it runs;
     stop after one that failed (a team that failed one is not trusted with
-    the next)."""
+    the next). True when one failed or was stopped."""
     while rest and not stop.is_set():
         key = rest.pop(0)
         t0 = time.monotonic()
@@ -181,8 +224,9 @@ def _run_seeds(rest: list, run_one, on_result, on_error, stop: threading.Event) 
         except Exception as e:  # one bad episode must not lose the others
             if not stop.is_set():
                 on_error(key, e)
-            return
+            return True
         on_result(key, res, t0)
+    return stop.is_set()
 
 
 def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stderr,
@@ -218,19 +262,26 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
 
         def on_result(key: tuple[str, int, int], res: dict, t0: float | None = None) -> None:
             name = episode_name(*key)
+            if not cfg.keep_logs and isinstance(res.get("config"), dict) and \
+                    res["config"].get("log_dir") == str(log_dir_of(cfg, name)):
+                res["config"]["log_dir"] = None  # removed below: the result says it was not kept
             _write_atomic(eps / f"{name}.json", res)
+            _drop_logs(cfg, name)
             took = f"{time.monotonic() - t0:.1f} s" if t0 is not None else f"{res.get('wall_s', 0):.1f} s on its worker"
             console.print(f"{name}: progress {res['metrics']['progress']:.2f}, "
                           f"{res['comm'].get('messages', 0)} messages, {took}")
             bar.advance(task)
 
-        def on_error(key: tuple[str, int, int], e: BaseException) -> None:
+        def on_error(key: tuple[str, int, int], e: BaseException, logs_name: str | None = None) -> None:
             nonlocal failed
             failed += 1
             name = episode_name(*key)
+            logs = log_dir_of(cfg, logs_name or name)
             _write_atomic(eps / f"{name}.json", {"error": f"{type(e).__name__}: {e}", "organization": key[0],
-                                                 "agents": key[1], "seed": key[2]})
-            console.print(f"[red]{name} failed[/red]: {e} (run again to retry it)")
+                                                 "agents": key[1], "seed": key[2],
+                                                 "log_dir": str(logs) if logs.exists() else None})
+            where = f"; its logs: {logs}" if logs.exists() else ""
+            console.print(f"[red]{name} failed[/red]: {e} (run again to retry it{where})")
             bar.advance(task)
 
         if cfg.cluster:
@@ -246,6 +297,8 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
             org, n, _ = batch[0]
             bar.update(task, description=f"{org} {n} robots seeds {', '.join(str(e[2]) for e in batch)}")
             _run_batch(cfg, batch, runner, on_result, on_error, stop)
+    if not cfg.keep_logs:
+        _sweep_logs(cfg)
     table = write_table(cfg)
     missing = sum(1 for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None)
     table["missing"] = missing
