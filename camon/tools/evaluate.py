@@ -263,8 +263,8 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
         def on_result(key: tuple[str, int, int], res: dict, t0: float | None = None) -> None:
             name = episode_name(*key)
             if not cfg.keep_logs and isinstance(res.get("config"), dict) and \
-                    res["config"].get("log_dir") == str(log_dir_of(cfg, name)):
-                res["config"]["log_dir"] = None  # removed below: the result says it was not kept
+                    Path(str(res["config"].get("log_dir"))).parent == root / "logs":
+                res["config"]["log_dir"] = None  # its own or its kept team's: removed, as the result says
             _write_atomic(eps / f"{name}.json", res)
             _drop_logs(cfg, name)
             took = f"{time.monotonic() - t0:.1f} s" if t0 is not None else f"{res.get('wall_s', 0):.1f} s on its worker"
