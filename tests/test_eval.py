@@ -32,15 +32,20 @@ def test_aggregate_means_and_spread_by_hand(tmp_path):
     eps = tmp_path / "episodes"
     eps.mkdir()
     for seed, (p, m, c) in enumerate([(1.0, 10, 2.0), (0.5, 20, 2.5), (0.0, 30, None)]):
-        (eps / f"{episode_name('camon', 2, seed)}.json").write_text(json.dumps(_episode(p, m, c)))
+        ep = _episode(p, m, c)
+        ep["metrics"]["collisions"] = 4.0 * seed  # 0, 4, 8: mean 4, sd 4
+        (eps / f"{episode_name('camon', 2, seed)}.json").write_text(json.dumps(ep))
     (row,) = aggregate(cfg)
     assert row["episodes"] == 3 and row["seeds"] == [0, 1, 2]
     assert row["progress"] == 0.5 and row["progress_sd"] == 0.5
     assert row["success"] == round(1 / 3, 4)
     assert row["messages"] == 20.0 and row["messages_sd"] == 10.0
     assert row["messages_per_consultation"] == 2.25  # the episode without consultations left out
+    assert row["collisions"] == 4.0 and row["collisions_sd"] == 4.0
     md = markdown([row], cfg)
     assert "| camon | 2 | 3 | 0.333 ± 0.577 | 0.500 ± 0.500 |" in md
+    line = next(x for x in md.splitlines() if x.startswith("| camon | 2 | 3 |"))
+    assert line.endswith("| 2.25 ± 0.35 | 4.0 ± 4.0 |")  # messages per consultation, collisions
 
 
 def test_old_result_files_load_and_a_missing_metric_is_absent_not_zero(tmp_path):

@@ -23,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl")
+METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "collisions")
 GREEDY = "greedy"  # the row of the greedy explorer: each robot on its own, nothing on the wire
 
 
@@ -410,16 +410,18 @@ def markdown(rows: list[dict], cfg: EvalConfig) -> str:
              "Mean ± standard deviation over seeds. `greedy`: the greedy frontier explorer, each robot on its "
              "own with nothing on the wire (in process).", "",
              "Metrics as defined in docs/metrics.md: PPL counts the whole path, PPL (MultiON) the path up to "
-             "the last find; makespan is in rounds, time SPL = success * T* / max(T*, makespan).", "",
+             "the last find; makespan is in rounds, time SPL = success * T* / max(T*, makespan); collisions: "
+             "the team's bumps an episode (walls, furniture, teammates).", "",
              *_in_process_line(rows),
              "| organization | robots | episodes | success | progress | SPL | PPL | PPL (MultiON) | makespan | "
-             "time SPL | messages | msgs/consultation |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "time SPL | messages | msgs/consultation | collisions |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['organization']} | {r['agents']} | {r['episodes']} | {_cell(r, 'success', 3)} | "
                      f"{_cell(r, 'progress', 3)} | {_cell(r, 'spl', 3)} | {_cell(r, 'ppl', 3)} | "
                      f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
-                     f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} |")
+                     f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} | "
+                     f"{_cell(r, 'collisions', 1)} |")
     return "\n".join(lines + paired_markdown(rows, cfg)) + "\n"
 
 
