@@ -46,6 +46,8 @@ def test_camon_run_writes_a_result_and_leaves_nothing(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "progress" in r.stdout and "robot" in r.stdout
+    assert f"logs: {tmp_path / 'logs'} " in r.stdout  # where to look, said after the table
+    assert (tmp_path / "logs" / "conversation-0.jsonl").exists()
     res = json.loads(out.read_text())
     assert res["config"]["agents"] == 3 and res["config"]["seed"] == 5
     assert len(res["goals"]) == 4 and set(res["found"]) <= set(res["goals"])  # the default: 4 goals

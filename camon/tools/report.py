@@ -178,6 +178,8 @@ def format_table(result: dict) -> str:
     for a in result["agents"]:
         lines.append(f"{a['id']:<7}{a['steps']:>7}{a['path_length']:>9.2f}{a['collisions']:>12}  "
                      f"{', '.join(a.get('found', [])) or '-'}{'' if a['alive'] else '  (dead)'}")
+    if c.get("log_dir"):
+        lines += ["", f"logs: {c['log_dir']} (and each robot's prompts and answers)"]
     return "\n".join(lines)
 
 
