@@ -193,23 +193,25 @@ def _run_batch(cfg: EvalConfig, batch: list[tuple[str, int, int]], runner, on_re
     rest = list(batch)
     while rest and not stop.is_set():
         org, n, seed = rest[0]
-        logs = episode_name(org, n, seed)
+        # A kept team's processes log to one folder for all its episodes.
+        logs = episode_name(org, n, seed) if len(batch) == 1 else f"{org}-{n}r-team-seed{seed}"
+
+        def failed_with(key, e, logs=logs):
+            on_error(key, e, logs)
+
         try:
             if len(batch) == 1:
-                _run_seeds(rest, lambda key: runner(cfg, *key, stop), on_result,
-                           lambda key, e: on_error(key, e, episode_name(*key)), stop)
+                _run_seeds(rest, lambda key: runner(cfg, *key, stop), on_result, failed_with, stop)
             else:
                 from camon.tools.launcher import Team
 
-                logs = f"{org}-{n}r-team-seed{seed}"  # the kept processes' logs, for all its episodes
                 with Team(_run_config(cfg, org, n, seed, logs), stop) as team:
-                    failed = _run_seeds(rest, lambda key: team.run(key[2]), on_result,
-                                        lambda key, e, logs=logs: on_error(key, e, logs), stop)
+                    failed = _run_seeds(rest, lambda key: team.run(key[2]), on_result, failed_with, stop)
                 if not failed:
                     _drop_logs(cfg, logs)
         except Exception as e:  # the team did not start
             if not stop.is_set():
-                on_error(rest.pop(0), e, logs)
+                failed_with(rest.pop(0), e)
 
 
 def _run_seeds(rest: list, run_one, on_result, on_error, stop: threading.Event) -> bool:
