@@ -1,6 +1,6 @@
 # Two entry points, both usable on a fresh machine with only Python 3.11 and pip:
 #   make run   - create .venv, install the project, run one episode with embedded defaults
-#   make test  - create .venv, install the project with test extras, lint and run the suite
+#   make test  - create .venv, install the project with test extras, lint, type-check and run the suite
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -21,6 +21,7 @@ run: venv
 test: venv browser promtool
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 # The dashboard test drives Debian's chromium; install it when missing and we
@@ -47,6 +48,7 @@ promtool:
 
 lint: venv
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info

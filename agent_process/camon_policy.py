@@ -6,10 +6,11 @@ from __future__ import annotations
 import logging
 import time
 
-from camon.bus import Bus
+from agent_process.config import RobotConfig
+from camon.bus import Bus, BusStats
 from camon.planning import ContextBudget, Planner, tokens
 from camon.planning.log import ConversationLog
-from camon.protocol import Camera, EpisodeInfo, Observation, Organization, Score, TeamKeys, encode, robot_seed
+from camon.protocol import Camera, EpisodeInfo, Observation, Score, TeamKeys, Telemetry, encode, robot_seed
 from camon.robot.agent import Agent, AgentObservation
 from camon.robot.describe import Describer
 from camon.team import TeamRuntime
@@ -20,21 +21,21 @@ BOOTSTRAP_STEP = 12  # after the first panorama: the first room descriptions exi
 
 
 class CamonPolicy:
-    def __init__(self, bus: Bus, robot: int, args):
+    def __init__(self, bus: Bus, cfg: RobotConfig):
         self.bus = bus
-        self.id = robot
-        self.args = args
+        self.id = cfg.id
+        self.cfg = cfg
         self.round = 0  # the step of the observation being acted on: the team's clock in lockstep
         self.team: TeamRuntime | None = None
         self.agent: Agent | None = None
-        self.report = None  # the last episode's final telemetry
-        self._wire_mark = None  # the bus's counts when the last episode ended (--stay)
+        self.report: Telemetry | None = None  # the last episode's final telemetry
+        self._wire_mark: BusStats | None = None  # the bus's counts when the last episode ended (--stay)
         tokens.warm()
 
     def _planner(self) -> Planner:
-        a = self.args
+        a = self.cfg
         convo = ConversationLog(a.conversation) if a.conversation else None
-        budget = ContextBudget(a.context_tokens) if getattr(a, "context_tokens", None) else None
+        budget = ContextBudget(a.context_tokens) if a.context_tokens else None
         if a.planner == "openai":
             from camon.planning.chat import ChatClient
 
@@ -43,10 +44,10 @@ class CamonPolicy:
         return Planner.from_name("commonsense", robot=self.id, log=convo, budget=budget)
 
     def _describer(self, planner: Planner) -> Describer:
-        if self.args.describer == "openai":
+        if self.cfg.describer == "openai":
             from camon.planning.chat import ChatClient
 
-            return Describer("openai", ChatClient(self.args.llm_base_url, self.args.llm_model), tokens=planner.tokens)
+            return Describer("openai", ChatClient(self.cfg.llm_base_url, self.cfg.llm_model), tokens=planner.tokens)
         return Describer("semantic", tokens=planner.tokens)
 
     def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None:
@@ -57,15 +58,15 @@ class CamonPolicy:
         # episode does not depend on how fast anything ran.
         lockstep = info.in_turns
         self.round = 0
-        self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.args.organization, planner,
+        self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.cfg.organization, planner,
                                 clock=(lambda: float(self.round)) if lockstep else time.monotonic, lockstep=lockstep,
                                 wire_since=self._wire_mark)
         self.team.start()
-        seed = robot_seed(self.args.seed if self.args.seed is not None else info.seed, self.id)
+        seed = robot_seed(self.cfg.seed if self.cfg.seed is not None else info.seed, self.id)
         self.agent = Agent(self.id, info.goals, planner=planner, team=self.team, camera=cam,
                            max_steps=info.max_steps, seed=seed, describer=self._describer(planner))
         self.team.attach(self.agent)
-        log.info("organization %s, planner %s", self.args.organization, planner.name)
+        log.info("organization %s, planner %s", self.cfg.organization, planner.name)
 
     async def act(self, obs: Observation) -> str:
         team, agent = self.team, self.agent
@@ -82,7 +83,7 @@ class CamonPolicy:
         pass
 
     def teammates_alive(self) -> int:
-        if self.team is None or self.team.org == Organization.INDEPENDENT:
+        if self.team is None or not self.team.organization.on_the_bus:
             return -1  # an independent robot watches no teammates: it falls back on --obs-timeout
         return len(self.team.alive()) - 1
 

@@ -15,13 +15,15 @@ import asyncio
 import logging
 import sys
 
+from agent_process.config import RobotConfig, add_team_args
+from agent_process.faults import FaultAt, fault_step
+from camon.bus.process import LOG_LEVELS, setup_logging, signal_event, stop_on_signals
 from camon.bus.zconf import ConfigError, add_zenoh_args, config_from_args, open_session
 from camon.protocol import Keys
 from camon.robot.policies import RandomWalk, Scripted
-from camon.tools.proc import LOG_LEVELS, add_team_args, setup_logging, signal_event, stop_on_signals
 
 log = logging.getLogger("camon.agent")
-POLICIES = {"random-walk": RandomWalk, "scripted": Scripted}
+MAPLESS = {"random-walk": RandomWalk, "scripted": Scripted}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", type=int, required=True, help="robot id, 0..N-1")
     p.add_argument("--team", default="default", help="team name (default: default)")
     add_zenoh_args(p)
-    p.add_argument("--policy", default="camon", choices=["camon", *sorted(POLICIES)],
+    p.add_argument("--policy", default="camon", choices=["camon", *sorted(MAPLESS)],
                    help="camon: the full robot (default); random-walk, scripted: map-less test policies")
     add_team_args(p)
     p.add_argument("--conversation", metavar="FILE", help="append this robot's prompts and answers (JSON lines)")
@@ -47,44 +49,42 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.log_level, f"agent {args.id}")
     try:
-        if args.id < 0:
-            raise ValueError(f"--id must be >= 0, got {args.id}")
-        keys = Keys(args.team)
+        cfg = RobotConfig.from_args(args)
+        cfg.validate()
+        keys = Keys(cfg.team)
         conf = config_from_args(args)
-        if "openai" in (args.planner, args.describer) and not (args.llm_base_url and args.llm_model):
-            raise ValueError("--planner openai and --describer openai need --llm-base-url and --llm-model")
-        if args.obs_timeout <= 0:
-            raise ValueError(f"--obs-timeout must be positive, got {args.obs_timeout}")
     except (ConfigError, ValueError) as e:
         print(f"camon-agent: {e}", file=sys.stderr)
         return 2
     stop = stop_on_signals()
     try:
-        session = open_session(conf, wait_s=args.wait, stop=stop)
+        session = open_session(conf, wait_s=cfg.wait_s, stop=stop)
     except ConfigError as e:
         print(f"camon-agent: {e}", file=sys.stderr)
         return 1
     try:
-        return asyncio.run(_run(session, keys, args, stop))
+        return asyncio.run(_run(session, keys, cfg, stop))
     finally:
         session.close()
         log.info("stopped")
 
 
-async def _run(session, keys: Keys, args, thread_stop) -> int:
+async def _run(session, keys: Keys, cfg: RobotConfig, thread_stop) -> int:
     from agent_process.robot import MaplessPolicy, RobotLoop
     from camon.bus import ZenohBus
 
     stop = signal_event(thread_stop)
     bus = ZenohBus(session, keys.root)
     try:
-        loop = RobotLoop(bus, args.id, None, wait_s=args.wait, obs_timeout_s=args.obs_timeout, stay=args.stay)
-        if args.policy == "camon":
+        loop = RobotLoop(bus, cfg.id, None, wait_s=cfg.wait_s, obs_timeout_s=cfg.obs_timeout_s, stay=cfg.stay)
+        if cfg.policy == "camon":
             from agent_process.camon_policy import CamonPolicy
 
-            loop.policy = CamonPolicy(bus, args.id, args)
+            loop.policy = CamonPolicy(bus, cfg)
         else:
-            loop.policy = MaplessPolicy(POLICIES[args.policy], args.id, args.seed)
+            loop.policy = MaplessPolicy(MAPLESS[cfg.policy], cfg.id, cfg.seed)
+        if (at := fault_step(cfg.id)) is not None:
+            loop.policy = FaultAt(loop.policy, loop.supervise, at)
         rc = await loop.run(stop)
         await asyncio.sleep(0.2)  # let the last report leave before the session closes
         return rc

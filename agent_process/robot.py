@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import os
 from collections import Counter
-from typing import Protocol
+from typing import Any, Protocol
 
-from camon.bus import Bus
+from camon.bus import Bus, Subscription
 from camon.bus.simclient import SimClient, SimError
 from camon.protocol import (
     Action,
@@ -33,22 +32,6 @@ from camon.protocol import (
 
 log = logging.getLogger("camon.agent")
 SIM_GONE_S = 3.0  # the simulator's token gone this long while teammates' stay: it is gone for good
-FAULT_ENV = "CAMON_FAULT"  # test hook: "task[:ROBOT]@STEP" makes an internal task of a robot die at that step
-
-
-class InjectedFault(RuntimeError):
-    """Raised on purpose by CAMON_FAULT."""
-
-
-def fault_step(robot: int) -> int | None:
-    """The step of a CAMON_FAULT=task[:ROBOT]@STEP meant for this robot."""
-    what, _, at = os.environ.get(FAULT_ENV, "").partition("@")
-    name, _, rid = what.partition(":")
-    if name != "task" or not at.isdigit() or (rid and rid != str(robot)):
-        return None
-    return int(at)
-
-
 class Policy(Protocol):
     """What the loop needs from a robot's brain."""
 
@@ -97,18 +80,27 @@ class RobotLoop:
         return task
 
     async def run(self, stop: asyncio.Event) -> int:
-        bus, loop = self.bus, asyncio.get_running_loop()
-        subs = [bus.subscribe(TeamKeys.obs(self.id), "obs"), bus.subscribe(TeamKeys.SCORE, "score"),
+        bus = self.bus
+        subs: list[Subscription[Any]] = [bus.subscribe(TeamKeys.obs(self.id), "obs"),
+                                         bus.subscribe(TeamKeys.SCORE, "score"),
                 bus.watch(TeamKeys.ALIVE_SIM)]
         token = bus.token(TeamKeys.alive_agent(self.id))
         for sub, tag in zip(subs, ("obs", "score", "sim"), strict=True):
             sub.forward_to(self.events, tag)
-        tasks = [loop.create_task(self._stop_on(stop))]
+        error: Exception | None = None
         try:
-            return await self._episodes(stop)
+            async with asyncio.TaskGroup() as tg:
+                watcher = tg.create_task(self._stop_on(stop))
+                try:
+                    rc = await self._episodes(stop)
+                except Exception as e:  # raised as itself once the watcher is down, not in a group
+                    error = e
+                finally:
+                    watcher.cancel()
+            if error is not None:
+                raise error
+            return rc
         finally:
-            for t in tasks:
-                t.cancel()
             for s in subs:
                 s.close()
             token.close()
@@ -139,7 +131,10 @@ class RobotLoop:
             try:  # --stay: the next episode
                 info = await self.sim.wait_for_episode(self.wait_s, stop, newer_than=info.episode)
             except SimError as e:
-                return 0 if stop.is_set() else (log.error("%s", e) or 1)
+                if stop.is_set():
+                    return 0
+                log.error("%s", e)
+                return 1
 
     async def _episode(self, info: EpisodeInfo) -> int | None:
         """One episode; an exit code, or None to wait for the next one (--stay)."""
@@ -162,7 +157,6 @@ class RobotLoop:
         last_obs_at = loop.time()
         sim_gone_at: float | None = None
         teammate_seen_at = 0.0
-        fault_at = fault_step(self.id)
         while True:
             now = loop.time()
             if self.policy.teammates_alive() > 0:
@@ -237,19 +231,14 @@ class RobotLoop:
                     log.info("observation %d again: action sent again", obs.step)
                 continue
             last_step = obs.step
-            if obs.step == fault_at:
-                self.supervise(loop.create_task(_die(), name="injected-fault"))
             action = await self.policy.act(obs)
-            last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step, action=action))
+            last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step,
+                                     action=action))  # type: ignore[arg-type]  # checked by the simulator
             # What the decision scheduled (a new leader's claim and queryable)
             # goes out before the action: nobody can see the next round, and
             # ask, before the router knows where to send the ask.
             await asyncio.sleep(0)
             self.bus.put(TeamKeys.act(self.id), last_act, "act")
-
-
-async def _die() -> None:
-    raise InjectedFault(f"{FAULT_ENV} asked for it")
 
 
 class MaplessPolicy:
@@ -259,7 +248,7 @@ class MaplessPolicy:
         self._make = make
         self.id = robot
         self.seed = seed
-        self.inner = None
+        self.inner: Any = None
 
     def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None:
         self.inner = self._make(robot_seed(self.seed if self.seed is not None else info.seed, self.id))

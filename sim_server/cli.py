@@ -8,44 +8,38 @@ import logging
 import os
 import sys
 
+from camon.bus.process import LOG_LEVELS, setup_logging, signal_event, stop_on_signals
 from camon.bus.zconf import ConfigError, add_zenoh_args, config_from_args, open_session
-from camon.protocol import HOUSE_SIZES, Camera, EpisodeRequest, Keys
-from camon.tools.proc import LOG_LEVELS, setup_logging, signal_event, stop_on_signals
+from camon.protocol import HOUSE_SIZES, EpisodeRequest, Keys
+from sim_server.config import CLOCKS, SimConfig
 
 log = logging.getLogger("camon.sim")
 
 
 def build_parser() -> argparse.ArgumentParser:
+    d = SimConfig()
     p = argparse.ArgumentParser(prog="camon-sim", description="The CAMON MuJoCo simulator server (Zenoh).")
-    p.add_argument("--team", default="default", help="team name: keys live under camon/<team>/ (default: default)")
+    p.add_argument("--team", default=d.team, help="team name: keys live under camon/<team>/ (default: default)")
     # Default router: robots in client mode can connect straight to the simulator.
     add_zenoh_args(p, modes=("router", "peer", "client"), default_mode="router", what="a router")
-    p.add_argument("--clock", default="lockstep", choices=("lockstep", "realtime"))
-    p.add_argument("--width", type=int, default=320, help="camera width in pixels (default 320)")
-    p.add_argument("--height", type=int, default=240, help="camera height in pixels (default 240)")
-    p.add_argument("--frame-hz", type=float, default=2.0, help="rate of the top-down sim/frame stream (0: off)")
-    p.add_argument("--join-timeout", type=float, default=60.0,
+    p.add_argument("--clock", default=d.clock, choices=CLOCKS)
+    p.add_argument("--width", type=int, default=d.width, help="camera width in pixels (default 320)")
+    p.add_argument("--height", type=int, default=d.height, help="camera height in pixels (default 240)")
+    p.add_argument("--frame-hz", type=float, default=d.frame_hz, help="rate of the top-down sim/frame stream (0: off)")
+    p.add_argument("--join-timeout", type=float, default=d.join_timeout_s,
                    help="seconds after a reset before robots that never joined are retired (default 60)")
-    p.add_argument("--rejoin-grace", type=float, default=20.0, metavar="S",
+    p.add_argument("--rejoin-grace", type=float, default=d.rejoin_grace_s, metavar="S",
                    help="when every robot is gone at once (this server's link, a router restart), wait this long "
                         "for them to come back before the episode ends (default 20)")
     p.add_argument("--seed", type=int, help="start an episode at once with this seed (else wait for a reset query)")
-    p.add_argument("--agents", type=int, default=3, help="robots in the episode started by --seed (default 3)")
-    p.add_argument("--goals", type=int, default=4, help="goal categories (default 4)")
-    p.add_argument("--house", default="medium", choices=HOUSE_SIZES,
+    p.add_argument("--agents", type=int, default=d.agents, help="robots in the episode started by --seed (default 3)")
+    p.add_argument("--goals", type=int, default=d.goals, help="goal categories (default 4)")
+    p.add_argument("--house", default=d.house, choices=HOUSE_SIZES,
                    help="house size for --seed and --render-house: small, medium (default) or large")
-    p.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
+    p.add_argument("--max-steps", type=int, default=d.max_steps, help="step budget of each robot (default 500)")
     p.add_argument("--render-house", metavar="FILE.png", help="draw the house of --seed to a PNG and exit")
     p.add_argument("--log-level", default="info", choices=LOG_LEVELS)
     return p
-
-
-def world_config(args):
-    """The world the parsed arguments describe (also the in-process episode's)."""
-    from sim_server.world import WorldConfig
-
-    return WorldConfig(num_robots=args.agents, num_goals=args.goals, max_steps=args.max_steps,
-                       camera=Camera(width=args.width, height=args.height))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,8 +63,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     try:
-        keys = Keys(args.team)
-        config = world_config(args)
+        cfg = SimConfig.from_args(args)
+        cfg.validate()
+        keys = Keys(cfg.team)
         conf = config_from_args(args)
     except (ConfigError, ValueError) as e:
         print(f"camon-sim: {e}", file=sys.stderr)
@@ -82,13 +77,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 1
     try:
-        return asyncio.run(_serve(session, keys, config, args, stop))
+        return asyncio.run(_serve(session, keys, cfg, stop))
     finally:
         session.close()
         log.info("simulator stopped")
 
 
-async def _serve(session, keys: Keys, config, args, thread_stop) -> int:
+async def _serve(session, keys: Keys, cfg: SimConfig, thread_stop) -> int:
     from camon.bus import ZenohBus
     from sim_server.server import SimServer
 
@@ -96,13 +91,11 @@ async def _serve(session, keys: Keys, config, args, thread_stop) -> int:
     bus = ZenohBus(session, keys.root)
     server = None
     try:
-        server = SimServer(bus, keys.team, config, clock=args.clock, frame_hz=args.frame_hz,
-                           join_timeout_s=args.join_timeout, rejoin_grace_s=args.rejoin_grace,
-                           operator_token=os.environ.get("CAMON_OPERATOR_TOKEN"))
+        server = SimServer.from_config(bus, cfg, operator_token=os.environ.get("CAMON_OPERATOR_TOKEN"))
         server.start()
-        if args.seed is not None:
-            server.reset(EpisodeRequest(op="reset", seed=args.seed, agents=args.agents, goals=args.goals,
-                                        max_steps=args.max_steps, house=args.house))
+        if cfg.seed is not None:
+            server.reset(EpisodeRequest(op="reset", seed=cfg.seed, agents=cfg.agents, goals=cfg.goals,
+                                        max_steps=cfg.max_steps, house=cfg.house))  # type: ignore[arg-type]
         await server.run(stop)
     except ValueError as e:
         print(f"camon-sim: {e}", file=sys.stderr)

@@ -159,15 +159,15 @@ class _Remote:
             await asyncio.sleep(0.2)
         raise TimeoutError(f"camon-sim sent no first observation for some of the {n} robots")
 
-    def step(self, actions: dict[int, str]) -> dict[int, _Sensed]:
+    def step(self, actions: dict[int, tuple[int, str]]) -> dict[int, _Sensed]:
         return self._run(self._step(actions))
 
-    async def _step(self, actions: dict[int, str]) -> dict[int, _Sensed]:
+    async def _step(self, actions: dict[int, tuple[int, str]]) -> dict[int, _Sensed]:
         from camon.protocol import Action, TeamKeys, encode
 
         for rid, (step, action) in actions.items():
             self.bus.put(TeamKeys.act(rid), encode(Action(episode=self.episode, robot=rid, step=step,
-                                                          action=action)), "act")
+                                                          action=action)), "act")  # type: ignore[arg-type]
         got = await asyncio.gather(*(self._next(rid, step + 1) for rid, (step, _) in actions.items()))
         out = {}
         for rid, o in zip(actions, got, strict=True):
@@ -259,9 +259,10 @@ class CamonParallelEnv(ParallelEnv):
                 raise ValueError(f"{a}: action {act!r} is not in Discrete({len(ACTIONS)})")
             moves[int(a.rsplit("_", 1)[1])] = ACTIONS[int(act)]
         if self.remote:
-            sensed = self._backend.step({rid: (self._steps[f"robot_{rid}"], m) for rid, m in moves.items()})
+            sensed = self._backend.step({rid: (self._steps[f"robot_{rid}"], m)  # type: ignore[misc, arg-type]
+                                         for rid, m in moves.items()})
         else:
-            sensed = self._backend.step(moves)
+            sensed = self._backend.step(moves)  # type: ignore[arg-type]  # the local world takes actions alone
         rewards, obs, infos = {}, {}, {}
         for rid, s in sensed.items():
             a = f"robot_{rid}"

@@ -824,7 +824,7 @@ def _try_generate(rng: np.random.Generator, seed: int, size: str = "small") -> H
     if layout is None:
         return None
     rects, chosen, t, width, height, hallways = layout
-    doors = []
+    doors: list[Door] = []
     for i, j, vertical, c, lo, hi in sorted(chosen, key=lambda e: (e[0], e[1], e[3])):
         width_d = round(float(rng.uniform(DOOR_MIN, DOOR_MAX)), 2)
         pos = round(float(rng.uniform(lo + 0.4 + width_d / 2, hi - 0.4 - width_d / 2)), 2)
@@ -865,7 +865,7 @@ def _try_generate(rng: np.random.Generator, seed: int, size: str = "small") -> H
                     continue
                 next_inst += len(placed)
     # Renumber instances densely, in placement order.
-    objects = []
+    objects: list[HouseObject] = []
     remap: dict[int, int] = {}
     for o in placer.objects:
         remap[o.instance] = len(objects) + 1

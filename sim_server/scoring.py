@@ -18,7 +18,7 @@ docs/metrics.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 
 @dataclass
@@ -58,7 +58,7 @@ class Metric:
     def update(self, event: StepEvent) -> None:  # pragma: no cover - interface
         pass
 
-    def value(self, others: dict[str, Metric]) -> float:  # pragma: no cover - interface
+    def value(self, others: dict[str, Any]) -> float:  # pragma: no cover - interface
         raise NotImplementedError
 
 
@@ -87,7 +87,7 @@ class Found(Metric):
             self.categories.append(c)
             self.last_step = max(self.last_step, event.step)
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return float(len(self.categories))
 
 
@@ -95,7 +95,7 @@ class Found(Metric):
 class Success(Metric):
     name = "success"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return 1.0 if len(others["found"].categories) == len(self.ctx.goals) else 0.0
 
 
@@ -103,7 +103,7 @@ class Success(Metric):
 class Progress(Metric):
     name = "progress"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return len(others["found"].categories) / len(self.ctx.goals)
 
 
@@ -121,7 +121,7 @@ class PathLength(Metric):
         if event.distance:
             self.by_step[event.step] = self.by_step.get(event.step, 0.0) + event.distance
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return self.total
 
     def up_to(self, step: int) -> float:
@@ -137,7 +137,7 @@ def _efficiency(best: float, travelled: float) -> float:
 class SPL(Metric):
     name = "spl"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         if others["success"].value(others) == 0.0:
             return 0.0
         best = self.ctx.oracle.shortest(frozenset(self.ctx.goals))
@@ -151,10 +151,10 @@ class PPL(Metric):
 
     name = "ppl"
 
-    def travelled(self, others: dict[str, Metric]) -> float:
+    def travelled(self, others: dict[str, Any]) -> float:
         return others["path_length"].value(others)
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         found = others["found"].categories
         if not found:
             return 0.0
@@ -169,7 +169,7 @@ class MultiONPPL(PPL):
 
     name = "ppl_multion"
 
-    def travelled(self, others: dict[str, Metric]) -> float:
+    def travelled(self, others: dict[str, Any]) -> float:
         return others["path_length"].up_to(others["found"].last_step)
 
 
@@ -180,7 +180,7 @@ class Makespan(Metric):
 
     name = "makespan"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         if others["success"].value(others) == 1.0:
             return float(others["found"].last_step)
         return others["steps"].value(others)
@@ -193,7 +193,7 @@ class TimeSPL(Metric):
 
     name = "time_spl"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         if others["success"].value(others) == 0.0:
             return 0.0
         return _efficiency(self.ctx.oracle.makespan_bound(frozenset(self.ctx.goals)),
@@ -206,7 +206,7 @@ class LStar(Metric):
 
     name = "l_star"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return self.ctx.oracle.shortest(frozenset(self.ctx.goals))
 
 
@@ -216,7 +216,7 @@ class TStar(Metric):
 
     name = "t_star"
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return self.ctx.oracle.makespan_bound(frozenset(self.ctx.goals))
 
 
@@ -225,7 +225,7 @@ class _Counter(Metric):
         super().reset(ctx)
         self.count = 0
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return float(self.count)
 
 
@@ -258,7 +258,7 @@ class Steps(Metric):
     def update(self, event: StepEvent) -> None:
         self.per_robot[event.robot] = max(self.per_robot.get(event.robot, 0), event.step)
 
-    def value(self, others: dict[str, Metric]) -> float:
+    def value(self, others: dict[str, Any]) -> float:
         return float(max(self.per_robot.values(), default=0))
 
 
@@ -282,7 +282,8 @@ class EpisodeScorer:
     def value(self, name: str) -> float:
         return self.metrics[name].value(self.metrics)
 
-    def summary(self) -> dict:
-        out = {n: self.value(n) for n in self.metrics if n != "found"}
-        out["found"] = list(self.metrics["found"].categories)
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {n: self.value(n) for n in self.metrics if n != "found"}
+        found: Any = self.metrics["found"]
+        out["found"] = list(found.categories)
         return out

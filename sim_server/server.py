@@ -23,41 +23,29 @@ import logging
 import time
 from collections import Counter
 
-import cv2
-
 from camon.bus import Bus
 from camon.protocol import (
     Action,
     EpisodeInfo,
     EpisodeRequest,
     ErrorReply,
-    Frame,
     Keys,
     MalformedMessage,
-    Observation,
-    RobotScore,
+    Message,
     RoomInfo,
-    Score,
     TeamKeys,
     decode,
     encode,
 )
+from sim_server.config import SimConfig
 from sim_server.plan import PlanView
+from sim_server.wire import frame_message, observation_message, score_message
 from sim_server.world import Observation as WorldObservation
 from sim_server.world import World, WorldConfig
 
 log = logging.getLogger("camon.sim")
 TURN_RESEND_S = 30.0  # a turn's observation with no action by then is sent again (a lost message;
 # a robot thinking that long, a language model say, drops the copy, counted)
-
-
-def to_wire(episode: int, o: WorldObservation) -> Observation:
-    return Observation.from_arrays(
-        o.rgb, o.depth, o.semantic, o.instance,
-        episode=episode, robot=o.robot, step=o.step, x=o.pose.x, y=o.pose.y, yaw=o.pose.yaw, collided=o.collided,
-        found=None if o.found is None else o.found.success,
-        found_category=None if o.found is None else o.found.category, done=o.done,
-    )
 
 
 class SimServer:
@@ -101,6 +89,12 @@ class SimServer:
         self._last_warn: dict[str, float] = {}
         self._final_sent = False
 
+    @classmethod
+    def from_config(cls, bus: Bus, cfg: SimConfig, operator_token: str | None = None) -> SimServer:
+        return cls(bus, cfg.team, cfg.world(), clock=cfg.clock, frame_hz=cfg.frame_hz,
+                   join_timeout_s=cfg.join_timeout_s, rejoin_grace_s=cfg.rejoin_grace_s,
+                   operator_token=operator_token)
+
     # ------------------------------------------------------------- wiring
 
     def start(self) -> None:
@@ -125,19 +119,25 @@ class SimServer:
 
     async def run(self, stop: asyncio.Event) -> None:
         acts, alive = self._subs
-        loop = asyncio.get_running_loop()
-        tasks = [loop.create_task(self._consume(acts, lambda s: self._on_act(s.payload, s.key), "act")),
-                 loop.create_task(self._consume(alive, lambda p: self._on_alive(p.key, p.present), "alive"))]
-        try:
-            while not stop.is_set():
-                self._tick()
-                try:
-                    await asyncio.wait_for(stop.wait(), 0.1)
-                except TimeoutError:
-                    pass
-        finally:
-            for t in tasks:
-                t.cancel()
+        error: Exception | None = None
+        async with asyncio.TaskGroup() as tg:
+            # The consumers run as long as the simulator does: cancelled when it ends.
+            consumers = [tg.create_task(self._consume(acts, lambda s: self._on_act(s.payload, s.key), "act")),
+                         tg.create_task(self._consume(alive, lambda p: self._on_alive(p.key, p.present), "alive"))]
+            try:
+                while not stop.is_set():
+                    self._tick()
+                    try:
+                        await asyncio.wait_for(stop.wait(), 0.1)
+                    except TimeoutError:
+                        pass
+            except Exception as e:  # raised as itself once the consumers are down, not in a group
+                error = e
+            finally:
+                for t in consumers:
+                    t.cancel()
+        if error is not None:
+            raise error
 
     async def _consume(self, sub, handle, kind: str) -> None:
         async for item in sub:
@@ -204,7 +204,7 @@ class SimServer:
                 if self.operator_token is not None and not hmac.compare_digest(req.token, self.operator_token):
                     self._warn("foreign_reset", "a reset without the operator's token")
                     raise ValueError("a reset needs the operator's token (CAMON_OPERATOR_TOKEN of camon-sim)")
-                reply = self.reset(req)
+                reply: Message = self.reset(req)
             elif self.world.house is None:
                 raise ValueError("no episode yet: send a reset first")
             elif req.op == "info":
@@ -212,7 +212,7 @@ class SimServer:
             elif req.robot not in self.world.robots:
                 raise ValueError(f"robot {req.robot} is not in episode {self.episode}")
             else:
-                reply = to_wire(self.episode, self.world.observation(req.robot))
+                reply = observation_message(self.episode, self.world.observation(req.robot))
         except ValueError as e:
             return False, encode(ErrorReply(error=str(e)))
         return True, encode(reply)
@@ -221,10 +221,11 @@ class SimServer:
         w = self.world
         return EpisodeInfo(
             episode=self.episode, seed=w.seed, agents=w.config.num_robots, goals=list(w.goals),
-            max_steps=w.config.max_steps, clock=self.clock, done=w.done, round=self.round, turns=self._in_turns(),
+            max_steps=w.config.max_steps, clock=self.clock,  # type: ignore[arg-type]  # checked in __init__
+            done=w.done, round=self.round, turns=self._in_turns(),
             rgb=w.rgb, bounds=w.house.bounds.as_tuple(),
             rooms=[RoomInfo(id=r.id, type=r.type, rect=r.rect.as_tuple()) for r in w.house.rooms],
-            house=w.config.house, camera=w.config.camera,
+            house=w.config.house, camera=w.config.camera,  # type: ignore[arg-type]  # checked by WorldConfig
         )
 
     def reset(self, req: EpisodeRequest) -> EpisodeInfo:
@@ -404,7 +405,7 @@ class SimServer:
         self._release()
 
     def _publish_obs(self, o: WorldObservation) -> None:
-        self.bus.put(TeamKeys.obs(o.robot), encode(to_wire(self.episode, o)), "obs")
+        self.bus.put(TeamKeys.obs(o.robot), encode(observation_message(self.episode, o)), "obs")
 
     def _episode_done(self) -> bool:
         w = self.world
@@ -421,14 +422,7 @@ class SimServer:
         done = self._episode_done()
         if done and self._final_sent and not force:
             return
-        m = w.score()
-        score = Score(
-            episode=self.episode, round=self.round, done=done, goals=list(w.goals), found=list(m.pop("found", [])),
-            metrics={k: float(v) for k, v in m.items()},
-            robots=[RobotScore(id=r.id, steps=r.steps, path_length=r.path_length, collisions=r.collisions,
-                               alive=r.alive, x=r.pose.x, y=r.pose.y, yaw=r.pose.yaw) for r in w.robots.values()],
-            dropped=dict(self.dropped),
-        )
+        score = score_message(w, self.episode, self.round, done, self.dropped)
         self.bus.put(TeamKeys.SCORE, encode(score), "score")
         if done and not self._final_sent:
             self._final_sent = True
@@ -437,12 +431,6 @@ class SimServer:
     def _publish_frame(self) -> None:
         if self._plan is None:
             return
-        w = self.world
-        img = self._plan.with_robots([(r.id, r.pose.x, r.pose.y, r.pose.yaw) for r in w.robots.values()],
-                                     goals_found=[inst for (_, _, inst) in w.found.values()])
-        ok, jpeg = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
-        if ok:
-            p, b = self._plan, w.house.bounds
-            self.bus.put(TeamKeys.FRAME, encode(Frame(episode=self.episode, round=self.round, jpeg=jpeg.tobytes(),
-                                                      x0=b.x0, y0=b.y0, px_per_m=p.s, margin=p.m, width=p.w,
-                                                      height=p.h)), "frame")
+        frame = frame_message(self._plan, self.world, self.episode, self.round)
+        if frame is not None:
+            self.bus.put(TeamKeys.FRAME, encode(frame), "frame")

@@ -182,16 +182,16 @@ class World:
         same_house = self.house is not None and self._house_key == key and hosts(self.house)
         self._house_key = key
         try:
-            house = self.house if same_house else generate_house(seed, cfg.house, accept=hosts)
+            built = self.house if same_house else generate_house(seed, cfg.house, accept=hosts)
         except HouseGenerationError as e:
             raise EpisodeSamplingError(f"no {cfg.house} house for seed {seed} hosts {cfg.num_robots} robots with "
                                        f"{n_goals} goals out of their sight; try fewer robots or goals") from e
         self.plan = plans[-1]
-        self.goals = list(self.plan.goals) if goals is None else self._check_goals(house, goals)
+        self.goals = list(self.plan.goals) if goals is None else self._check_goals(built, goals)
         rebuild = self._model is None or not same_house or \
             cfg.num_robots != self.config.num_robots or cfg.camera != self.config.camera
         self.config = cfg
-        self.house = house
+        self.house = built
         self.seed = seed
         if rebuild:
             self._build()
@@ -200,7 +200,7 @@ class World:
         self.robots = {i: RobotState(i, p, p) for i, p in enumerate(starts)}
         for r in self.robots.values():
             self._place(r)
-        self.oracle = Oracle(house, [(p.x, p.y) for p in starts], self.goals)
+        self.oracle = Oracle(built, [(p.x, p.y) for p in starts], self.goals)
         self.scorer = EpisodeScorer(self.goals, self.oracle, cfg.num_robots)
         self._obs = {}
         return {rid: self._observe(rid) for rid in self.robots}

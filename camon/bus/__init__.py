@@ -18,7 +18,7 @@ import logging
 from collections import Counter, defaultdict
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from typing import Generic, NamedTuple, Protocol, TypeVar
+from typing import Any, Generic, NamedTuple, Protocol, TypeVar, cast
 
 log = logging.getLogger("camon.bus")
 
@@ -50,10 +50,10 @@ Server = Callable[[str, bytes], Awaitable[Answer]]
 
 @dataclass
 class BusStats:
-    sent: Counter = field(default_factory=Counter)  # messages by kind
-    sent_bytes: Counter = field(default_factory=Counter)
-    received: Counter = field(default_factory=Counter)
-    received_bytes: Counter = field(default_factory=Counter)
+    sent: Counter[str] = field(default_factory=Counter)  # messages by kind
+    sent_bytes: Counter[str] = field(default_factory=Counter)
+    received: Counter[str] = field(default_factory=Counter)
+    received_bytes: Counter[str] = field(default_factory=Counter)
     request_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     serve_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))  # handler time
 
@@ -85,9 +85,9 @@ class Subscription(Generic[T]):
     for item in sub`, or `await sub.get(timeout)`. Ends when closed."""
 
     def __init__(self, closer: Callable[[], None] | None = None):
-        self._q: asyncio.Queue = asyncio.Queue()
+        self._q: asyncio.Queue[Any] = asyncio.Queue()  # items, and _END once closed
         self._closer = closer
-        self._sink: tuple[asyncio.Queue, str] | None = None
+        self._sink: tuple[asyncio.Queue[Any], str] | None = None
         self._handler: Callable[[T], None] | None = None
         self.closed = False
 
@@ -112,7 +112,7 @@ class Subscription(Generic[T]):
                 handler(item)
         self._handler = handler
 
-    def forward_to(self, inbox: asyncio.Queue, tag: str) -> None:
+    def forward_to(self, inbox: asyncio.Queue[Any], tag: str) -> None:
         """From now on deliver every item as (tag, item) straight into
         `inbox`: several subscriptions merged into one queue, with no task
         in between (a robot's observations, its simulator's token, ...)."""
@@ -133,7 +133,7 @@ class Subscription(Generic[T]):
         if item is _END:
             self._q.put_nowait(_END)  # every later reader ends too
             raise StopAsyncIteration
-        return item
+        return cast(T, item)
 
     async def get(self, timeout: float | None = None) -> T | None:
         """The next item, or None after `timeout` seconds or once closed."""
@@ -151,7 +151,7 @@ class Subscription(Generic[T]):
         if item is _END:
             self._q.put_nowait(_END)
             return None
-        return item
+        return cast(T, item)
 
     def close(self) -> None:
         if self.closed:
@@ -185,6 +185,7 @@ class Bus(Protocol):
     """The transport. Keys are relative to the team root (camon/<team>/)."""
 
     stats: BusStats
+    root: str  # camon/<team>: what every key is relative to
 
     def put(self, key: str, payload: bytes, kind: str) -> None: ...
 

@@ -1,12 +1,20 @@
-"""The bus in one process, for tests: the same robots, no network."""
+"""The bus in one process: the same robots, no network, and the same
+contract as `ZenohBus` (tests/test_bus_contract.py): a handler's exception is
+an error reply, a get ends at its timeout or when abandoned with the replies
+it has, and an answer that awaits nothing goes out within the call."""
 
 from __future__ import annotations
 
 import asyncio
+import functools
+import logging
 import time
 from collections.abc import Callable
 
-from camon.bus import BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
+from camon.bus import Answer, BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
+from camon.bus.zenoh import _resume
+
+log = logging.getLogger("camon.bus")
 
 
 class LocalBus:
@@ -15,11 +23,11 @@ class LocalBus:
     net.settle()` lets every consumer run until nothing is left to deliver."""
 
     class Net:
-        def __init__(self):
-            self.subs: list[tuple[str, Subscription, str, BusStats]] = []
+        def __init__(self) -> None:
+            self.subs: list[tuple[str, Subscription[Sample], str, BusStats]] = []
             self.servers: list[tuple[str, Server, str, BusStats]] = []
             self.tokens: dict[str, int] = {}
-            self.watches: list[tuple[str, Subscription]] = []
+            self.watches: list[tuple[str, Subscription[Presence]]] = []
 
         async def settle(self, rounds: int = 50) -> None:
             for _ in range(rounds):
@@ -67,14 +75,34 @@ class LocalBus:
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
         out = []
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
         for pattern, server, k, st in list(self.net.servers):
-            if self._intersects(pattern, key):
-                st.inc(k, len(payload))
-                ok, data = await server(key, payload)
-                if data is not None:
-                    out.append(Reply(ok, data, concrete(key, pattern)))
-                    st.out(k + "_reply", len(data))  # the server's message, as ZenohBus counts it
-                    self.stats.inc(kind + "_reply", len(data))
+            if not self._intersects(pattern, key):
+                continue
+            st.inc(k, len(payload))
+            answer = _answer(server, key, payload)
+            try:
+                # Started here, as ZenohBus starts an answer: one that awaits
+                # nothing is done within this call.
+                waiting = answer.send(None)
+            except StopIteration as e:
+                ok, data = e.value
+                _count_reply(st, k, data)
+            else:
+                task = loop.create_task(_resume(answer, waiting))
+                # Its reply is sent whether or not anyone still waits, as over Zenoh.
+                task.add_done_callback(functools.partial(_count_late_reply, st, k))
+                late = await _until(task, deadline, abandon)
+                if late == "abandoned":
+                    self.stats.inc(kind + "_abandoned", 0)
+                    break
+                if late == "timeout":
+                    continue
+                ok, data = task.result()
+            if data is not None:
+                out.append(Reply(ok, data, concrete(key, pattern)))
+                self.stats.inc(kind + "_reply", len(data))
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out
 
@@ -118,3 +146,35 @@ class LocalBus:
 
     def close(self) -> None:
         pass
+
+
+async def _answer(server: Server, key: str, payload: bytes) -> Answer:
+    try:
+        return await server(key, payload)
+    except Exception as e:  # a bad request gets an error reply, never a crash
+        log.exception("serving %s failed", key)
+        return False, f"server error: {e}".encode()
+
+
+def _count_reply(st: BusStats, kind: str, data: bytes | None) -> None:
+    if data is not None:
+        st.out(kind + "_reply", len(data))  # the server's message, as ZenohBus counts it
+
+
+def _count_late_reply(st: BusStats, kind: str, task: asyncio.Task[Answer]) -> None:
+    if not task.cancelled():
+        _count_reply(st, kind, task.result()[1])
+
+
+async def _until(task: asyncio.Task[Answer], deadline: float, abandon: Callable[[], bool] | None) -> str | None:
+    """None once `task` is done; "timeout" at the deadline, "abandoned" as
+    soon as abandon() says so (checked every 20 ms), the task going on."""
+    loop = asyncio.get_running_loop()
+    while not task.done():
+        left = deadline - loop.time()
+        if left <= 0:
+            return "timeout"
+        await asyncio.wait({task}, timeout=min(left, 0.02) if abandon is not None else left)
+        if not task.done() and abandon is not None and abandon():
+            return "abandoned"
+    return None

@@ -6,19 +6,23 @@ info on sim/episode, a robot's current observation on agent/<id>/observe
 from __future__ import annotations
 
 import asyncio
+from typing import TypeVar
 
-from camon.bus import Bus, Subscription
+from camon.bus import Bus, Sample, Subscription
 from camon.protocol import (
     EpisodeInfo,
     EpisodeRequest,
     ErrorReply,
     MalformedMessage,
+    Message,
     Observation,
     Score,
     TeamKeys,
     decode,
     encode,
 )
+
+M = TypeVar("M", bound=Message)
 
 
 class SimError(RuntimeError):
@@ -29,7 +33,7 @@ class SimClient:
     def __init__(self, bus: Bus):
         self.bus = bus
 
-    async def _request(self, req: EpisodeRequest, kind: type, timeout: float, key: str = TeamKeys.EPISODE):
+    async def _request(self, req: EpisodeRequest, kind: type[M], timeout: float, key: str = TeamKeys.EPISODE) -> M:
         for reply in await self.bus.request(key, encode(req), "sim_" + req.op, timeout=timeout):
             if reply.ok:
                 try:
@@ -46,8 +50,9 @@ class SimClient:
     async def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
                     timeout: float = 120.0, house: str = "small", token: str = "",
                     turns: bool | None = None, rgb: bool = True) -> EpisodeInfo:
-        req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps, clock=clock,
-                             house=house, token=token, turns=turns, rgb=rgb)
+        # The simulator checks the clock and the house against their choices; a bad one is its error reply.
+        req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps,
+                             clock=clock, house=house, token=token, turns=turns, rgb=rgb)  # type: ignore[arg-type]
         return await self._request(req, EpisodeInfo, timeout, TeamKeys.RESET)
 
     async def info(self, timeout: float = 5.0) -> EpisodeInfo:
@@ -88,7 +93,7 @@ class SimClient:
         raise SimError(f"no episode within {timeout:g} s: {last}")
 
 
-async def next_score(scores: Subscription, episode: int, timeout: float) -> Score | None:
+async def next_score(scores: Subscription[Sample], episode: int, timeout: float) -> Score | None:
     """The next well-formed score of `episode` on a sim/score subscription, or
     None when none comes within `timeout` seconds."""
     loop = asyncio.get_running_loop()

@@ -6,6 +6,7 @@ never find each other by accident (two test runs on one machine, say).
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 import socket
@@ -83,11 +84,11 @@ def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port that is free now (the usual small race is acceptable here)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
-        return s.getsockname()[1]
+        return int(s.getsockname()[1])
 
 
-def add_zenoh_args(p, *, modes: Sequence[str] = ("client", "peer"), default_mode: str = "client",
-                   what: str = "the simulator or a router") -> None:
+def add_zenoh_args(p: argparse.ArgumentParser, *, modes: Sequence[str] = ("client", "peer"),
+                   default_mode: str = "client", what: str = "the simulator or a router") -> None:
     """The Zenoh flags every command shares: --mode, --connect, --listen,
     --config, --lease-ms (checked by `config_from_args`)."""
     p.add_argument("--mode", default=default_mode, choices=tuple(modes), help=f"Zenoh mode (default {default_mode})")
@@ -100,7 +101,7 @@ def add_zenoh_args(p, *, modes: Sequence[str] = ("client", "peer"), default_mode
                    help="Zenoh link lease: how soon a hung or cut-off peer is noticed")
 
 
-def config_from_args(args, connect_default: Sequence[str] = ()) -> zenoh.Config:
+def config_from_args(args: argparse.Namespace, connect_default: Sequence[str] = ()) -> zenoh.Config:
     """The session config of the shared flags; ConfigError says what is wrong."""
     if args.lease_ms is not None and not 200 <= args.lease_ms <= 600_000:
         raise ConfigError(f"--lease-ms must be at least 200 and at most 600000, got {args.lease_ms}")

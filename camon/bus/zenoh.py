@@ -9,8 +9,12 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Coroutine
+from typing import TYPE_CHECKING, Any
 
 from camon.bus import BusStats, Handle, Presence, Reply, Sample, Server, Subscription, concrete
+
+if TYPE_CHECKING:
+    import zenoh
 
 log = logging.getLogger("camon.bus")
 # The error reply Zenoh itself gives a get that a matching queryable did not
@@ -24,13 +28,13 @@ class _Bridge:
 
     def __init__(self, loop: asyncio.AbstractEventLoop):
         self._loop = loop
-        self._items: list[tuple[Callable, tuple]] = []
+        self._items: list[tuple[Callable[..., None], tuple[Any, ...]]] = []
         self._lock = threading.Lock()
         self._scheduled = False
         self.batches = 0
         self.items = 0
 
-    def push(self, fn: Callable, *args) -> None:  # any thread
+    def push(self, fn: Callable[..., None], *args: Any) -> None:  # any thread
         with self._lock:
             self._items.append((fn, args))
             if self._scheduled:
@@ -57,7 +61,7 @@ class _Bridge:
 class ZenohBus:
     """The bus over a Zenoh session; build it inside the process's running loop."""
 
-    def __init__(self, session, root: str):
+    def __init__(self, session: zenoh.Session, root: str):
         import zenoh
 
         self._z = zenoh
@@ -66,9 +70,9 @@ class ZenohBus:
         self.stats = BusStats()
         self._loop = asyncio.get_running_loop()
         self.bridge = _Bridge(self._loop)
-        self._pubs: dict[str, object] = {}
-        self._open: list[Subscription | Handle] = []
-        self._tasks: set[asyncio.Task] = set()
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._open: list[Subscription[Any] | Handle] = []
+        self._tasks: set[asyncio.Task[None]] = set()
 
     def _k(self, key: str) -> str:
         return f"{self.root}/{key}"
@@ -76,7 +80,7 @@ class ZenohBus:
     def _rel(self, key: str) -> str:
         return key[len(self.root) + 1:] if key.startswith(self.root + "/") else key
 
-    def _cb(self, fn: Callable, drop: Callable | None = None):
+    def _cb(self, fn: Callable[[Any], None], drop: Callable[[], None] | None = None) -> Any:
         return self._z.handlers.Callback(fn, drop, indirect=False)
 
     def put(self, key: str, payload: bytes, kind: str) -> None:
@@ -95,7 +99,7 @@ class ZenohBus:
             stats.inc(kind, len(data))
             sub.push(Sample(rel(k), data))
 
-        def on_sample(s) -> None:  # Zenoh's thread: hand over, nothing else
+        def on_sample(s: zenoh.Sample) -> None:  # Zenoh's thread: hand over, nothing else
             push(deliver, str(s.key_expr), s.payload.to_bytes())
 
         z = self.session.declare_subscriber(self._k(key), self._cb(on_sample))
@@ -113,10 +117,10 @@ class ZenohBus:
         done = self._loop.create_future()
         rel = self._rel
 
-        def on_reply(r) -> None:  # Zenoh's thread
+        def on_reply(r: zenoh.Reply) -> None:  # Zenoh's thread
             if r.ok is not None:
                 replies.append(Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr))))
-            elif (err := r.err.payload.to_bytes()) != _TIMED_OUT:
+            elif r.err is not None and (err := r.err.payload.to_bytes()) != _TIMED_OUT:
                 replies.append(Reply(False, err))
 
         self.session.get(self._k(key), payload=payload, timeout=timeout,
@@ -133,7 +137,7 @@ class ZenohBus:
     def serve(self, key: str, server: Server, kind: str) -> Handle:
         push = self.bridge.push
 
-        def on_query(q) -> None:  # Zenoh's thread
+        def on_query(q: zenoh.Query) -> None:  # Zenoh's thread
             push(self._on_query, q, q.payload.to_bytes() if q.payload is not None else b"", server, kind, key)
 
         z = self.session.declare_queryable(self._k(key), self._cb(on_query))
@@ -141,14 +145,14 @@ class ZenohBus:
         self._open.append(h)
         return h
 
-    def _on_query(self, q, data: bytes, server: Server, kind: str, served: str) -> None:  # the loop
+    def _on_query(self, q: zenoh.Query, data: bytes, server: Server, kind: str, served: str) -> None:  # the loop
         self.stats.inc(kind, len(data))
         task = _start_eagerly(self._loop, self._answer(q, data, server, kind, served))
         if task is not None:
             self._tasks.add(task)
             task.add_done_callback(self._tasks.discard)
 
-    async def _answer(self, q, data: bytes, server: Server, kind: str, served: str) -> None:
+    async def _answer(self, q: zenoh.Query, data: bytes, server: Server, kind: str, served: str) -> None:
         t0 = time.perf_counter()
         asked = self._rel(str(q.key_expr))
         try:
@@ -165,7 +169,7 @@ class ZenohBus:
                     q.reply_err(reply)
                 self.stats.out(kind + "_reply", len(reply))
         finally:
-            q.drop()  # the asker never waits for its timeout
+            q.drop()  # type: ignore[no-untyped-call]  # the asker never waits for its timeout
 
     def token(self, key: str) -> Handle:
         t = self.session.liveliness().declare_token(self._k(key))
@@ -177,7 +181,7 @@ class ZenohBus:
         sub: Subscription[Presence] = Subscription()
         push, rel, put_kind = self.bridge.push, self._rel, self._z.SampleKind.PUT
 
-        def cb(s) -> None:  # Zenoh's thread
+        def cb(s: zenoh.Sample) -> None:  # Zenoh's thread
             push(sub.push, Presence(rel(str(s.key_expr)), s.kind == put_kind))
 
         z = self.session.liveliness().declare_subscriber(self._k(pattern), self._cb(cb), history=True)
@@ -190,7 +194,7 @@ class ZenohBus:
         done = self._loop.create_future()
         rel = self._rel
 
-        def on_reply(r) -> None:  # Zenoh's thread
+        def on_reply(r: zenoh.Reply) -> None:  # Zenoh's thread
             if r.ok is not None:
                 keys.append(rel(str(r.ok.key_expr)))
 
@@ -205,7 +209,7 @@ class ZenohBus:
         self._open.clear()
         for p in self._pubs.values():
             try:
-                p.undeclare()
+                p.undeclare()  # type: ignore[no-untyped-call]
             except Exception:
                 pass
         self._pubs.clear()
@@ -213,7 +217,7 @@ class ZenohBus:
             t.cancel()
 
 
-def _start_eagerly(loop: asyncio.AbstractEventLoop, coro: Coroutine) -> asyncio.Task | None:
+def _start_eagerly(loop: asyncio.AbstractEventLoop, coro: Coroutine[Any, Any, Any]) -> asyncio.Task[Any] | None:
     """Run a coroutine now, up to its first suspension, and the rest as a
     task (Python 3.12's eager tasks, by hand for 3.11): an answer that awaits
     nothing pending (the embedded planners, status) goes out from this loop
@@ -225,9 +229,9 @@ def _start_eagerly(loop: asyncio.AbstractEventLoop, coro: Coroutine) -> asyncio.
     return loop.create_task(_resume(coro, first))
 
 
-async def _resume(coro: Coroutine, waiting) -> None:
+async def _resume(coro: Coroutine[Any, Any, Any], waiting: Any) -> Any:
     """Drive a started coroutine on: wait for what it yielded (a future, or
-    None for a bare yield), then send it on, as a task would."""
+    None for a bare yield), then send it on, as a task would; its result."""
     try:
         while True:
             if waiting is None:
@@ -237,18 +241,18 @@ async def _resume(coro: Coroutine, waiting) -> None:
                 await asyncio.wait([waiting])  # its outcome is the coroutine's to read
             try:
                 waiting = coro.send(None)
-            except StopIteration:
-                return
+            except StopIteration as e:
+                return e.value
     finally:
         coro.close()  # cancelled: its finally clauses still run (the query is dropped)
 
 
-def _settle(done: asyncio.Future) -> None:
+def _settle(done: asyncio.Future[Any]) -> None:
     if not done.done():
         done.set_result(None)
 
 
-async def _until_done(loop: asyncio.AbstractEventLoop, done: asyncio.Future, replies: list[Reply],
+async def _until_done(loop: asyncio.AbstractEventLoop, done: asyncio.Future[Any], replies: list[Reply],
                       abandon: Callable[[], bool] | None) -> list[Reply] | None:
     """The replies once the get ends; None if `abandon()` turned true first
     (checked every 20 ms while the get lasts)."""

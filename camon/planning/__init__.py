@@ -35,14 +35,14 @@ from camon.planning.state import (
     to_builtins,
 )
 from camon.planning.tokens import TokenLedger, count_messages, count_text
+from camon.protocol import PlannerName
 
 __all__ = [
-    "BACKENDS", "ContextBudget", "Coordination", "Decision", "Directive", "InvalidAnswer", "LeaderContext",
+    "ContextBudget", "Coordination", "Decision", "Directive", "InvalidAnswer", "LeaderContext",
     "MemberContext", "Option", "Planner", "PlannerStats", "Progress", "Proposal", "Response", "RobotRecord",
     "RoomRecord", "TokenLedger", "Turn",
 ]
 
-BACKENDS = ("commonsense", "openai")
 T = TypeVar("T")
 
 
@@ -89,13 +89,14 @@ class Planner:
     @classmethod
     def from_name(cls, name: str, *, robot: int = 0, log: ConversationLog | None = None,
                   chat: ChatClient | None = None, budget: ContextBudget | None = None) -> Planner:
-        if name == "commonsense":
+        choice = PlannerName.parse(name)  # a ValueError that names the choices
+        if choice == PlannerName.COMMONSENSE:
             return cls(CommonsensePlanner(), robot=robot, log=log, budget=budget)
-        if name == "openai":
+        if choice == PlannerName.OPENAI:
             if chat is None:
                 raise ValueError("the openai planner needs a ChatClient (base URL and model)")
             return cls(OpenAIBackend(chat), robot=robot, log=log, budget=budget)
-        raise ValueError(f"unknown planner {name!r}; expected one of {', '.join(BACKENDS)}")
+        raise AssertionError(f"no backend for planner {choice}")
 
     @property
     def name(self) -> str:

@@ -7,6 +7,7 @@ answer goes through the same validation."""
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 from camon.planning.priors import prior
 from camon.planning.prompts import answer_json, validate_coordination, validate_proposal
@@ -128,7 +129,8 @@ class CommonsensePlanner:
             return next((g for g in wanted if rid in rooms and g in rooms[rid].objects), None)
 
         free = [o for o in ctx.asker_options if o.room not in targets and not searched(o.room)]
-        stance, thoughts = "support", f"Go to room {chosen.room} as you propose."
+        stance: Literal["support", "oppose"] = "support"
+        thoughts = f"Go to room {chosen.room} as you propose."
         alt = _rank(wanted, free, rooms, {})[0][1] if free else None
         if alt is not None and alt.room != chosen.room:
             kind = alt.type.replace("_", " ")

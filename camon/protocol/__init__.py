@@ -6,7 +6,18 @@ robot."""
 from camon.protocol.codec import SCHEMA_VERSION, MalformedMessage, Message, Record, decode, encode
 from camon.protocol.keys import Keys, TeamKeys, wire_kind
 from camon.protocol.records import LlmCounts, Option, Proposal, Response, RobotRecord, RoomRecord
-from camon.protocol.settings import ROBOT_RADIUS, SEARCHED, Camera, DescriberName, Organization, PlannerName, robot_seed
+from camon.protocol.settings import (
+    MAX_GOALS,
+    MAX_ROBOTS,
+    ROBOT_RADIUS,
+    SEARCHED,
+    Camera,
+    DescriberName,
+    Organization,
+    PlannerName,
+    check_episode,
+    robot_seed,
+)
 from camon.protocol.sim import (
     HOUSE_SIZES,
     Action,
@@ -38,7 +49,8 @@ from camon.protocol.team import (
 )
 
 __all__ = [
-    "EPOCH_MAX", "HOUSE_SIZES", "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "AskReply",
+    "EPOCH_MAX", "HOUSE_SIZES", "MAX_GOALS", "MAX_ROBOTS", "check_episode",
+    "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "AskReply",
     "AskRequest", "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest",
     "ErrorReply", "Finding", "Frame", "GlobalState", "HouseSize", "Interrupt", "Keys", "LlmCounts", "MalformedMessage",
     "Message", "Observation", "Option", "Organization", "PlannerName", "Proposal", "Record", "Response", "RobotRecord",

@@ -53,15 +53,3 @@ ROOM_TYPES: tuple[str, ...] = (
     "office",
     "hallway",
 )
-
-
-def category_id(name: str) -> int:
-    """The semantic id of a class name; raises KeyError for an unknown one."""
-    return CATEGORY_ID[name]
-
-
-def category_name(cid: int) -> str:
-    """The class name of a semantic id; raises IndexError for an unknown one."""
-    if cid < 0:
-        raise IndexError(cid)
-    return ALL_CLASSES[cid]

@@ -8,7 +8,7 @@ drop. msgspec validates while decoding, so a receiver has one error to handle.
 
 from __future__ import annotations
 
-from typing import TypeVar
+from typing import Any, TypeVar, cast
 
 import msgspec
 
@@ -37,7 +37,7 @@ class Record(msgspec.Struct, kw_only=True, forbid_unknown_fields=False):
 T = TypeVar("T", bound=Message)
 
 _encoder = msgspec.msgpack.Encoder()
-_decoders: dict[type, msgspec.msgpack.Decoder] = {}
+_decoders: dict[type, msgspec.msgpack.Decoder[Any]] = {}
 
 
 def encode(msg: msgspec.Struct) -> bytes:
@@ -51,6 +51,6 @@ def decode(payload: bytes | bytearray | memoryview, kind: type[T]) -> T:
     if dec is None:
         dec = _decoders[kind] = msgspec.msgpack.Decoder(kind)
     try:
-        return dec.decode(payload)
+        return cast(T, dec.decode(payload))
     except (msgspec.DecodeError, msgspec.ValidationError) as e:
         raise MalformedMessage(f"not a valid {kind.__name__}: {e}") from e

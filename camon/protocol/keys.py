@@ -110,10 +110,6 @@ class TeamKeys:
         return f"agent/{target}/ask/{asker}"
 
     @staticmethod
-    def status(target: int | str, asker: int | str) -> str:
-        return f"agent/{target}/status/{asker}"
-
-    @staticmethod
     def interrupt(target: int | str, sender: int | str) -> str:
         return f"agent/{target}/interrupt/{sender}"
 

@@ -6,18 +6,19 @@ from __future__ import annotations
 
 import math
 from enum import StrEnum
+from typing import Self
 
 import msgspec
 
 
 class _Choice(StrEnum):
     @classmethod
-    def parse(cls, text: str) -> _Choice:
+    def parse(cls, text: str) -> Self:
         """The member named `text`; a ValueError that lists the choices otherwise."""
         try:
             return cls(text)
         except ValueError:
-            raise ValueError(f"unknown {cls.__doc__.split(':')[0].lower()} {text!r}; expected one of "
+            raise ValueError(f"unknown {(cls.__doc__ or cls.__name__).split(':')[0].lower()} {text!r}; expected one of "
                              f"{', '.join(cls.choices())}") from None
 
     @classmethod
@@ -76,3 +77,24 @@ def robot_seed(seed: int, robot: int) -> int:
     """The seed of robot `robot`'s own random choices in an episode of `seed`:
     one rule for every policy, so that a hand-started robot draws the same."""
     return seed + 1000 * robot
+
+
+MAX_ROBOTS = 64
+MAX_GOALS = 8
+
+
+def check_episode(*, agents: int, seed: int, goals: int, max_steps: int, house: str) -> None:
+    """What every episode must be, whoever asks for it (`camon run`, `camon
+    eval`, `camon-sim --seed`, `camon solo`): a ValueError naming the flag."""
+    from camon.protocol.sim import HOUSE_SIZES
+
+    if not 1 <= agents <= MAX_ROBOTS:
+        raise ValueError(f"--agents must be 1..{MAX_ROBOTS}, got {agents}")
+    if seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {seed}")
+    if not 1 <= goals <= MAX_GOALS:
+        raise ValueError(f"--goals must be 1..{MAX_GOALS}, got {goals}")
+    if max_steps < 1:
+        raise ValueError(f"--max-steps must be positive, got {max_steps}")
+    if house not in HOUSE_SIZES:
+        raise ValueError(f"--house must be one of {', '.join(HOUSE_SIZES)}, got {house!r}")

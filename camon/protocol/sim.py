@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 import zstandard
@@ -93,7 +93,8 @@ _zd = zstandard.ZstdDecompressor()
 
 
 def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
-    return np.rint(np.clip(depth_m, 0.0, 65.535) * 1000.0).astype(np.uint16)
+    out: np.ndarray = np.rint(np.clip(depth_m, 0.0, 65.535) * 1000.0).astype(np.uint16)
+    return out
 
 
 def mm_to_depth(mm: np.ndarray) -> np.ndarray:
@@ -128,7 +129,7 @@ class Observation(Message):
 
     @classmethod
     def from_arrays(cls, rgb: np.ndarray | None, depth_m: np.ndarray, semantic: np.ndarray, instance: np.ndarray,
-                    codec: ImageCodec = "zstd", **fields) -> Observation:
+                    codec: ImageCodec = "zstd", **fields: Any) -> Observation:
         """Pack the images of one observation: rgb uint8 HxWx3 (None: no
         colour), depth in metres, semantic and instance ids."""
         h, w = depth_m.shape

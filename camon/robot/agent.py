@@ -8,9 +8,10 @@ in the distributed runtime. Decisions come from a `Planner` (proposal), and
 the team turns a proposal into an assignment (alone: as proposed; with a
 leader: as the leader says).
 
-The Agent is split along the paper's lines: exploration (`explore`), room
-search with the panorama (`rooms`), goal approach (`goal`) and the team
-link (`team_link`), each a mixin of the one class.
+The Agent is split along the paper's lines into four parts, each an object
+of its own over the state the Agent holds (declared in `state.AgentParts`):
+exploration (`explore`), room search with the panorama (`rooms`), goal
+approach (`goal`) and the team link (`team_link`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from camon.planning import Planner
+from camon.planning import Planner, RobotRecord, RoomRecord
 from camon.protocol import Camera
 from camon.protocol.categories import ROBOT
 from camon.robot.describe import Describer, RoomDescription
@@ -37,6 +38,7 @@ from camon.robot.perception.mapping import SemanticMap, robots_in_view
 from camon.robot.perception.rooms import RoomSegmenter
 from camon.robot.perception.topology import Topology
 from camon.robot.rooms import RoomSearch
+from camon.robot.state import AgentParts
 from camon.robot.team_link import IndependentTeam, Team, TeamLink
 from camon.robot.tuning import (
     PANORAMA_TURNS,
@@ -112,7 +114,7 @@ class AgentStats:
     motion_ms: list[float] = field(default_factory=list)
 
 
-class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
+class Agent(AgentParts):
     """One robot. `explorer` is "camon" (rooms, planner, team) or "greedy"
     (nearest frontier, no language, no team)."""
 
@@ -179,6 +181,24 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self._no_decision_until = 0
         self._last_obs: AgentObservation | None = None
         self.teammates_seen: list[tuple[int, float, float]] = []  # (step, x, y) of teammates in recent frames
+        self.exploration = Exploration(self)
+        self.room_search = RoomSearch(self)
+        self.goal_approach = GoalApproach(self)
+        self.team_link = TeamLink(self)
+
+    # What the team and the tools ask of a robot, answered by its parts.
+
+    def record(self) -> RobotRecord:
+        return self.team_link.record()
+
+    def room_records(self) -> list[RoomRecord]:
+        return self.room_search.room_records()
+
+    def assign(self, room: int | None, point: tuple[float, float] | None, locks: list[str]) -> None:
+        self.team_link.assign(room, point, locks)
+
+    def remaining(self) -> list[str]:
+        return self.goal_approach.remaining()
 
     async def act(self, obs: AgentObservation) -> str:
         """The action for an observation; awaits only when the robot consults
@@ -187,25 +207,25 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         self.pose = (obs.x, obs.y, obs.yaw)
         self._last_obs = obs
         self.map.update(obs.depth, obs.x, obs.y, obs.yaw, obs.semantic, obs.instance)
-        self._sync_collisions()
+        self.exploration._sync_collisions()
         if self.explorer == "camon":
             self._see_teammates(obs)
         if obs.collided and self.last_action == "forward" and not _teammate_ahead(obs):
             # (A teammate in the way moves on: marked, it would wall off a
             # doorway for good.)
-            self._mark_collision(obs.x, obs.y, obs.yaw)
+            self.exploration._mark_collision(obs.x, obs.y, obs.yaw)
         if obs.found is not None:
-            self._on_found(obs)
+            self.goal_approach._on_found(obs)
         self.topology.update(self.map)
         if self.explorer == "camon" and (self.step - self._last_rooms >= ROOMS_EVERY or not self.rooms.rooms):
-            self._update_rooms()
+            self.room_search._update_rooms()
         # Turning in place counts as trying to move, except when looking
         # around or claiming a goal on purpose.
         trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start", "hold", "yield")
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
-            grid = self._grid()
+            grid = self.exploration._grid()
             self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, obs.x, obs.y, obs.yaw)]
             self._frontier = None
         if trying:
@@ -253,11 +273,11 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
         if self.queue:
             return self.queue.pop(0)
         if self.mode == "panorama" and self.describer is not None:
-            await self._describe_here(obs)
-        if self.step == 0 or (self.explorer == "camon" and self._new_room_here()):
+            await self.room_search._describe_here(obs)
+        if self.step == 0 or (self.explorer == "camon" and self.room_search._new_room_here()):
             # The first look is all round; later ones turn only as far as
             # there is unknown floor to see (none: no panorama at all).
-            turns = ["left"] * PANORAMA_TURNS if self.step == 0 else self._panorama_turns()
+            turns = ["left"] * PANORAMA_TURNS if self.step == 0 else self.room_search._panorama_turns()
             if turns:
                 self.stats.panoramas += 1
                 self.queue = [(a, "panorama") for a in turns[1:]]
@@ -272,7 +292,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
                 if self._fails[key] >= 3:
                     self._give_up(key)
                 self.stats.escapes += 1
-                grid = self._grid()
+                grid = self.exploration._grid()
                 self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, *self.pose)]
                 self._frontier = self._midterm = None
                 return self.queue.pop(0)
@@ -282,7 +302,7 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
 
     def _target_key(self, mode: str) -> tuple:
         if mode == "goto_object":
-            return ("object", self._goal_instance())
+            return ("object", self.goal_approach._goal_instance())
         if mode in ("goto_room", "explore_room"):
             return ("room", self.target_room)
         f = self._frontier
@@ -300,18 +320,18 @@ class Agent(Exploration, RoomSearch, GoalApproach, TeamLink):
             self._frontier = None
 
     async def _plan_action(self, obs: AgentObservation) -> tuple[str, str]:
-        act = self._goal_action(obs)
+        act = self.goal_approach._goal_action(obs)
         if act is not None:
             return act
         if self.explorer == "camon":
-            act = await self._room_action()
+            act = await self.room_search._room_action()
             if act is not None:
                 return act
-        act = self._frontier_action()
+        act = self.exploration._frontier_action()
         if act[0] == "noop":
             # A CAMON robot with teammates holds still and leaves the rest to
             # them; alone (or greedy, as published) it keeps walking, which
             # shows its map from new angles.
             teamed = self.explorer == "camon" and any(r.alive for r in self.team.others())
-            return self._hold_action() if teamed else self._wander_action()
+            return self.exploration._hold_action() if teamed else self.exploration._wander_action()
         return act

@@ -18,6 +18,7 @@ from camon.robot.motion import (
     frontier_targets,
     next_action,
 )
+from camon.robot.state import AgentParts
 from camon.robot.tuning import (
     FINE_STEPS,
     HOLD_RECHECK_STEPS,
@@ -30,8 +31,11 @@ from camon.robot.tuning import (
 
 
 class Exploration:
-    """Exploring: frontiers, wandering, collisions. A mixin of `Agent`: it works on the
-    robot's map, rooms and state that `Agent.__init__` sets up."""
+    """Exploring: frontiers, wandering, collisions. A part of `Agent`, over the state it declares
+    (`AgentParts`)."""
+
+    def __init__(self, agent: AgentParts):
+        self.agent = agent
 
     def _wander_action(self) -> tuple[str, str]:
         """Nothing left to search that we know of: forgive the targets given
@@ -39,45 +43,46 @@ class Exploration:
         shows the map from new angles. A robot is never idle."""
         self._forgive()
         grid = self._grid()
-        if self._wander is None or math.dist(self._wander, self.pose[:2]) < 0.5 or self.step - self._wander_since > 60:
+        a = self.agent
+        if a._wander is None or math.dist(a._wander, a.pose[:2]) < 0.5 or a.step - a._wander_since > 60:
             cells = np.argwhere(grid.traversable)
             if len(cells) == 0:
                 return "left", "wander"
-            pick = cells[self.rng.integers(len(cells), size=min(len(cells), 50))]
-            far = max(pick, key=lambda rc: math.dist(grid.world(*rc), self.pose[:2]))
-            self._wander, self._wander_since = grid.world(*far), self.step
-        step = self._go(grid, self._wander)
+            pick = cells[self.agent.rng.integers(len(cells), size=min(len(cells), 50))]
+            far = max(pick, key=lambda rc: math.dist(grid.world(*rc), self.agent.pose[:2]))
+            self.agent._wander, self.agent._wander_since = grid.world(*far), self.agent.step
+        step = self._go(grid, self.agent._wander)
         if not step.reachable or step.reached or step.action == "noop":
             # Hemmed in where the planner sees no way: step to the open side.
-            self._wander = None
-            self.queue = [(a, "wander") for a in escape_plan(self.rng, grid, *self.pose)]
-            return self.queue.pop(0)
+            self.agent._wander = None
+            self.agent.queue = [(a, "wander") for a in escape_plan(self.agent.rng, grid, *self.agent.pose)]
+            return self.agent.queue.pop(0)
         return step.action, "wander"
 
     def _hold_action(self) -> tuple[str, str]:
         """Nothing left to search that this robot knows of: it holds still,
         since walking about only lengthens the team's path. Now and then it
         forgives the targets it gave up on and looks again."""
-        if self.mode != "hold":
-            self._hold_since = self.step
-        elif self.step - self._hold_since >= HOLD_RECHECK_STEPS:
-            self._hold_since = self.step
+        if self.agent.mode != "hold":
+            self.agent._hold_since = self.agent.step
+        elif self.agent.step - self.agent._hold_since >= HOLD_RECHECK_STEPS:
+            self.agent._hold_since = self.agent.step
             self._forgive()
         return "noop", "hold"
 
     def _forgive(self) -> None:
-        self._bad_frontiers.clear()
-        self._fails.clear()
-        self.done_rooms = {r.id for r in self.rooms.rooms.values() if r.explored >= ROOM_DONE}
+        self.agent._bad_frontiers.clear()
+        self.agent._fails.clear()
+        self.agent.done_rooms = {r.id for r in self.agent.rooms.rooms.values() if r.explored >= ROOM_DONE}
 
     def _frontier_action(self, within: int | None = None) -> tuple[str, str]:
-        x, y, yaw = self.pose
+        x, y, yaw = self.agent.pose
         grid = self._grid()
-        if self._frontier is not None and within is None and self.step - self._frontier_since < 40:
-            step = self._go(grid, self._frontier)
+        if self.agent._frontier is not None and within is None and self.agent.step - self.agent._frontier_since < 40:
+            step = self._go(grid, self.agent._frontier)
             if step.reachable and not step.reached:
                 return step.action, "frontier"
-        targets = frontier_targets(self.map)
+        targets = frontier_targets(self.agent.map)
         if within is not None:
             targets = [t for t in targets if self._in_room(t[0], t[1], within)]
         if not targets:
@@ -88,25 +93,25 @@ class Exploration:
         for tx, ty, size in targets:
             tr, tc = grid.cell(tx, ty)
             d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
-            if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self._bad_frontiers):
+            if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self.agent._bad_frontiers):
                 continue
             cost = d - 0.02 * min(size, 100) + self._teammate_cost(tx, ty, covered)
             if cost < best_cost:
                 best, best_cost = (tx, ty), cost
         if best is None:
             return self._frontier_action(within) if self._coarse_failed() else ("noop", "idle")
-        self._frontier, self._frontier_since = best, self.step
+        self.agent._frontier, self.agent._frontier_since = best, self.agent.step
         step = self._go(grid, best)
         if not step.reachable or step.reached:
-            self._frontier = None
+            self.agent._frontier = None
             return ("left", "frontier") if not step.reached else ("noop", "idle")
         return step.action, "frontier"
 
     def _covered_by_team(self) -> list[tuple[float, float]]:
         """Centroids of the rooms only teammates have mapped, mostly seen by them."""
-        if self.explorer != "camon":
+        if self.agent.explorer != "camon":
             return []
-        return [r.centroid for r in self.team.unknown_rooms() if r.explored >= TEAM_ROOM_SEEN]
+        return [r.centroid for r in self.agent.team.unknown_rooms() if r.explored >= TEAM_ROOM_SEEN]
 
     def _teammate_cost(self, tx: float, ty: float, covered: Sequence[tuple[float, float]] = ()) -> float:
         """A frontier a teammate seen lately is nearer to will be its own
@@ -114,8 +119,8 @@ class Exploration:
         the house as a pack, seeing the same floor); one next to a room the
         team's state says teammates have mostly seen (and this robot has not
         mapped) opens onto floor they covered."""
-        mine = math.dist((tx, ty), self.pose[:2]) - TEAMMATE_NEARER_M
-        if any(math.dist((tx, ty), (ox, oy)) < mine for _, ox, oy in self.teammates_seen):
+        mine = math.dist((tx, ty), self.agent.pose[:2]) - TEAMMATE_NEARER_M
+        if any(math.dist((tx, ty), (ox, oy)) < mine for _, ox, oy in self.agent.teammates_seen):
             return TEAMMATE_PENALTY_M
         if any(math.dist((tx, ty), c) < TEAM_ROOM_NEAR_M for c in covered):
             return TEAMMATE_PENALTY_M
@@ -136,17 +141,18 @@ class Exploration:
                 break
         if not goal.any():
             return Step("noop", reachable=False)
-        x, y, _ = self.pose
-        return self._follow(next_action(grid, cost_field(grid, goal, (x, y)), *self.pose, tolerance_m=0.3), None)
+        x, y, _ = self.agent.pose
+        return self._follow(next_action(grid, cost_field(grid, goal, (x, y)), *self.agent.pose, tolerance_m=0.3), None)
 
-    def _grid(self, extra: list[tuple[float, float]] = ()) -> PlanGrid:
+    def _grid(self, extra: Sequence[tuple[float, float]] = ()) -> PlanGrid:
         """The planning grid of this step (built once per step and target)."""
-        fine = self.step < self._fine_until
-        key = (self.step, self.map.version, int(self._coll_marks), tuple(extra), fine)
-        if self._grid_key != key:
-            self._grid_cache = build_grid(self.map, self.collisions, extra=list(extra), pool=1 if fine else POOL)
-            self._grid_key = key
-        return self._grid_cache
+        fine = self.agent.step < self.agent._fine_until
+        key = (self.agent.step, self.agent.map.version, int(self.agent._coll_marks), tuple(extra), fine)
+        if self.agent._grid_key != key:
+            self.agent._grid_cache = build_grid(self.agent.map, self.agent.collisions, extra=list(extra),
+                                                pool=1 if fine else POOL)
+            self.agent._grid_key = key
+        return self.agent._grid_cache
 
     def _coarse_failed(self) -> bool:
         """A target the coarse grid finds no way to: plan on the map's own
@@ -155,14 +161,14 @@ class Exploration:
         again): a bump into a teammate out of view leaves a mark where
         nothing stands, and one in a doorway or a hallway shuts the robot
         in for good. A real low obstacle is bumped into and marked again."""
-        if self.step >= self._fine_until:
-            self._fine_until = self.step + FINE_STEPS
-            self.stats.fine_plans += 1
+        if self.agent.step >= self.agent._fine_until:
+            self.agent._fine_until = self.agent.step + FINE_STEPS
+            self.agent.stats.fine_plans += 1
             return True
-        if self.collisions.any():
-            self.collisions[:] = False
-            self._coll_marks += 1  # a new planning grid
-            self.stats.marks_cleared += 1
+        if self.agent.collisions.any():
+            self.agent.collisions[:] = False
+            self.agent._coll_marks += 1  # a new planning grid
+            self.agent.stats.marks_cleared += 1
             return True
         return False
 
@@ -170,14 +176,14 @@ class Exploration:
         """Queue the actions a step commits to (a turn round a corner, then
         the step forward)."""
         if step.then:
-            self.queue = [(a, mode or "corner") for a in step.then]
+            self.agent.queue = [(a, mode or "corner") for a in step.then]
         return step
 
     def _here(self, grid: PlanGrid) -> np.ndarray:
         """Planning cells to measure distances from: the traversable ones
         nearest the robot (within 0.3 m, else 0.5 or 0.8 m), or its own cell
         when none is."""
-        x, y, _ = self.pose
+        x, y, _ = self.agent.pose
         r, c = grid.cell(x, y)
         here = np.zeros(grid.traversable.shape, bool)
         # Wider when a collision mark just ahead, dilated by the robot's
@@ -195,32 +201,32 @@ class Exploration:
         return here
 
     def _in_room(self, x: float, y: float, room_id: int) -> bool:
-        r, c = self.map.world_to_cell(x, y)
-        lab = self._labels
+        r, c = self.agent.map.world_to_cell(x, y)
+        lab = self.agent._labels
         r0, r1 = max(0, int(r) - 3), min(lab.shape[0], int(r) + 4)
         c0, c1 = max(0, int(c) - 3), min(lab.shape[1], int(c) + 4)
         return bool((lab[r0:r1, c0:c1] == room_id + 1).any()) if lab.size else False
 
     def _sync_collisions(self) -> None:
         """Keep the collision marks aligned with the (growing) map."""
-        if self.collisions.shape == self.map.shape:
+        if self.agent.collisions.shape == self.agent.map.shape:
             return
-        grown = np.zeros(self.map.shape, bool)
-        if self.collisions.size:
-            dr = self._coll_origin[0] - self.map.origin[0]
-            dc = self._coll_origin[1] - self.map.origin[1]
-            h, w = self.collisions.shape
-            grown[dr:dr + h, dc:dc + w] = self.collisions
-        self.collisions = grown
-        self._coll_origin = self.map.origin
+        grown = np.zeros(self.agent.map.shape, bool)
+        if self.agent.collisions.size:
+            dr = self.agent._coll_origin[0] - self.agent.map.origin[0]
+            dc = self.agent._coll_origin[1] - self.agent.map.origin[1]
+            h, w = self.agent.collisions.shape
+            grown[dr:dr + h, dc:dc + w] = self.agent.collisions
+        self.agent.collisions = grown
+        self.agent._coll_origin = self.agent.map.origin
 
     def _mark_collision(self, x: float, y: float, yaw: float) -> None:
         # Something we could not see (too low, too near) is just ahead.
         for side in (-0.1, 0.0, 0.1):
             ax = x + 0.28 * math.cos(yaw) - side * math.sin(yaw)
             ay = y + 0.28 * math.sin(yaw) + side * math.cos(yaw)
-            r, c = self.map.world_to_cell(ax, ay)
-            if 0 <= r < self.collisions.shape[0] and 0 <= c < self.collisions.shape[1]:
-                self.collisions[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
-        self._frontier = None
-        self._coll_marks += 1
+            r, c = self.agent.map.world_to_cell(ax, ay)
+            if 0 <= r < self.agent.collisions.shape[0] and 0 <= c < self.agent.collisions.shape[1]:
+                self.agent.collisions[max(0, r - 1):r + 2, max(0, c - 1):c + 2] = True
+        self.agent._frontier = None
+        self.agent._coll_marks += 1

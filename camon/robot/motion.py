@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -55,7 +56,7 @@ class PlanGrid:
         return 0 <= r < self.traversable.shape[0] and 0 <= c < self.traversable.shape[1]
 
 
-def build_grid(smap: SemanticMap, collisions: np.ndarray | None = None, extra: list[tuple[float, float]] = (),
+def build_grid(smap: SemanticMap, collisions: np.ndarray | None = None, extra: Sequence[tuple[float, float]] = (),
                radius: float = ROBOT_RADIUS + CLEARANCE, pool: int = POOL) -> PlanGrid:
     """Obstacles (and collision marks) dilated by the robot's radius; unknown is free.
     `pool` 1 plans on the map's own cells: slower, but pooling loses up to a

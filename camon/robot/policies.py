@@ -7,6 +7,8 @@ They see only the current frame: go for a remaining goal in view, call
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from camon.protocol.categories import CATEGORY_ID
@@ -26,7 +28,7 @@ class RandomWalk:
         self._cooldown = 0
         self._avoid = 0  # steps of plain wandering after bumping while steering to a goal
 
-    def set_goals(self, goals: list[str], found: list[str] = ()) -> None:
+    def set_goals(self, goals: list[str], found: Sequence[str] = ()) -> None:
         self.goals = set(goals)
         self.found = set(found)
 

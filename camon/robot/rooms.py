@@ -17,6 +17,7 @@ from camon.robot.motion import (
     nearest_room_point,
 )
 from camon.robot.perception.rooms import Room
+from camon.robot.state import AgentParts
 from camon.robot.tuning import (
     DECISION_BACKOFF_STEPS,
     PANORAMA_RANGE_M,
@@ -33,35 +34,38 @@ log = logging.getLogger("camon.agent")
 
 
 class RoomSearch:
-    """Searching rooms: segmentation, the panorama, descriptions, a target room. A mixin of `Agent`: it works on the
-    robot's map, rooms and state that `Agent.__init__` sets up."""
+    """Searching rooms: segmentation, the panorama, descriptions, a target
+    room. A part of `Agent`, over the state it declares (`AgentParts`)."""
+
+    def __init__(self, agent: AgentParts):
+        self.agent = agent
 
     def _update_rooms(self) -> None:
-        self.rooms.update(self.map)
-        self._labels = self.rooms.labels(self.map)
-        self._last_rooms = self.step
+        self.agent.rooms.update(self.agent.map)
+        self.agent._labels = self.agent.rooms.labels(self.agent.map)
+        self.agent._last_rooms = self.agent.step
 
     async def _describe_here(self, obs: AgentObservation) -> None:
         room = self._room_here()
-        if room is None or room.id in self.room_notes:
+        if room is None or room.id in self.agent.room_notes:
             return
         note, source = await (
-            self.describer.describe(obs.rgb, obs.semantic, list(room.categories), room.explored))
+            self.agent.describer.describe(obs.rgb, obs.semantic, list(room.categories), room.explored))
         if source != "semantic":
-            self.room_notes[room.id] = note
+            self.agent.room_notes[room.id] = note
 
     def _room_type(self, room: Room) -> str:
-        note = self.room_notes.get(room.id)
+        note = self.agent.room_notes.get(room.id)
         return note.room_type if note is not None and note.room_type != "unknown" else room.type
 
     def _room_here(self) -> Room | None:
-        return self.rooms.room_at(self.map, self.pose[0], self.pose[1])
+        return self.agent.rooms.room_at(self.agent.map, self.agent.pose[0], self.agent.pose[1])
 
     def _new_room_here(self) -> bool:
         room = self._room_here()
-        if room is None or room.id in self.panorama_rooms:
+        if room is None or room.id in self.agent.panorama_rooms:
             return False
-        self.panorama_rooms.add(room.id)
+        self.agent.panorama_rooms.add(room.id)
         # A room first entered gets a look around, unless mostly seen already.
         return room.explored < 0.7
 
@@ -71,8 +75,8 @@ class RoomSearch:
         directions whose rays cross enough unknown floor; then the shorter
         way round that brings each of them into view (the view spans the
         ray ahead and one either side)."""
-        x, y, yaw = self.pose
-        m = self.map
+        x, y, yaw = self.agent.pose
+        m = self.agent.map
         known = m.explored | m.obstacle
         rng = min(PANORAMA_RANGE_M, m.camera.depth_max)
         steps = np.arange(m.res, rng, m.res)
@@ -94,7 +98,7 @@ class RoomSearch:
         return ["left"] * left if left <= right else ["right"] * right
 
     def _room_done(self, room: Room | None) -> bool:
-        if room is None or room.id in self.done_rooms or room.explored >= ROOM_DONE:
+        if room is None or room.id in self.agent.done_rooms or room.explored >= ROOM_DONE:
             return True
         return self._room_worthless(room)
 
@@ -106,56 +110,57 @@ class RoomSearch:
         kind = self._room_type(room)
         if kind == "unknown":
             return False
-        left = [g for g in self.goals if g not in self.my_found and g not in self.team.found()]
+        left = [g for g in self.agent.goals if g not in self.agent.my_found and g not in self.agent.team.found()]
         if any(g in room.categories for g in left):
             return False
         return all(prior(g, kind) * (1.0 - room.explored) < ROOM_WORTH_MIN for g in left)
 
     async def _room_action(self) -> tuple[str, str] | None:
-        rooms = self.rooms.rooms
-        target = rooms.get(self.target_room) if self.target_room is not None else None
+        rooms = self.agent.rooms.rooms
+        target = rooms.get(self.agent.target_room) if self.agent.target_room is not None else None
         if target is None or self._room_done(target):
             if target is not None:
-                self.done_rooms.add(target.id)
-            if self.step < self._no_decision_until:
+                self.agent.done_rooms.add(target.id)
+            if self.agent.step < self.agent._no_decision_until:
                 return None  # explore the frontiers for a while before asking again
-            target = await self._decide_room()
+            target = await self.agent.team_link._decide_room()
             if target is None:
                 # Nothing to go for: asking again at once would ask every step.
-                self._no_decision_until = max(self._no_decision_until, self.step + DECISION_BACKOFF_STEPS)
+                self.agent._no_decision_until = max(self.agent._no_decision_until,
+                                                    self.agent.step + DECISION_BACKOFF_STEPS)
                 return None
         here = self._room_here()
-        x, y, yaw = self.pose
+        x, y, yaw = self.agent.pose
         if here is not None and here.id == target.id:
             # Search the room itself: its own frontiers.
-            act = self._frontier_action(within=target.id)
+            act = self.agent.exploration._frontier_action(within=target.id)
             if act[0] == "noop":
-                self.done_rooms.add(target.id)
-                self.target_room = None
+                self.agent.done_rooms.add(target.id)
+                self.agent.target_room = None
                 return None
             return act[0], "explore_room"
         point = self._entry_point(target.id)
         if point is None:
-            self.done_rooms.add(target.id)
-            self.target_room = None
+            self.agent.done_rooms.add(target.id)
+            self.agent.target_room = None
             return None
-        mid = self._midterm
-        if (mid is None or self.step - self._midterm_since > 30 or math.dist(mid, (x, y)) < 0.4
-                or self._midterm_for != point):
-            mid = midterm_goal(self.topology.graph, x, y, point)
-            self._midterm, self._midterm_since, self._midterm_for = mid, self.step, point
-        grid = self._grid([point])
-        step = self._go(grid, mid)
+        mid = self.agent._midterm
+        if (mid is None or self.agent.step - self.agent._midterm_since > 30 or math.dist(mid, (x, y)) < 0.4
+                or self.agent._midterm_for != point):
+            mid = midterm_goal(self.agent.topology.graph, x, y, point)
+            self.agent._midterm, self.agent._midterm_since, self.agent._midterm_for = mid, self.agent.step, point
+        grid = self.agent.exploration._grid([point])
+        step = self.agent.exploration._go(grid, mid)
         if step.reached and mid != point:
-            step = self._go(grid, point)
+            step = self.agent.exploration._go(grid, point)
         if not step.reachable or step.reached:
             if not step.reachable:
-                if self._coarse_failed():
+                if self.agent.exploration._coarse_failed():
                     return await self._room_action()
-                self.done_rooms.add(target.id)
-                self.target_room = None
+                self.agent.done_rooms.add(target.id)
+                self.agent.target_room = None
                 return None
-            act = self._frontier_action(within=target.id)
+            act = self.agent.exploration._frontier_action(within=target.id)
             return act if act[0] != "noop" else None
         return step.action, "goto_room"
 
@@ -165,18 +170,19 @@ class RoomSearch:
         (Chosen afresh every step, the nearest waypoint flips between two as
         the robot moves, and so does the way there: seed 27 at 6 robots, one
         robot paced a metre back and forth for 100 steps.)"""
-        kept = self._entry
+        kept = self.agent._entry
         if kept is not None and kept[0] == room_id:
-            r, c = self.map.world_to_cell(*kept[1])
-            lab = self._labels
+            r, c = self.agent.map.world_to_cell(*kept[1])
+            lab = self.agent._labels
             if 0 <= r < lab.shape[0] and 0 <= c < lab.shape[1] and lab[int(r), int(c)] == room_id + 1:
                 return kept[1]
-        point = nearest_room_point(self.topology.graph, self._labels, room_id, self.map, *self.pose[:2])
-        self._entry = None if point is None else (room_id, point)
+        point = nearest_room_point(self.agent.topology.graph, self.agent._labels, room_id, self.agent.map,
+                                   *self.agent.pose[:2])
+        self.agent._entry = None if point is None else (room_id, point)
         return point
 
     def describe(self, room: Room) -> str:
-        note = self.room_notes.get(room.id)
+        note = self.agent.room_notes.get(room.id)
         if note is not None and note.description:
             return note.description
         return semantic_description(None, room.categories, room.explored).description
@@ -184,5 +190,5 @@ class RoomSearch:
     def room_records(self) -> list[RoomRecord]:
         return [RoomRecord(id=r.id, type=self._room_type(r), description=self.describe(r), explored=r.explored,
                            objects=list(r.categories), centroid=r.centroid,
-                           explored_by=[self.id] if r.id in self.panorama_rooms else [])
-                for r in self.rooms.rooms.values()]
+                           explored_by=[self.agent.id] if r.id in self.agent.panorama_rooms else [])
+                for r in self.agent.rooms.rooms.values()]

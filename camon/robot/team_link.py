@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 from camon.planning import Decision, MemberContext, Option, Progress, Proposal, RobotRecord, RoomRecord
 from camon.robot.motion import (
@@ -14,6 +14,7 @@ from camon.robot.motion import (
     nearest_room_point,
 )
 from camon.robot.perception.rooms import Room
+from camon.robot.state import AgentParts
 from camon.robot.tuning import POINT_STEPS
 
 if TYPE_CHECKING:
@@ -96,49 +97,53 @@ class IndependentTeam:
 
 
 class TeamLink:
-    """The link to the team: options, proposals, decisions, interrupts. A mixin of `Agent`: it works on the
-    robot's map, rooms and state that `Agent.__init__` sets up."""
+    """The link to the team: options, proposals, decisions, interrupts. A part of `Agent`, over the state it declares
+    (`AgentParts`)."""
+
+    def __init__(self, agent: AgentParts):
+        self.agent = agent
 
     def options(self) -> list[Option]:
         """A_i: the rooms not yet searched, with geodesic distances."""
-        x, y, _ = self.pose
-        grid = self._grid()
-        dist = distance_field(grid.traversable, self._here(grid), grid.res)
+        x, y, _ = self.agent.pose
+        grid = self.agent.exploration._grid()
+        dist = distance_field(grid.traversable, self.agent.exploration._here(grid), grid.res)
         out = []
-        for room in self.rooms.rooms.values():
-            if self._room_done(room):
+        for room in self.agent.rooms.rooms.values():
+            if self.agent.room_search._room_done(room):
                 continue
-            point = nearest_room_point(self.topology.graph, self._labels, room.id, self.map, x, y)
+            point = nearest_room_point(self.agent.topology.graph, self.agent._labels, room.id, self.agent.map, x, y)
             if point is None:
                 continue
             pr, pc = grid.cell(*point)
             d = float(dist[pr, pc]) if grid.inside(pr, pc) else math.inf
             if not math.isfinite(d):
                 d = 2.0 * math.dist(point, (x, y))  # through unknown space, roughly
-            out.append(Option(room=room.id, type=self._room_type(room), description=self.describe(room),
+            search = self.agent.room_search
+            out.append(Option(room=room.id, type=search._room_type(room), description=search.describe(room),
                               distance=round(d, 2)))
         return sorted(out, key=lambda o: o.distance)
 
     def record(self) -> RobotRecord:
-        here = self._room_here()
-        return RobotRecord(id=self.id, position=(round(self.pose[0], 3), round(self.pose[1], 3)),
-                           room=here.id if here else None, target=self.target_room, locks=list(self.locks))
+        here = self.agent.room_search._room_here()
+        return RobotRecord(id=self.agent.id, position=(round(self.agent.pose[0], 3), round(self.agent.pose[1], 3)),
+                           room=here.id if here else None, target=self.agent.target_room, locks=list(self.agent.locks))
 
     def member_context(self, options: list[Option]) -> MemberContext:
-        found = sorted(self.my_found | self.team.found())
-        here = self._room_here()
-        return MemberContext(agent=self.id, goals=self.goals,
-                             progress=Progress(found=found, steps=self.step, max_steps=self.max_steps),
-                             rooms=self._rooms_with_team(), robots=[self.record(), *self.team.others()],
-                             options=options, history=self.history[-6:],
+        found = sorted(self.agent.my_found | self.agent.team.found())
+        here = self.agent.room_search._room_here()
+        return MemberContext(agent=self.agent.id, goals=self.agent.goals,
+                             progress=Progress(found=found, steps=self.agent.step, max_steps=self.agent.max_steps),
+                             rooms=self._rooms_with_team(), robots=[self.record(), *self.agent.team.others()],
+                             options=options, history=self.agent.history[-6:],
                              current_room=here.id if here else None)
 
     def _rooms_with_team(self) -> list[RoomRecord]:
         """S_i: this robot's rooms with what the team knows of them (the
         larger explored share, every object seen)."""
-        team = {r.id: r for r in self.team.rooms()}
+        team = {r.id: r for r in self.agent.team.rooms()}
         out = []
-        for r in self.room_records():
+        for r in self.agent.room_search.room_records():
             t = team.get(r.id)
             if t is not None:
                 r = RoomRecord(id=r.id, type=r.type, description=r.description,
@@ -151,48 +156,49 @@ class TeamLink:
     async def _decide_room(self) -> Room | None:
         options = self.options()
         if not options:
-            self.target_room = None
+            self.agent.target_room = None
             return None
         ctx = self.member_context(options)
-        proposal = await self.planner.propose(ctx)
-        assignment = await self.team.decide(self, ctx, proposal)
-        self.stats.decisions += 1
+        proposal = await self.agent.planner.propose(ctx)
+        assignment = await self.agent.team.decide(cast("Agent", self.agent), ctx, proposal)
+        self.agent.stats.decisions += 1
         room = assignment.room
         offered = {o.room for o in options}
         if room not in offered and assignment.point is not None:
             # A room only teammates have seen: walk to it and map it, then ask again.
-            self.target_room = None
-            self.locks = list(assignment.locks)
-            self._frontier, self._frontier_since = assignment.point, self.step
-            self._no_decision_until = self.step + POINT_STEPS
+            self.agent.target_room = None
+            self.agent.locks = list(assignment.locks)
+            self.agent._frontier, self.agent._frontier_since = assignment.point, self.agent.step
+            self.agent._no_decision_until = self.agent.step + POINT_STEPS
             return None
         if room not in offered:
             # A room this robot has searched, cannot reach, or does not know
             # (a team id without a local alias): it would drop it at once and
             # ask again. It follows its own proposal instead, and counts it.
-            self.stats.unusable_assignments += 1
+            self.agent.stats.unusable_assignments += 1
             own = proposal.value.action
             room = own if own in offered else None
-        self.target_room = room
-        self.locks = list(assignment.locks)
-        log.debug("robot %d: room %s, locks %s (%s)", self.id, assignment.room, assignment.locks, assignment.source)
-        return self.rooms.rooms.get(room) if room is not None else None
+        self.agent.target_room = room
+        self.agent.locks = list(assignment.locks)
+        log.debug("robot %d: room %s, locks %s (%s)", self.agent.id, assignment.room, assignment.locks,
+                  assignment.source)
+        return self.agent.rooms.rooms.get(room) if room is not None else None
 
     def assign(self, room: int | None, point: tuple[float, float] | None, locks: list[str]) -> None:
         """An interrupt from the leader: a new target (the robot's own room
         id, or a point it has not mapped as a room yet) and new locks."""
         if room is None and point is not None:
-            here = self.rooms.room_at(self.map, *point)
+            here = self.agent.rooms.room_at(self.agent.map, *point)
             room = here.id if here is not None else None
-        known = self.rooms.rooms.get(room) if room is not None else None
-        if known is not None and self._room_done(known):
+        known = self.agent.rooms.rooms.get(room) if room is not None else None
+        if known is not None and self.agent.room_search._room_done(known):
             # Searched already, by this robot's own map: following it would
             # drop it at once and ask again, and the leader would answer with
             # more interrupts. Kept to its target; counted.
-            self.stats.ignored_interrupts += 1
+            self.agent.stats.ignored_interrupts += 1
             return
-        self.target_room = room
-        self.locks = list(locks)
-        self._midterm = None
+        self.agent.target_room = room
+        self.agent.locks = list(locks)
+        self.agent._midterm = None
         if room is None and point is not None:
-            self._frontier, self._frontier_since = point, self.step
+            self.agent._frontier, self.agent._frontier_since = point, self.agent.step

@@ -1,76 +1,103 @@
-"""The paper's baseline organizations on the bus, a mixin of `TeamRuntime`:
-fixed-leader (robot 0 decides for everyone, keeps the lead, sends no
-interrupts) and broadcast (every robot asks every other one for its state and
-decides over what it heard)."""
+"""The paper's baseline organizations on the bus: fixed-leader (robot 0
+decides for everyone, keeps the lead, sends no interrupts) and broadcast
+(every robot asks every other one for its state and decides over what it
+heard)."""
 
 from __future__ import annotations
 
-from camon.protocol import AskReply, AskRequest, GlobalState, Proposal, TeamKeys, encode
+from typing import TYPE_CHECKING
+
+from camon.planning import MemberContext
+from camon.protocol import AskReply, AskRequest, GlobalState, Organization, Proposal, TeamKeys, encode
 from camon.robot.team_link import Assignment
 from camon.team.leadership import Leadership
 from camon.team.merge import merge_status
+from camon.team.organization import TeamOrganization
+
+if TYPE_CHECKING:
+    from camon.team.runtime import TeamRuntime
 
 
-class Baselines:
-    """fixed-leader and broadcast, for `TeamRuntime`."""
+class FixedLeader(TeamOrganization):
+    """fixed-leader: robot 0 leads from the start and never hands over."""
 
-    async def _decide_fixed(self, ctx, p: Proposal) -> tuple[Assignment | None, str]:
-        status = self.status()
-        if self.me == 0:
-            return await self._decide_self(ctx, p, status, self.alive()), "self"
-        req = self.lead.make_ask(p, status, ctx.options)
-        for reply in await self._request(TeamKeys.ask(0, self.me), req, "ask"):
-            if reply.kind == "answer":
-                self._state = reply.state
-                return self._assignment(reply.response, reply.state), "leader"
+    name = Organization.FIXED_LEADER
+    on_the_bus = True
+
+    def __init__(self, rt: TeamRuntime):
+        super().__init__(rt)
+        if rt.me == 0:
+            rt.lead.lead_at(1, GlobalState())
+
+    async def consult(self, ctx: MemberContext, p: Proposal) -> tuple[Assignment | None, str]:
+        rt = self.rt
+        status = rt.status()
+        if rt.me == 0:
+            return await self.decide_self(ctx, p, status, rt.alive()), "self"
+        req = rt.lead.make_ask(p, status, ctx.options)
+        for reply in await self.request(TeamKeys.ask(0, rt.me), req, "ask"):
+            if reply.kind == "answer" and reply.response is not None:
+                rt.state = reply.state
+                return rt.assignment(reply.response, reply.state), "leader"
             return None, "refused"
         return None, "no_leader"
 
-    async def _serve_fixed(self, req: AskRequest) -> tuple[bool, bytes]:
-        lead, alive = self.lead, self.alive()
+    async def serve_direct(self, req: AskRequest) -> tuple[bool, bytes]:
+        rt = self.rt
+        lead, alive = rt.lead, rt.alive()
         if not lead.leading:
             return False, encode(AskReply(kind="error", reason="not the fixed leader"))
         refusal = lead.check(req, alive)
         if refusal is not None:
-            self.stats.refused[refusal.reason[:40]] += 1
             return False, encode(refusal)
         lctx, state = lead.own_context(req, alive)
         if lctx is None:
             return False, encode(AskReply(kind="error", reason="none of the options is a known room"))
-        c = (await self.planner.coordinate(lctx)).value
+        c = (await rt.planner.coordinate(lctx)).value
         # The fixed leader answers the asker only; it sends no interrupts. The
         # state is taken again: another answer may have changed it meanwhile.
         lctx, state = lead.own_context(req, alive)
+        if lctx is None or state is None:  # its rooms changed meanwhile
+            return False, encode(AskReply(kind="error", reason="none of the options is a known room"))
         response, _ = lead.decide_as_leader(lctx, state, c)
-        self._state = lead.state
-        return True, encode(AskReply(kind="answer", epoch=lead.epoch, holder=self.me, response=response,
+        rt.state = lead.state
+        return True, encode(AskReply(kind="answer", epoch=lead.epoch, holder=rt.me, response=response,
                                      state=lead.state))
 
-    async def _decide_broadcast(self, ctx, p: Proposal) -> tuple[Assignment | None, str]:
-        """Everyone is asked, everyone answers with its state; the asker then
-        decides as a leader would, over what it heard."""
-        status = self.status()
-        alive = self.alive()
-        state = merge_status(GlobalState(), status, self.goals)
-        req = self.lead.make_ask(p, status, ctx.options)
-        for rid in sorted(alive - {self.me}):
-            for reply in await self._request(TeamKeys.ask(rid, self.me), req, "broadcast_ask"):
-                if reply.kind == "status" and reply.status is not None:
-                    state = merge_status(state, reply.status, self.goals)
-        self._know_found(state.found)
-        scratch = Leadership(self.me, self.goals, self.agents)
-        scratch.lead_at(1, state)
-        lctx, st = scratch.own_context(req, alive)
-        if lctx is None:
-            return None, "no_rooms"
-        c = (await self.planner.coordinate(lctx, kind="broadcast")).value
-        response, _ = scratch.decide_as_leader(lctx, st, c)
-        self._state = scratch.state
-        return self._assignment(response, scratch.state), "broadcast"
 
-    def _serve_broadcast(self, req: AskRequest) -> tuple[bool, bytes]:
-        if req.asker not in self.alive() or req.asker == self.me:
+class Broadcast(TeamOrganization):
+    """broadcast: each robot asks every other one for its state, then
+    decides as a leader would, over what it heard."""
+
+    name = Organization.BROADCAST
+    on_the_bus = True
+
+    async def consult(self, ctx: MemberContext, p: Proposal) -> tuple[Assignment | None, str]:
+        rt = self.rt
+        status = rt.status()
+        alive = rt.alive()
+        state = merge_status(GlobalState(), status, rt.goals)
+        req = rt.lead.make_ask(p, status, ctx.options)
+        for rid in sorted(alive - {rt.me}):
+            for reply in await self.request(TeamKeys.ask(rid, rt.me), req, "broadcast_ask"):
+                if reply.kind == "status" and reply.status is not None:
+                    state = merge_status(state, reply.status, rt.goals)
+        rt.know_found(state.found)
+        # This round's leader, for this one decision: the asker itself.
+        deciding = Leadership(rt.me, rt.goals, rt.agents)
+        deciding.lead_at(1, state)
+        lctx, st = deciding.own_context(req, alive)
+        if lctx is None or st is None:
+            return None, "no_rooms"
+        c = (await rt.planner.coordinate(lctx, kind="broadcast")).value
+        response, _ = deciding.decide_as_leader(lctx, st, c)
+        rt.state = deciding.state
+        return rt.assignment(response, deciding.state), "broadcast"
+
+    async def serve_direct(self, req: AskRequest) -> tuple[bool, bytes]:
+        rt = self.rt
+        if req.asker not in rt.alive() or req.asker == rt.me:
             return False, encode(AskReply(kind="error", reason="not a live robot of this team"))
-        if self.agent is not None:
-            self._know_found(req.status.found)
-        return True, encode(AskReply(kind="status", status=self.status()))
+        if rt.agent is not None:
+            rt.know_found(req.status.found)
+        return True, encode(AskReply(kind="status", status=rt.status()))

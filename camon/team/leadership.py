@@ -38,8 +38,6 @@ every timing rule is tested without sleeping.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import msgspec
 
 from camon.planning.state import Coordination, Directive, LeaderContext
@@ -64,59 +62,12 @@ from camon.team.merge import (
     state_problem,
     to_local_room,
 )
+from camon.team.timing import Consultation, Timing
 
 CHAIN_MAX = 8
 
-
-@dataclass(frozen=True)
-class Timing:
-    """The leadership's timing rules. Those marked `now` are in units of the
-    clock given as `now`: seconds in realtime, rounds in lockstep (see
-    `Timing.lockstep`); the others are seconds of the wall clock."""
-
-    confirm_s: float = 1.0  # now: a grant with no claim from its grantee by then is taken back
-    max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused ...
-    in_touch_s: float = 5.0  # now: ... by a robot that accepted a claim this recently (a rejoining one cannot judge)
-    supersede_after: int = 4  # asks in a row that a live holder leaves unanswered ...
-    supersede_window_s: float = 1.0  # now: ... over at least this long: the holder is superseded
-    ask_timeout_s: float = 1.5  # one ask; a busy leader on a loaded machine still answers within it
-    decide_deadline_s: float = 4.0  # now: a consultation not served by then: the robot acts on its own proposal
-    max_asks: int | None = None  # a consultation's asks at most (None: only the deadline)
-    backoff_s: tuple[float, float] = (0.001, 0.2)  # between unanswered asks: first, doubling up to the second
-    no_leader_wait_s: float = 0.05  # between checks while no leader has claimed yet
-
-    @classmethod
-    def lockstep(cls) -> Timing:
-        """Lockstep in turns: `now` is the round, and a consultation happens
-        within one robot's turn (no round passes while it waits), so it ends
-        after a number of asks, not at a deadline. The ask's own timeout is
-        long: only a hung robot leaves an ask unanswered (a dead one's token
-        goes, and its asks end then), and a short one would make the episode
-        depend on the machine's load."""
-        return cls(confirm_s=2, in_touch_s=50, supersede_window_s=0, ask_timeout_s=10.0, decide_deadline_s=1,
-                   max_asks=6, backoff_s=(0.001, 0.05))
-
-
-class Consultation:
-    """The timing of one decision (a member's proposal until it is served,
-    the deadline passes or its asks are used up), on the clock given as `now`."""
-
-    def __init__(self, timing: Timing, now: float):
-        self.deadline = now + timing.decide_deadline_s
-        self._wait, self._max = timing.backoff_s
-        self._max_asks = timing.max_asks
-        self.asks = 0
-
-    def open(self, now: float) -> bool:
-        """Whether another ask may go out (each call counts one)."""
-        self.asks += 1
-        return now < self.deadline and (self._max_asks is None or self.asks <= self._max_asks)
-
-    def backoff(self) -> float:
-        """How long to wait before the next ask (doubling each time)."""
-        wait = self._wait
-        self._wait = min(self._max, wait * 2)
-        return wait
+# The timing rules live in camon.team.timing; they are the leadership's, so importable from here too.
+__all__ = ["CHAIN_MAX", "Consultation", "Leadership", "Timing"]
 
 
 class Leadership:
@@ -137,6 +88,9 @@ class Leadership:
         # A grant not yet confirmed by its grantee's claim: (epoch, grantee, when).
         self.granted: tuple[int, int, float] | None = None
         self.known: GlobalState | None = None  # the newest S_g seen in a claim or grant
+        # S_g as this robot's own decisions see it: the last claim, answer or
+        # grant it took in (what `TeamRuntime.state` reads and writes).
+        self.seen: GlobalState | None = None
         self.silence: tuple[int, float] | None = None  # (unanswered asks in a row, since when)
         self.claim_at: float | None = None  # when the last claim was accepted (`now` of on_claim)
 
@@ -168,7 +122,9 @@ class Leadership:
         self.known = state
         self.granted = None
         self.silence = None
-        return self.current_claim()
+        claim = self.current_claim()
+        assert claim is not None  # this robot leads now
+        return claim
 
     def lead_at(self, epoch: int, state: GlobalState) -> Claim:
         """Lead from the start (the fixed leader)."""
@@ -181,7 +137,8 @@ class Leadership:
         again when a robot rejoins that may have missed the newer claims."""
         if not (self.leading and self.holder == self.me):
             return None
-        return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state, why=self.why)
+        return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state,
+                     why=self.why)  # type: ignore[arg-type]  # one of Claim's reasons, set by _lead
 
     def claim_problem(self, claim: Claim, alive: set[int], now: float | None = None) -> str | None:
         """Why a claim must change nothing (None: it may). Reasons are short
@@ -251,7 +208,7 @@ class Leadership:
         """A claim in my name that I did not make: lead above it, so the team
         is never left with a holder that does not serve."""
         self.epoch = max(self.epoch, claim.epoch)
-        base = self.state if self.leading else (self.known or self.handed or GlobalState())
+        base = (self.state if self.leading else None) or self.known or self.handed or GlobalState()
         state = merge_status(base, status, self.goals)
         chain = [*self.chain, self.holder] if self.holder not in (None, self.me) else list(self.chain)
         return self._lead(self._mine_above(self.epoch), state, chain, why)
@@ -327,8 +284,8 @@ class Leadership:
     def on_reply(self, reply: AskReply) -> Claim | None:
         """The asker takes the lead granted by a reply (unless a newer epoch
         was seen meanwhile, then the grant is stale and ignored, or its state
-        breaks the invariants)."""
-        if reply.kind != "grant" or reply.state is None or reply.epoch <= self.epoch:
+        breaks the invariants, or it holds no response)."""
+        if reply.kind != "grant" or reply.state is None or reply.response is None or reply.epoch <= self.epoch:
             return None
         if reply.epoch % max(1, self.team_size) != self.me % max(1, self.team_size):
             return None

@@ -121,7 +121,7 @@ def apply_coordination(state: GlobalState, ctx: LeaderContext, c: Coordination) 
         del locks[g]
     for g in c.response.locks:
         locks[g] = ctx.asker
-    targets = {ctx.asker: c.response.action}
+    targets: dict[int, int | None] = {ctx.asker: c.response.action}
     for d in c.others:
         if d.interrupt:
             for g in [g for g, rid in locks.items() if rid == d.robot]:

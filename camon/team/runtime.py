@@ -1,11 +1,13 @@
-"""A robot's team side over the bus: the organizations (camon, fixed-leader,
-broadcast, independent), the leader role and its queryable, interrupts,
-claims and telemetry. The robot's loop (camon.robot.agent) sees only the `Team`
-interface; this module never touches the simulator.
+"""A robot's team side over the bus: what the robot knows of its team (S_g as
+last seen, finds, sightings, who is alive), the leader role (its queryable,
+its claims and interrupts) and telemetry. How the team decides is its
+organization's (`camon.team.organization`), chosen once; the robot's loop
+(camon.robot.agent) sees only the `Team` interface; this module never touches
+the simulator.
 
 Everything runs on the process's one asyncio loop: the robot's loop awaits
-`decide`; the bus runs the handlers of `leader/ask/*`, `agent/<id>/ask/*` and
-`agent/<id>/status/*` as tasks; claims, interrupts and teammates' liveliness
+`decide`; the bus runs the handlers of `leader/ask/*` and `agent/<id>/ask/*`
+as tasks; claims, interrupts and teammates' liveliness
 are handled as they arrive, in their order of arrival. The leadership state
 machine is only ever called between awaits, so it needs no lock. Time comes
 from `clock` and every timing rule is the state machine's (`Timing`,
@@ -20,19 +22,20 @@ every run.
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 import msgspec
 
-from camon.bus import Bus, BusStats, Presence, Sample, Subscription
-from camon.planning import Planner, Turn
+from camon.bus import Bus, BusStats, Handle, Presence, Sample, Subscription
+from camon.planning import Decision, MemberContext, Planner, Proposal, Response, Turn
 from camon.protocol import (
-    SEARCHED,
+    AskReply,
+    AskRequest,
     Finding,
     GlobalState,
     Interrupt,
@@ -49,41 +52,37 @@ from camon.protocol import (
 )
 from camon.robot.agent import Agent
 from camon.robot.team_link import Assignment
-from camon.team.baselines import Baselines
-from camon.team.consult import Consultations
 from camon.team.leadership import Leadership, Timing
 from camon.team.merge import rooms_known_to, to_local_room
+from camon.team.organization import organization_for
 
 log = logging.getLogger("camon.runtime")
-BOOTSTRAP_WAIT_S = 30.0  # lockstep: how long the bootstrap waits for every robot's token
+T = TypeVar("T")
 
 
 @dataclass
 class RuntimeStats:
     asks: int = 0
     ask_log: list[tuple[float, float, str]] = field(default_factory=list)
-    fallbacks: Counter = field(default_factory=Counter)
-    malformed: Counter = field(default_factory=Counter)
-    refused: Counter = field(default_factory=Counter)
+    fallbacks: Counter[str] = field(default_factory=Counter)
     handoffs: int = 0
     interrupts_sent: int = 0
-    interrupts_applied: int = 0
     recoveries: int = 0
     claims: int = 0
-    dropped: Counter = field(default_factory=Counter)  # team messages refused, by reason
+    # Team messages refused, by reason ("malformed_<kind>" for one that does not decode).
+    dropped: Counter[str] = field(default_factory=Counter)
     refutations: int = 0
     grants_taken_back: int = 0
     supersessions: int = 0
     foregone: int = 0  # decisions the leader could not have changed: not asked
 
 
-class TeamRuntime(Consultations, Baselines):
+class TeamRuntime:
     """The `Team` of one robot process."""
 
     def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
                  planner: Planner | None = None, clock: Callable[[], float] = time.monotonic,
                  timing: Timing | None = None, lockstep: bool = False, wire_since: BusStats | None = None):
-        self.org = Organization.parse(organization)
         # The bus's counts at the start of this episode: telemetry reports the
         # episode's own traffic, in a robot that serves episode after episode.
         self._wire_since = wire_since
@@ -101,39 +100,47 @@ class TeamRuntime(Consultations, Baselines):
         self._found_rounds: dict[str, int] = {}  # goal -> this robot's round when it first knew
         # Goals a teammate saw and goes for: goal -> (robot, where it saw it).
         self._sightings: dict[str, tuple[int, tuple[float, float] | None]] = {}
-        self._state: GlobalState | None = None  # the last S_g seen (claims, grants)
-        self._leader_q = None
-        self._closed = False
+        self.closed = False
         self._pending_interrupt: Interrupt | None = None
         self._reported = 0
         self._llm_reported = 0
         self._turns_reported = 0
         self._watched: set[int] = set()
-        self._subs: list[Subscription] = []
-        self._handles: list = []
-        if self.org == Organization.FIXED_LEADER and robot == 0:
-            self.lead.lead_at(1, GlobalState())
+        self._subs: list[Subscription[Any]] = []
+        self._handles: list[Handle] = []
+        # How this team decides: chosen here, once.
+        self.organization = organization_for(organization, self)
+
+    @property
+    def state(self) -> GlobalState | None:
+        """S_g as this robot last saw it (claims, answers, grants); held by
+        the leadership with the S_g it leads with and hands over."""
+        return self.lead.seen
+
+    @state.setter
+    def state(self, state: GlobalState | None) -> None:
+        self.lead.seen = state
+
+    @property
+    def org(self) -> Organization:
+        return self.organization.name
 
     def start(self) -> None:
         """Declare the team's keys and start listening (inside the loop)."""
-        if self.org == Organization.INDEPENDENT:
+        if not self.organization.on_the_bus:
             return
         bus = self.bus
-        self._listen(bus.watch("alive/agent/*"), self._on_alive)
-        self._handles += [bus.serve(TeamKeys.status(self.me, "*"), self._serve_status, "status"),
-                          bus.serve(TeamKeys.ask(self.me, "*"), self._serve_direct, "direct_ask")]
-        if self.org == Organization.CAMON:
-            self._listen(bus.subscribe(TeamKeys.CLAIMS, "claim"), self._on_claim)
-            self._listen(bus.subscribe(TeamKeys.interrupt(self.me, "*"), "interrupt"), self._on_interrupt)
-            self._listen(bus.subscribe(TeamKeys.FINDINGS, "finding"), self._on_finding)
+        self.listen(bus.watch("alive/agent/*"), self._on_alive)
+        self._handles.append(bus.serve(TeamKeys.ask(self.me, "*"), self._serve_direct, "direct_ask"))
+        self.organization.start()
 
-    def _listen(self, sub: Subscription, handler: Callable) -> None:
-        def handle(item) -> None:
+    def listen(self, sub: Subscription[T], handler: Callable[[T], None]) -> None:
+        def handle(item: T) -> None:
             try:
                 handler(item)
             except Exception:  # one bad message must not stop the listening
                 self.stats.dropped["handler_error"] += 1
-                log.exception("handling %s failed", item[0])
+                log.exception("handling %s failed", getattr(item, "key", item))
 
         self._subs.append(sub)
         sub.handle_with(handle)
@@ -146,7 +153,7 @@ class TeamRuntime(Consultations, Baselines):
     def found(self) -> set[str]:
         return self._found
 
-    def _know_found(self, goals) -> None:
+    def know_found(self, goals: Iterable[str]) -> None:
         """Goals found by the team, from whichever message told this robot first."""
         new = set(goals) - self._found
         if not new:
@@ -163,7 +170,7 @@ class TeamRuntime(Consultations, Baselines):
         return {g: rid for g, (rid, _) in self._sightings.items() if rid in alive and g not in self._found}
 
     def others(self) -> list[RobotRecord]:
-        st = self._state
+        st = self.state
         held: dict[int, list[str]] = {}
         for g, rid in (st.locks if st is not None else []):
             held.setdefault(rid, []).append(g)
@@ -175,7 +182,8 @@ class TeamRuntime(Consultations, Baselines):
         alive = self.alive()
         # Targets in this robot's own room ids, where it knows the room.
         return [RobotRecord(id=rid, position=robots[rid].position if rid in robots else (0.0, 0.0),
-                            target=to_local_room(st, self.me, robots[rid].target) if rid in robots else None,
+                            target=to_local_room(st, self.me, robots[rid].target) if st is not None and rid in robots
+                            else None,
                             locks=sorted(held.get(rid, [])),
                             alive=robots[rid].alive if rid in robots else rid in alive)
                 for rid in sorted(set(robots) | set(held)) if rid != self.me]
@@ -183,7 +191,7 @@ class TeamRuntime(Consultations, Baselines):
     def rooms(self) -> list[RoomRecord]:
         """The team's record of each room this robot knows, in its own ids:
         how much of it the team has seen, and what."""
-        st = self._state
+        st = self.state
         if st is None:
             return []
         team = {r.id: r for r in st.rooms}
@@ -196,14 +204,14 @@ class TeamRuntime(Consultations, Baselines):
 
     def unknown_rooms(self) -> list[RoomRecord]:
         """The team's rooms this robot has no alias for, as S_g holds them."""
-        st = self._state
+        st = self.state
         if st is None:
             return []
         mine = rooms_known_to(st, self.me)
         return [r for r in st.rooms if r.id not in mine]
 
     def report_found(self, agent: Agent, category: str) -> None:
-        self._know_found([category])
+        self.know_found([category])
         self._tell(Finding(robot=self.me, category=category, kind="found", round=agent.step))
 
     def report_sighting(self, agent: Agent, category: str, position: tuple[float, float] | None,
@@ -213,27 +221,25 @@ class TeamRuntime(Consultations, Baselines):
                            round=agent.step, position=position))
 
     def _tell(self, finding: Finding) -> None:
-        # CAMON only: the paper's baselines learn what the team found the way
-        # they always did (the fixed leader's answers, a broadcast round).
-        if self.org == Organization.CAMON and not self._closed:
+        if self.organization.shares_findings and not self.closed:
             self.bus.put(TeamKeys.finding(self.me), encode(finding), "finding")
 
-    def _on_finding(self, s: Sample) -> None:
+    def on_finding(self, s: Sample) -> None:
         try:
             f = decode(s.payload, Finding)
         except MalformedMessage:
-            self.stats.malformed["finding"] += 1
+            self.drop("malformed_finding", "a finding on %s that does not decode", s.key)
             return
         if TeamKeys.sender(s.key) != f.robot:
-            self._drop("finding_not_from_sender", "finding for robot %s on %s", f.robot, s.key)
+            self.drop("finding_not_from_sender", "finding for robot %s on %s", f.robot, s.key)
             return
         if f.robot == self.me:
             return  # our own, back from the bus
         if not 0 <= f.robot < self.agents or f.category not in self.goals:
-            self._drop("finding_foreign", "finding of %s by robot %s", f.category, f.robot)
+            self.drop("finding_foreign", "finding of %s by robot %s", f.category, f.robot)
             return
         if f.kind == "found":
-            self._know_found([f.category])
+            self.know_found([f.category])
         elif f.kind == "sighted" and f.category not in self._found:
             self._sightings[f.category] = (f.robot, f.position)
         elif f.kind == "gave_up" and self._sightings.get(f.category, (None,))[0] == f.robot:
@@ -276,37 +282,20 @@ class TeamRuntime(Consultations, Baselines):
     # ------------------------------------------------------------- bootstrap
 
     async def maybe_bootstrap(self) -> None:
-        """The lowest live robot takes the lead with its own status: S_g
-        learns every other robot's from its first ask, which it sends anyway.
-        (Collecting every status first cost a get and a reply per robot, 8 of
-        a 6-robot episode's 39 messages, and the asks carried the same
-        states a few rounds later.)"""
-        if self.org != Organization.CAMON or self.lead.epoch > 0:
-            return
-        if not self.lead.is_bootstrapper(self.alive()):
-            return
-        if self.lockstep:
-            # Who is the lowest live robot must not depend on who was up in
-            # time. A robot missing for this long is not coming.
-            loop = asyncio.get_running_loop()
-            until = loop.time() + BOOTSTRAP_WAIT_S
-            while len(self.alive()) < self.agents and loop.time() < until:
-                await asyncio.sleep(0.05)
-        claim = self.lead.bootstrap([self.status()], self.alive())
-        if claim is not None:
-            log.info("robot %d leads at epoch %d (bootstrap)", self.me, claim.epoch)
-            self._became_leader(claim)
+        """The start of an episode, for an organization whose leader is
+        elected (camon's bootstrap)."""
+        await self.organization.bootstrap()
 
     # ------------------------------------------------------------- deciding
 
-    async def decide(self, agent: Agent, ctx, proposal) -> Assignment:
+    async def decide(self, agent: Agent, ctx: MemberContext, proposal: Decision[Proposal]) -> Assignment:
         p = proposal.value
-        if self.org == Organization.INDEPENDENT:
+        if not self.organization.on_the_bus:
             return Assignment(p.action, list(p.locks), "self", p.thoughts)
         # The proposal is part of the conversation H_i, as the leader's answer is.
         agent.history.append(Turn(speaker=f"robot {self.me}", text=f"I propose room {p.action}, locking "
                                   f"{', '.join(p.locks) or 'nothing'}. {p.thoughts}".strip()))
-        if self.org == Organization.CAMON and self._foregone(ctx):
+        if self.organization.foregone(ctx):
             # Nothing for the leader to choose: its answer could only be the
             # proposal. Going ahead costs no message.
             self.stats.foregone += 1
@@ -318,68 +307,70 @@ class TeamRuntime(Consultations, Baselines):
         t0 = time.perf_counter()
         start = time.time()
         self.stats.asks += 1
+        decided: Assignment | None
         try:
-            if self.org == Organization.CAMON:
-                a, outcome = await self._decide_camon(ctx, p)
-            elif self.org == Organization.FIXED_LEADER:
-                a, outcome = await self._decide_fixed(ctx, p)
-            else:
-                a, outcome = await self._decide_broadcast(ctx, p)
+            decided, outcome = await self.organization.consult(ctx, p)
         except Exception:
             log.exception("decision failed")
-            a, outcome = None, "error"
-        if a is None:
+            decided, outcome = None, "error"
+        if decided is None:
             self.stats.fallbacks[outcome] += 1
-            a = Assignment(p.action, [g for g in p.locks if g not in self._found], "fallback", p.thoughts)
+            decided = Assignment(p.action, [g for g in p.locks if g not in self._found], "fallback", p.thoughts)
         self.stats.ask_log.append((start, (time.perf_counter() - t0) * 1000, outcome))
-        agent.history.append(_turn(self.me, a))
-        return a
+        agent.history.append(_turn(self.me, decided))
+        return decided
 
-    def _foregone(self, ctx) -> bool:
-        """A member's proposal the leader can only support: its one option,
-        and no room of the team's state it could be sent to instead (one it
-        has no id for, not yet searched), as far as the last claim says."""
-        if self.lead.leading or self.lead.holder is None or len(ctx.options) != 1:
-            return False
-        return not any(r.explored < SEARCHED for r in self.unknown_rooms())
-
-    def _assignment(self, response, state: GlobalState | None) -> Assignment:
+    def assignment(self, response: Response, state: GlobalState | None) -> Assignment:
         if state is not None:
-            self._state = state
-            self._know_found(state.found)
+            self.state = state
+            self.know_found(state.found)
         return Assignment(response.action, [g for g in response.locks if g not in self._found], "leader",
-                          response.thoughts, point=response.point)
+                          response.thoughts, point=response.point)  # type: ignore[arg-type]  # optional there too
 
     # ------------------------------------------------------------- listening
 
-    async def _serve_status(self, key: str, payload: bytes) -> tuple[bool, bytes]:
-        return True, encode(self.status())
+    def decode_ask(self, key: str, payload: bytes) -> AskRequest | AskReply:
+        """The ask, or the error to answer with. The asker is the one the key
+        names (under access control, the only one who may ask on it)."""
+        try:
+            req = decode(payload, AskRequest)
+        except MalformedMessage as e:
+            self.drop("malformed_ask", "an ask on %s that does not decode", key)
+            return AskReply(kind="error", reason=f"malformed request: {e}")
+        if TeamKeys.sender(key) != req.asker:
+            self.drop("ask_not_from_asker", "ask for robot %s on %s", req.asker, key)
+            return AskReply(kind="error", reason=f"an ask on {key} must come from the robot it names")
+        return req
 
-    def _on_interrupt(self, s: Sample) -> None:
+    async def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes | None]:
+        req = self.decode_ask(key, payload)
+        if isinstance(req, AskReply):
+            return False, encode(req)
+        return await self.organization.serve_direct(req)
+
+    def on_interrupt(self, s: Sample) -> None:
         try:
             it = decode(s.payload, Interrupt)
         except MalformedMessage:
-            self.stats.malformed["interrupt"] += 1
+            self.drop("malformed_interrupt", "an interrupt on %s that does not decode", s.key)
             return
         if TeamKeys.sender(s.key) != it.by:
-            self._drop("interrupt_not_from_sender", "interrupt by robot %s on %s", it.by, s.key)
+            self.drop("interrupt_not_from_sender", "interrupt by robot %s on %s", it.by, s.key)
             return
         if self.lead.on_interrupt(it):
             self._pending_interrupt = it  # applied by the robot's loop, between steps
 
-    def _drop(self, reason: str, what: str, *args) -> None:
+    def drop(self, reason: str, what: str, *args: object) -> None:
         self.stats.dropped[reason] += 1
         n = self.stats.dropped[reason]
         if n <= 3 or n % 100 == 0:  # logged, but a flood does not flood the log
             log.warning("dropped (%s, %d so far): " + what, reason, n, *args)
 
     def apply_pending(self, agent: Agent) -> None:
-        if self.org == Organization.CAMON:
-            self.tick()
+        self.organization.between_steps()
         it, self._pending_interrupt = self._pending_interrupt, None
         if it is None:
             return
-        self.stats.interrupts_applied += 1
         agent.assign(it.local_room, it.point, [g for g in it.locks if g not in self._found])
         agent.history.append(Turn(speaker="leader", text=f"Robot {self.me}: {it.thoughts or 'new target'}"))
 
@@ -395,7 +386,7 @@ class TeamRuntime(Consultations, Baselines):
         self._turns_reported = len(agent.history)
         s = self.stats
         return Telemetry(robot=self.me, t=time.time(), step=agent.step, x=agent.pose[0], y=agent.pose[1],
-                         organization=self.org.value, holder=self.lead.holder, epoch=self.lead.epoch,
+                         organization=self.organization.name.value, holder=self.lead.holder, epoch=self.lead.epoch,
                          leading=self.lead.leading, locks=list(agent.locks),
                          found=sorted(self._found | agent.my_found), target=agent.target_room, asks=s.asks,
                          found_rounds=dict(self._found_rounds),
@@ -405,19 +396,19 @@ class TeamRuntime(Consultations, Baselines):
                          turns_new=turns, handoffs=s.handoffs, recoveries=s.recoveries,
                          interrupts_sent=s.interrupts_sent, supersessions=s.supersessions,
                          refutations=s.refutations, grants_taken_back=s.grants_taken_back, foregone=s.foregone,
-                         dropped=dict(s.dropped) | {f"malformed_{k}": n for k, n in s.malformed.items()},
+                         dropped=dict(s.dropped),
                          llm=self.planner.tokens.snapshot())
 
     def violations(self) -> tuple[int, int]:
-        return lock_violations(self._state) if self._state is not None else (0, 0)
+        return lock_violations(self.state) if self.state is not None else (0, 0)
 
     def close(self) -> None:
-        self._closed = True
+        self.closed = True
         for sub in self._subs:
             sub.close()
         for h in self._handles:
             h.close()
-        self._step_down()
+        self.organization.close()
 
 
 def _turn(me: int, a: Assignment) -> Turn:

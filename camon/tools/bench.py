@@ -109,8 +109,12 @@ async def _served(session, team: str, robots: int, seed: int, total: int, warmup
     finally:
         bus.close()
 
+
+
 def bench_sim(robot_counts: list[int], seed: int, rounds: int, width: int, height: int, out=sys.stderr,
               record: bool = False) -> list[dict]:
+    from camon.tools.benchworld import raw_render_rate
+
     rows = []
     for n in robot_counts:
         print(f"bench sim: {n} robot(s), {rounds} rounds at {width}x{height} ...", file=out, flush=True)
@@ -308,36 +312,3 @@ def print_comm_rows(rows: list[dict], as_json: bool) -> None:
     print("a consultation's messages: the request, the replies and the handoff's claim (the one-time bootstrap "
           "left out); interrupts are the leader's directives to other robots; a remote consultation is one that "
           "went to another robot (a leader deciding for itself sends nothing)")
-
-
-def inprocess(*args: str) -> str:
-    """The stdout of `python -m sim_server.inprocess ARGS` (the bare world,
-    in a process of its own: `camon` does not import the simulator)."""
-    import subprocess
-
-    r = subprocess.run([sys.executable, "-m", "sim_server.inprocess", *args], capture_output=True, text=True)
-    if r.returncode != 0:
-        raise RuntimeError(f"sim_server.inprocess {' '.join(args)} failed: {r.stderr.strip()[-2000:]}")
-    return r.stdout.strip().splitlines()[-1]
-
-
-def raw_render_rate(robots: int, seed: int, rounds: int, width: int, height: int) -> float:
-    """Robot-steps per second of the bare in-process render loop of the same
-    scene: each round renders every robot's camera, nothing else."""
-    return float(inprocess("raw-render", "--robots", str(robots), "--seed", str(seed), "--rounds", str(rounds),
-                           "--width", str(width), "--height", str(height)))
-
-
-def bench_motion(seeds: list[int], max_steps: int = 400, out=sys.stderr) -> list[dict]:
-    print(f"bench motion: in-process episodes of seeds {seeds} ...", file=out, flush=True)
-    return json.loads(inprocess("bench-motion", "--seeds", ",".join(map(str, seeds)), "--max-steps", str(max_steps)))
-
-
-def bench_perception(seeds: list[int], out=sys.stderr) -> list[dict]:
-    print(f"bench perception: the tours of seeds {seeds} ...", file=out, flush=True)
-    return json.loads(inprocess("bench-perception", "--seeds", ",".join(map(str, seeds))))
-
-
-def bench_houses(seeds: list[int], out=sys.stderr) -> list[dict]:
-    print(f"bench houses: generating the houses of seeds {seeds[0]}..{seeds[-1]} ...", file=out, flush=True)
-    return json.loads(inprocess("bench-houses", "--seeds", ",".join(map(str, seeds))))

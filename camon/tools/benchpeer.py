@@ -79,8 +79,9 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
     bus.token(TeamKeys.alive_agent(rid))
     planner = Planner(robot=rid)
     rt = TeamRuntime(bus, rid, goals, agents, "camon", planner)
-    rt.status = lambda: Status(robot=rid, record=RobotRecord(id=rid, position=(1.0 * rid, 0.0)), rooms=rooms,
-                               steps=1, max_steps=100)
+    # A robot with fixed rooms.
+    rt.status = lambda: Status(robot=rid, record=RobotRecord(id=rid, position=(1.0 * rid, 0.0)),  # type: ignore[method-assign]
+                               rooms=rooms, steps=1, max_steps=100)
     rt.start()
     deadline = time.monotonic() + 20
     while len(rt.alive()) < agents and time.monotonic() < deadline:
@@ -88,7 +89,7 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
     if rid == 0 and not rejoin:
         await rt.maybe_bootstrap()
     scratch = _Scratch()
-    rtts = []
+    rtts: list[float] = []
     end = time.monotonic() + seconds
     while len(rtts) < asks and time.monotonic() < end:
         if rt.lead.leading or rt.lead.holder is None:
@@ -101,7 +102,7 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
                             robots=[RobotRecord(id=rid)], options=options)
         proposal = await planner.propose(ctx)
         t0 = time.perf_counter()
-        a = await rt.decide(scratch, ctx, proposal)
+        a = await rt.decide(scratch, ctx, proposal)  # type: ignore[arg-type]  # the parts of an Agent it reads
         if a.source == "leader":
             rtts.append((time.perf_counter() - t0) * 1000)
         if announce and a.source != "fallback":

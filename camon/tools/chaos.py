@@ -67,8 +67,7 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     )
 
     holder = watch.holder()
-    with watch.lock:
-        top = max((c.epoch for _, c in watch.claims), default=0)
+    top = max((c.epoch for _, c in watch.claims), default=0)
     if ch.action in ("forge-reset", "forge-alive", "forge-garbage"):
         return await _forge_other(ch, watch, bus, cfg, entry)
     if ch.action == "forge-obs":
@@ -94,8 +93,7 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         entry["forged"] = []
         for c in claims:
             data = encode(c)
-            with watch.lock:
-                watch.forged.add(data)
+            watch.forged.add(data)
             # On the key of the robot it names: without access control nothing
             # on the transport stops it; the claim's own checks must.
             bus.put(TeamKeys.claim(c.holder), data, "forged_claim")
@@ -104,7 +102,7 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         req = AskRequest(asker=victim, epoch_seen=top, proposal=Proposal(locks=[], action=0),
                          status=Status(robot=victim, record=RobotRecord(id=victim)),
                          options=[Option(room=0, type="unknown")])
-        kinds = []
+        kinds: list[str] = []
         for r in await bus.request(TeamKeys.leader_ask(victim), encode(req), "forged_ask", timeout=2.0):
             try:
                 kinds.append(decode(r.payload, AskReply).kind)

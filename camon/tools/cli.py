@@ -6,10 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from agent_process.config import add_team_args, positive_int
 from camon import __version__
 from camon.bus.zconf import add_zenoh_args, config_from_args
 from camon.protocol import HOUSE_SIZES, Organization
-from camon.tools.proc import add_team_args, positive_int
 
 
 def _int_list(text: str) -> list[int]:
@@ -233,8 +233,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _router(args) -> int:
+    from camon.bus.process import stop_on_signals
     from camon.bus.zconf import ConfigError
-    from camon.tools.proc import stop_on_signals
     from camon.tools.router import run_router
 
     if not args.listen and not args.config:
@@ -250,8 +250,8 @@ def _router(args) -> int:
 
 
 def _eval(args) -> int:
+    from camon.bus.process import stop_on_signals
     from camon.tools.evaluate import EvalConfig, run_eval
-    from camon.tools.proc import stop_on_signals
 
     cfg = EvalConfig(organizations=[o.strip() for o in args.organizations.split(",") if o.strip()],
                      agents=args.agents, seeds=args.seeds, out=args.out, goals=args.goals, max_steps=args.max_steps,
@@ -303,14 +303,9 @@ def _dashboard(args) -> int:
 
 
 def _solo(args) -> int:
-    """`camon solo` runs in a process of its own, with the simulator's world in it."""
-    import subprocess
+    from camon.tools.solo import solo_command
 
-    argv = ["solo", "--seeds", ",".join(map(str, args.seeds)), "--agents", str(args.agents), "--goals",
-            str(args.goals), "--house", args.house, "--max-steps", str(args.max_steps), "--explorers", args.explorers]
-    if args.json:
-        argv += ["--json", args.json]
-    return subprocess.call([sys.executable, "-m", "sim_server.inprocess", *argv])
+    return solo_command(args)
 
 
 def _llm_check(args) -> int:
@@ -330,8 +325,8 @@ def _llm_check(args) -> int:
 
 
 def _run(args) -> int:
+    from camon.bus.process import stop_on_signals
     from camon.tools.launcher import RunConfig, RunError, in_process_check, run_episode, run_in_process
-    from camon.tools.proc import stop_on_signals
     from camon.tools.report import format_table, write_json
 
     cfg = RunConfig(agents=args.agents, seed=args.seed, goals=args.goals, max_steps=args.max_steps, house=args.house,
@@ -361,7 +356,7 @@ def _run(args) -> int:
 
 
 def _bench(args) -> int:
-    from camon.tools import bench
+    from camon.tools import bench, benchworld
 
     if args.bench == "sim":
         if args.rounds < 10:
@@ -412,15 +407,15 @@ def _bench(args) -> int:
             print(f"wrote {benchprompt.plot(rows, args.plot)}", file=sys.stderr)
         return 0
     if args.bench == "motion":
-        rows = bench.bench_motion(args.seeds, args.max_steps)
+        rows = benchworld.bench_motion(args.seeds, args.max_steps)
         bench.print_ms_rows(rows, args.json, targets={("motion_step_ms", "p50"): 15.0})
         return 0
     if args.bench == "houses":
-        rows = bench.bench_houses(args.seeds)
+        rows = benchworld.bench_houses(args.seeds)
         bench.print_ms_rows(rows, args.json)
         return 0
     if args.bench == "perception":
-        rows = bench.bench_perception(args.seeds)
+        rows = benchworld.bench_perception(args.seeds)
         bench.print_ms_rows(rows, args.json, targets={("map_update_ms", "p50"): 10.0})
         return 0
     return 2

@@ -54,7 +54,8 @@ def run_on_cluster(cfg, todo: list[Key], on_result: Callable[[Key, dict], None],
         raise ClusterError("--cluster needs Ray: pip install 'camon-runtime[cluster]'") from e
     _reachable(cfg.cluster)
     try:
-        ray.init(address=cfg.cluster, logging_level="ERROR", log_to_driver=False, configure_logging=False)
+        ray.init(address=cfg.cluster, logging_level="ERROR", log_to_driver=False,  # type: ignore[arg-type]
+                 configure_logging=False)
     except Exception as e:  # Ray raises several kinds for an address nobody serves
         raise ClusterError(f"cannot join the Ray cluster at {cfg.cluster}: {e}") from e
     try:

@@ -2,8 +2,12 @@
 NEW OLD` compares result JSONs (a folder of them, or a .tar.xz archive of an
 evaluation's `episodes/`) file by file on what the robots did, and ignores
 what depends on the machine (wall times, latencies, timestamps, log
-folders) and figures the older files may not have (tokens). Exit 0 when every
-file present in both is the same, 1 otherwise; a change that claims to
+folders) and figures the older files may not have (tokens). With `--exact`
+the whole result is compared, and only what the machine decides is left
+out: wall times, latencies and timestamps, the log folder and team name, and
+the simulator's frames (published at 2 Hz of the wall clock) and the size of
+the telemetry (which carries latencies). Exit 0 when
+every file present in both is the same, 1 otherwise; a change that claims to
 leave episodes alone proves it with this, not by eye."""
 
 from __future__ import annotations
@@ -36,6 +40,30 @@ def episode_of(result: dict) -> dict:
     }
 
 
+# What the machine decides in a result JSON: everything else is the episode.
+MACHINE_CONFIG = ("team", "log_dir", "endpoint", "dashboard_port", "timeout_s")
+
+
+def exact_episode_of(result: dict) -> dict:
+    """The whole result but what depends on the machine (`--exact`)."""
+    r = json.loads(json.dumps(result))
+    r.pop("wall_s", None)
+    r.pop("version", None)  # the file format's, not the episode's
+    for k in MACHINE_CONFIG:
+        r.get("config", {}).pop(k, None)
+    comm = r.get("comm", {})
+    comm.pop("ask_latency_ms", None)
+    # An ask's entry is (wall time, latency, outcome, round): the last two are the episode's.
+    comm["ask_log"] = [e[2:] for e in comm.get("ask_log", [])]
+    for part in comm.get("wire", {}).values():
+        part.pop("frame", None)
+    # Telemetry carries its latencies and wall times: its size is the machine's too.
+    comm.get("wire", {}).get("bytes", {}).pop("telemetry", None)
+    for c in r.get("leaders", []):
+        c.pop("t", None)
+    return r
+
+
 def differences(a: dict, b: dict, path: str = "") -> list[str]:
     """Where two values differ, as paths."""
     if isinstance(a, dict) and isinstance(b, dict):
@@ -62,11 +90,16 @@ def load(where: str | Path) -> dict[str, dict]:
     return out
 
 
-def compare(new: dict[str, dict], old: dict[str, dict]) -> tuple[list[str], dict[str, list[str]]]:
+def compare(new: dict[str, dict], old: dict[str, dict],
+            exact: bool = False) -> tuple[list[str], dict[str, list[str]]]:
     """(names compared, name -> differences for those that differ)."""
     common = sorted(set(new) & set(old))
     diff = {}
     for n in common:
+        if exact:
+            if d := differences(exact_episode_of(new[n]), exact_episode_of(old[n])):
+                diff[n] = d
+            continue
         a, b = episode_of(new[n]), episode_of(old[n])
         # A count one of the files predates (foregone decisions, say) is not a difference.
         both = set(a["comm"]) & set(b["comm"])
@@ -80,13 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m camon.tools.compare", description=__doc__.split("\n\n")[0])
     p.add_argument("new", help="a folder of result JSONs or a .tar.xz of one")
     p.add_argument("old", help="the same, to compare with")
+    p.add_argument("--exact", action="store_true",
+                   help="the whole result, less wall times, latencies, timestamps and frames")
     args = p.parse_args(argv)
     try:
         new, old = load(args.new), load(args.old)
     except (OSError, tarfile.TarError, json.JSONDecodeError) as e:
         print(f"compare: {e}", file=sys.stderr)
         return 2
-    common, diff = compare(new, old)
+    common, diff = compare(new, old, exact=args.exact)
     for name, d in diff.items():
         print(f"{name}: {len(d)} difference(s): " + "; ".join(d[:5]))
     print(f"{len(common) - len(diff)} of {len(common)} episodes the same ({len(new)} new, {len(old)} old files)")

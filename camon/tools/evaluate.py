@@ -15,118 +15,41 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import statistics
 import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
-METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "collisions")
-GREEDY = "greedy"  # the row of the greedy explorer: each robot on its own, nothing on the wire
+from camon.tools.config import GREEDY, EvalConfig
+from camon.tools.evaltable import (  # noqa: F401 - the table's functions are camon eval's too
+    METRICS,
+    aggregate,
+    episode_name,
+    load_result,
+    markdown,
+    write_atomic,
+    write_table,
+)
 
 
-@dataclass
-class EvalConfig:
-    organizations: list[str]
-    agents: list[int]
-    seeds: list[int]
-    out: str
-    goals: int = 4
-    max_steps: int = 500
-    house: str = "medium"
-    greedy: bool = True
-    planner: str = "commonsense"
-    timeout_s: float | None = None
-    # The organization every other row is compared with, seed by seed; None:
-    # independent when it is evaluated, else no paired comparison.
-    baseline: str | None = None
-    cluster: str | None = None  # a Ray cluster's address: the episodes run there (camon.tools.cluster)
-    jobs: int = 1  # episodes at once on this machine
-    # A team's processes kept from seed to seed (launcher.Team): the same
-    # episodes without starting a simulator and its robots for each one.
-    keep_processes: bool = True
-    # Each team episode in one process over the in-process bus
-    # (`camon run --in-process`): the same results, several times faster.
-    in_process: bool = False
-    keep_logs: bool = False  # every episode's DIR/logs/<name>/, not only the failed ones'
-    record: bool = False  # DIR/recordings/<name>.mcap of each episode that failed or missed a goal
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def baseline_org(self) -> str | None:
-        if self.baseline is not None:
-            return self.baseline
-        return "independent" if "independent" in self.organizations else None
-
-    def validate(self) -> None:
-        from camon.protocol import Organization
-
-        bad = [o for o in self.organizations if o not in Organization.choices()]
-        if bad or not self.organizations:
-            raise ValueError(f"--organizations: unknown {bad or 'none given'}; choose from "
-                             f"{', '.join(Organization.choices())}")
-        if not self.agents or any(not 1 <= n <= 64 for n in self.agents):
-            raise ValueError(f"--agents: team sizes must be 1..64, got {self.agents}")
-        if not self.seeds:
-            raise ValueError("--seeds: no seeds given")
-        if not 1 <= self.jobs <= 64:
-            raise ValueError(f"--jobs must be 1..64, got {self.jobs}")
-        if self.jobs > 1 and self.cluster:
-            raise ValueError("--jobs is for this machine; with --cluster the cluster decides how many run at once")
-        if self.in_process and self.cluster:
-            raise ValueError("--in-process is for this machine; a cluster runs real episodes")
-        if self.record and (self.in_process or self.cluster):
-            raise ValueError("--record listens to this machine's processes: leave out --in-process and --cluster")
-        if not 1 <= self.goals <= 8 or self.max_steps < 1:
-            raise ValueError("--goals must be 1..8 and --max-steps positive")
-        if self.house not in ("small", "medium", "large"):
-            raise ValueError(f"--house must be small, medium or large, got {self.house!r}")
-        rows = [*self.organizations, *([GREEDY] if self.greedy else [])]
-        if self.baseline is not None and self.baseline not in rows:
-            raise ValueError(f"--baseline {self.baseline!r} is not among the rows evaluated ({', '.join(rows)})")
-
-    def episodes(self) -> list[tuple[str, int, int]]:
-        rows = [(o, n, s) for o in self.organizations for n in self.agents for s in self.seeds]
-        if self.greedy:
-            rows += [(GREEDY, n, s) for n in self.agents for s in self.seeds]
-        return rows
-
-
-def episode_name(org: str, agents: int, seed: int) -> str:
-    return f"{org}-{agents}r-seed{seed}"
-
-
-def _write_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
-def _load(path: Path) -> dict | None:
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    return d if isinstance(d, dict) and "metrics" in d and "error" not in d else None
-
-
-def _run_one(cfg: EvalConfig, org: str, n: int, seed: int, stop: threading.Event) -> dict:
-    if org == GREEDY:
-        from camon.tools.bench import inprocess
-
-        r = json.loads(inprocess("greedy", "--seed", str(seed), "--agents", str(n), "--goals", str(cfg.goals),
-                                 "--max-steps", str(cfg.max_steps), "--house", cfg.house))
-        return {"config": {"organization": GREEDY, "agents": n, "seed": seed, "goals": cfg.goals, "house": cfg.house,
-                           "max_steps": cfg.max_steps, "explorer": "greedy", "in_process": True},
-                "goals": r["goals"], "found": r["found"], "metrics": {**r["metrics"], "steps": r["steps"]},
-                "comm": {"messages": 0, "bytes": 0, "consultations": 0, "messages_per_consultation": None},
-                "wall_s": round(r["wall_s"], 2)}
+def _run_one(cfg: EvalConfig, row: str, n: int, seed: int, stop: threading.Event) -> dict:
+    from camon.tools.executor import isolated
     from camon.tools.launcher import run_episode, run_in_process
+    from camon.tools.solo import greedy_row
 
-    return (run_in_process if cfg.in_process else run_episode)(_run_config(cfg, org, n, seed), progress=False,
-                                                               stop=stop)
+    # A row is an organization, or the greedy explorer's row. Several jobs at
+    # once need a process each to use the cores; one job is a call.
+    if row == GREEDY:
+        if cfg.jobs > 1:
+            return isolated("greedy", {"seed": seed, "agents": n, "goals": cfg.goals, "max_steps": cfg.max_steps,
+                                       "house": cfg.house}, stop)
+        return greedy_row(seed=seed, agents=n, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house)
+    run = _run_config(cfg, row, n, seed)
+    if cfg.in_process:
+        return isolated("team", asdict(run), stop) if cfg.jobs > 1 else run_in_process(run, progress=False, stop=stop)
+    return run_episode(run, progress=False, stop=stop)
 
 
 def _run_config(cfg: EvalConfig, org: str, n: int, seed: int, logs: str | None = None):
@@ -187,8 +110,8 @@ def _batches(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner) -> list[
     for e in todo:
         groups.setdefault(e[:2], []).append(e)
     out = []
-    for (org, _), eps in groups.items():
-        size = 1 if org == GREEDY else KEPT_SEEDS
+    for (row, _), eps in groups.items():
+        size = 1 if row == GREEDY else KEPT_SEEDS
         out += [eps[i:i + size] for i in range(0, len(eps), size)]
     return out
 
@@ -259,8 +182,8 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
     eps.mkdir(parents=True, exist_ok=True)
     if cfg.record:
         (root / "recordings").mkdir(exist_ok=True)
-    _write_atomic(root / "config.json", asdict(cfg))
-    todo = [e for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None]
+    write_atomic(root / "config.json", asdict(cfg))
+    todo = [e for e in cfg.episodes() if load_result(eps / f"{episode_name(*e)}.json") is None]
     done_before = len(cfg.episodes()) - len(todo)
     console = Console(file=out, highlight=False)
     if done_before:
@@ -277,7 +200,7 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
             if not cfg.keep_logs and isinstance(res.get("config"), dict) and \
                     Path(str(res["config"].get("log_dir"))).parent == root / "logs":
                 res["config"]["log_dir"] = None  # its own or its kept team's: removed, as the result says
-            _write_atomic(eps / f"{name}.json", res)
+            write_atomic(eps / f"{name}.json", res)
             _drop_logs(cfg, name)
             if cfg.record and res["metrics"].get("success", 0) >= 1:
                 recording_of(cfg, name).unlink(missing_ok=True)  # only what went wrong is kept
@@ -292,7 +215,7 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
             failed += 1
             name = episode_name(*key)
             logs = log_dir_of(cfg, logs_name or name)
-            _write_atomic(eps / f"{name}.json", {"error": f"{type(e).__name__}: {e}", "organization": key[0],
+            write_atomic(eps / f"{name}.json", {"error": f"{type(e).__name__}: {e}", "organization": key[0],
                                                  "agents": key[1], "seed": key[2],
                                                  "log_dir": str(logs) if logs.exists() else None})
             where = f"; its logs: {logs}" if logs.exists() else ""
@@ -317,7 +240,7 @@ def run_eval(cfg: EvalConfig, stop: threading.Event | None = None, out=sys.stder
     if not cfg.keep_logs:
         _sweep_logs(cfg)
     table = write_table(cfg)
-    missing = sum(1 for e in cfg.episodes() if _load(eps / f"{episode_name(*e)}.json") is None)
+    missing = sum(1 for e in cfg.episodes() if load_result(eps / f"{episode_name(*e)}.json") is None)
     table["missing"] = missing
     if stop.is_set() and missing:
         console.print(f"camon eval: interrupted with {missing} episodes to go; run the same command to resume")
@@ -352,237 +275,3 @@ def _run_concurrently(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner,
         for f in futures:
             if not f.cancelled() and f.exception() is not None:
                 raise f.exception()
-
-
-def _mean_sd(xs: list[float]) -> tuple[float | None, float | None]:
-    if not xs:
-        return None, None
-    return statistics.fmean(xs), (statistics.stdev(xs) if len(xs) > 1 else 0.0)
-
-
-def _by_seed(cfg: EvalConfig, org: str, n: int) -> tuple[list[int], dict[str, dict[int, float]]]:
-    """The seeds with a result, and each figure's value by seed (a metric an
-    older result file lacks is absent for that seed, never a zero)."""
-    eps = Path(cfg.out) / "episodes"
-    got = [(s, r) for s in cfg.seeds if (r := _load(eps / f"{episode_name(org, n, s)}.json")) is not None]
-    series: dict[str, dict[int, float]] = {
-        k: {s: float(r["metrics"][k]) for s, r in got if k in r["metrics"]} for k in (*METRICS, "steps")}
-    series["messages"] = {s: float(r["comm"].get("messages", 0)) for s, r in got}
-    series["messages_per_consultation"] = {s: float(r["comm"]["messages_per_consultation"]) for s, r in got
-                                           if r["comm"].get("messages_per_consultation") is not None}
-    # Language-model cost (prompt and answer tokens, o200k_base); older results have none.
-    series["tokens"] = {s: float(r["llm"]["tokens"]) for s, r in got if r.get("llm")}
-    series["tokens_per_decision"] = {s: float(r["llm"]["tokens_per_decision"]) for s, r in got
-                                     if r.get("llm") and r["llm"].get("tokens_per_decision") is not None}
-    series["llm_calls"] = {s: float(r["llm"]["calls"]) for s, r in got if r.get("llm")}
-    series["wall_s"] = {s: float(r.get("wall_s", 0.0)) for s, r in got}
-    series["in_process"] = {s: float(bool(r.get("config", {}).get("in_process"))) for s, r in got}
-    return [s for s, _ in got], series
-
-
-def aggregate(cfg: EvalConfig) -> list[dict]:
-    """One row per organization and team size from the episode files; with a
-    baseline, each other row's paired differences against it (`paired`)."""
-    from camon.tools.paired import PAIRED_METRICS, paired
-
-    rows = []
-    data = {}
-    for org in [*cfg.organizations, *([GREEDY] if cfg.greedy else [])]:
-        for n in cfg.agents:
-            seeds, series = data[(org, n)] = _by_seed(cfg, org, n)
-            row = {"organization": org, "agents": n, "episodes": len(seeds), "seeds": seeds}
-            for k, by_seed in series.items():
-                m, sd = _mean_sd(list(by_seed.values()))
-                row[k] = None if m is None else round(m, 4)
-                row[f"{k}_sd"] = None if sd is None else round(sd, 4)
-            rows.append(row)
-    base = cfg.baseline_org
-    for row in rows:
-        if base is None or row["organization"] == base or (base, row["agents"]) not in data:
-            continue
-        mine, theirs = data[(row["organization"], row["agents"])][1], data[(base, row["agents"])][1]
-        row["paired"] = {}
-        for k in PAIRED_METRICS:
-            common = sorted(set(mine.get(k, {})) & set(theirs.get(k, {})))
-            if common:
-                c = paired([mine[k][s] for s in common], [theirs[k][s] for s in common])
-                row["paired"][k] = c.as_dict()
-    return rows
-
-
-def write_table(cfg: EvalConfig) -> dict:
-    root = Path(cfg.out)
-    rows = aggregate(cfg)
-    table = {"config": asdict(cfg), "baseline": cfg.baseline_org, "rows": rows}
-    _write_atomic(root / "table.json", table)
-    (root / "table.md").write_text(markdown(rows, cfg))
-    table["plots"] = plot(rows, cfg, root)
-    return table
-
-
-def _cell(row: dict, k: str, digits: int) -> str:
-    if row.get(k) is None:
-        return "-"
-    return f"{row[k]:.{digits}f} ± {row[f'{k}_sd']:.{digits}f}"
-
-
-def markdown(rows: list[dict], cfg: EvalConfig) -> str:
-    lines = [f"# camon eval: {len(cfg.seeds)} seeds, {cfg.house} houses, {cfg.goals} goals, {cfg.max_steps} steps, "
-             f"planner {cfg.planner}", "",
-             "Mean ± standard deviation over seeds. `greedy`: the greedy frontier explorer, each robot on its "
-             "own with nothing on the wire (in process).", "",
-             "Metrics as defined in docs/metrics.md: PPL counts the whole path, PPL (MultiON) the path up to "
-             "the last find; makespan is in rounds, time SPL = success * T* / max(T*, makespan); collisions: "
-             "the team's bumps an episode (walls, furniture, teammates); tokens: the language-model prompt and "
-             "answer tokens of an episode (o200k_base, every planner call; docs/models.md), and per decision "
-             "(a robot's proposal).", "",
-             *_in_process_line(rows),
-             "| organization | robots | episodes | success | progress | SPL | PPL | PPL (MultiON) | makespan | "
-             "time SPL | messages | msgs/consultation | collisions | tokens | tokens/decision |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['organization']} | {r['agents']} | {r['episodes']} | {_cell(r, 'success', 3)} | "
-                     f"{_cell(r, 'progress', 3)} | {_cell(r, 'spl', 3)} | {_cell(r, 'ppl', 3)} | "
-                     f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
-                     f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} | "
-                     f"{_cell(r, 'collisions', 1)} | {_cell(r, 'tokens', 0)} | {_cell(r, 'tokens_per_decision', 0)} |")
-    return "\n".join(lines + paired_markdown(rows, cfg)) + "\n"
-
-
-def _in_process_line(rows: list[dict]) -> list[str]:
-    """Which team rows ran in one process (`--in-process`), which gives the
-    real runs' results: said, so that a reader knows what ran how."""
-    mixed = [f"{r['organization']} {r['agents']} robots ({round(r['in_process'] * r['episodes'])} of "
-             f"{r['episodes']})" for r in rows if r["organization"] != GREEDY and r.get("in_process")]
-    if not mixed:
-        return []
-    return [f"Team episodes run in one process over the in-process bus (`--in-process`, the same results as a "
-            f"real `camon run`): {', '.join(mixed)}; the others are real runs.", ""]
-
-
-def paired_markdown(rows: list[dict], cfg: EvalConfig) -> list[str]:
-    """The paired differences against the baseline, and in words the ones that are significant."""
-    from camon.tools.paired import LABELS, Paired, digits, sentence
-
-    base = cfg.baseline_org
-    compared = [r for r in rows if r.get("paired")]
-    if base is None or not compared:
-        return ["", f"No paired comparison: {'no baseline was evaluated' if base is None else 'no pairs yet'}."]
-    shown = ("progress", "spl", "ppl", "makespan", "messages", "tokens", "tokens_per_decision")
-    costs = ("messages", "tokens", "tokens_per_decision")
-    out = ["", f"## Paired differences against {base}", "",
-           f"Each row minus {base} on the same seeds: the mean difference [95% bootstrap interval], and the "
-           "Wilcoxon signed-rank p-value; each comparison at the 5% level on its own, not corrected for how "
-           "many the table makes.", "",
-           "| organization | robots | pairs | " + " | ".join(LABELS[k] for k in shown) + " |",
-           "|---|---:|---:|" + "---:|" * len(shown)]
-    said, unresolved = [], []
-    for r in compared:
-        cells = []
-        for k in shown:
-            c = r["paired"].get(k)
-            if c is None:
-                cells.append("-")
-                continue
-            d = digits(k)
-            p = "-" if c["p"] is None else f"{c['p']:.3f}"
-            cells.append(f"{c['delta']:+.{d}f} [{c['ci95'][0]:+.{d}f}, {c['ci95'][1]:+.{d}f}] p {p}")
-        n = max((c["n"] for c in r["paired"].values()), default=0)
-        out.append(f"| {r['organization']} | {r['agents']} | {n} | " + " | ".join(cells) + " |")
-        for k, c in r["paired"].items():
-            pc = Paired(c["delta"], c["ci95"][0], c["ci95"][1], c["p"], c["n"])
-            if pc.significant:
-                said.append(sentence(r["organization"], base, r["agents"], k, pc))
-            elif k in shown and k not in costs and c.get("pairs_for_power"):
-                unresolved.append(_unresolved(r, base, k, c))
-    out += ["", "Significant at the 5% level:" if said else
-            "No difference is significant at the 5% level: on these seeds, the organizations cannot be told "
-            "apart from the baseline.", ""]
-    out += [f"- {x}" for x in said]
-    if unresolved:
-        out += ["", "Not significant, with the pairs that would detect a difference of the size measured with 80% "
-                "power (normal approximation with the measured standard deviation; for fixing the seeds of the "
-                "next evaluation in advance, not a test of these):", ""]
-        out += [f"- {x}" for x in unresolved]
-    return out
-
-
-def _unresolved(row: dict, base: str, metric: str, c: dict) -> str:
-    from camon.tools.paired import LABELS, digits
-
-    d = digits(metric)
-    return (f"{row['organization']} against {base}, {row['agents']} robots, {LABELS[metric]}: "
-            f"{c['delta']:+.{d}f} (sd {c['sd']:.{d}f}, {c['n']} pairs): about {c['pairs_for_power']} pairs.")
-
-
-def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    paths = []
-    figures = [("progress", "Progress"), ("ppl", "PPL"), ("makespan", "Makespan (rounds)"),
-               ("messages", "Messages per episode")]
-    if any(r.get("tokens") is not None for r in rows):  # results from before token counting have none
-        figures.append(("tokens", "Tokens per episode"))
-    for key, label in figures:
-        fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
-        orgs = list(dict.fromkeys(r["organization"] for r in rows))
-        sizes = sorted(set(cfg.agents))
-        # Side by side rather than on top of each other: a small shift per organization.
-        dx = 0.06 * (min(b - a for a, b in zip(sizes, sizes[1:], strict=False)) if len(sizes) > 1 else 1.0)
-        for i, org in enumerate(orgs):
-            pts = [r for r in rows if r["organization"] == org and r.get(key) is not None]
-            if not pts:
-                continue
-            shift = (i - (len(orgs) - 1) / 2) * dx
-            ax.errorbar([r["agents"] + shift for r in pts], [r[key] for r in pts],
-                        yerr=[r[f"{key}_sd"] for r in pts],
-                        marker="o", capsize=3, label=org, linestyle="--" if org == GREEDY else "-")
-        paths.append(_finish(plt, fig, ax, label, sorted(set(cfg.agents)),
-                             f"{label} by team size ({len(cfg.seeds)} seeds, ± 1 sd)", root / f"{key}.png"))
-    return paths + _plot_paired(rows, cfg, root, plt)
-
-
-def _finish(plt, fig, ax, ylabel: str, sizes: list[int], title: str, path: Path) -> str:
-    ax.set_xlabel("robots")
-    ax.set_ylabel(ylabel)
-    ax.set_xticks(sizes)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    if ax.get_legend_handles_labels()[0]:  # an empty figure says so by having no legend
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return str(path)
-
-
-def _plot_paired(rows: list[dict], cfg: EvalConfig, root: Path, plt) -> list[str]:
-    """Each organization's paired difference against the baseline by team
-    size, with its 95% bootstrap interval as the error bar."""
-    from camon.tools.paired import LABELS
-
-    compared = [r for r in rows if r.get("paired")]
-    if not compared:
-        return []
-    paths = []
-    sizes = sorted(set(cfg.agents))
-    dx = 0.06 * (min(b - a for a, b in zip(sizes, sizes[1:], strict=False)) if len(sizes) > 1 else 1.0)
-    orgs = list(dict.fromkeys(r["organization"] for r in compared))
-    for key in ("spl", "ppl", "makespan", "progress"):
-        fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=110)
-        for i, org in enumerate(orgs):
-            pts = [(r["agents"], r["paired"][key]) for r in compared if r["organization"] == org and key in r["paired"]]
-            if not pts:
-                continue
-            shift = (i - (len(orgs) - 1) / 2) * dx
-            ax.errorbar([n + shift for n, _ in pts], [c["delta"] for _, c in pts],
-                        yerr=[[c["delta"] - c["ci95"][0] for _, c in pts], [c["ci95"][1] - c["delta"] for _, c in pts]],
-                        marker="o", capsize=3, label=org, linestyle="none")
-        ax.axhline(0.0, color="0.4", linewidth=0.8)
-        paths.append(_finish(plt, fig, ax, f"{LABELS[key]} minus {cfg.baseline_org}", sizes,
-                             f"Paired difference in {LABELS[key]} ({len(cfg.seeds)} seeds, 95% CI)",
-                             root / f"paired_{key}.png"))
-    return paths

@@ -10,24 +10,20 @@ way out, Ctrl-C included.
 from __future__ import annotations
 
 import asyncio
-import os
 import secrets
 import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
+from typing import Any, Protocol
 
 from camon.bus import Bus, ZenohBus
 from camon.bus.simclient import SimClient, SimError, next_score
-from camon.bus.zconf import check_endpoint, free_port, make_config, open_session
+from camon.bus.zconf import free_port, make_config, open_session
 from camon.protocol import (
-    HOUSE_SIZES,
     Claim,
-    DescriberName,
     Keys,
-    Organization,
-    PlannerName,
     Score,
     TeamKeys,
     Telemetry,
@@ -35,79 +31,9 @@ from camon.protocol import (
     wire_kind,
 )
 from camon.tools.chaos import Chaos, do_chaos
+from camon.tools.config import RunConfig, RunError
 from camon.tools.procgroup import ProcessGroup, python_cmd
 from camon.tools.report import result_of
-
-
-class RunError(RuntimeError):
-    """The episode could not be run (a process died, nothing answered)."""
-
-
-
-
-@dataclass
-class RunConfig:
-    agents: int = 3
-    seed: int = 1
-    goals: int = 4
-    max_steps: int = 500
-    house: str = "medium"
-    clock: str = "lockstep"
-    team: str = "default"
-    policy: str = "camon"
-    organization: str = "camon"
-    planner: str = "commonsense"
-    describer: str = "semantic"
-    chaos: list[str] = field(default_factory=list)
-    lease_ms: int | None = None
-    llm_base_url: str | None = None
-    llm_model: str | None = None
-    context_tokens: int | None = None  # the planner's prompt budget (camon.planning.budget)
-    log_dir: str | None = None
-    timeout_s: float | None = None
-    frame_hz: float = 2.0
-    dashboard_port: int | None = None
-    dashboard_linger_s: float = 0.0
-    record: str | None = None  # an MCAP file: `camon record` follows the episode into it
-    endpoint: str | None = None  # where the simulator listens (default: a free 127.0.0.1 port)
-
-    def validate(self) -> None:
-        if not 1 <= self.agents <= 64:
-            raise ValueError(f"--agents must be 1..64, got {self.agents}")
-        if self.seed < 0:
-            raise ValueError(f"--seed must be >= 0, got {self.seed}")
-        if not 1 <= self.goals <= 8:
-            raise ValueError(f"--goals must be 1..8, got {self.goals}")
-        if self.max_steps < 1:
-            raise ValueError(f"--max-steps must be positive, got {self.max_steps}")
-        if self.house not in HOUSE_SIZES:
-            raise ValueError(f"--house must be one of {', '.join(HOUSE_SIZES)}, got {self.house!r}")
-        if self.clock not in ("lockstep", "realtime"):
-            raise ValueError(f"--clock must be lockstep or realtime, got {self.clock!r}")
-        Organization.parse(self.organization)  # each a ValueError that names the choices
-        PlannerName.parse(self.planner)
-        DescriberName.parse(self.describer)
-        if "openai" in (self.planner, self.describer) and not (self.llm_base_url and self.llm_model):
-            raise ValueError("--planner openai and --describer openai need --llm-base-url and --llm-model")
-        if self.context_tokens is not None and self.context_tokens < 1:
-            raise ValueError(f"--context-tokens must be positive, got {self.context_tokens}")
-        if self.lease_ms is not None and self.lease_ms < 200:
-            raise ValueError(f"--lease-ms must be at least 200, got {self.lease_ms}")
-        for c in self.chaos:
-            ch = Chaos.parse(c)
-            if ch.robot is not None and ch.robot >= self.agents:
-                raise ValueError(f"--chaos {c!r}: there is no robot {ch.robot}")
-        if self.dashboard_port is not None and not 1 <= self.dashboard_port <= 65535:
-            raise ValueError(f"--dashboard port must be 1..65535, got {self.dashboard_port}")
-        if self.dashboard_linger_s < 0:
-            raise ValueError(f"--dashboard-linger must be >= 0, got {self.dashboard_linger_s}")
-        if self.record is not None:
-            parent = os.path.dirname(os.path.abspath(self.record))
-            if not os.path.isdir(parent):
-                raise ValueError(f"--record {self.record}: there is no folder {parent}")
-        if self.endpoint is not None:
-            check_endpoint(self.endpoint)
-        Keys(self.team)
 
 
 class _Progress:
@@ -136,39 +62,30 @@ class _Progress:
             self.stream.write("\n")
 
 
-def sim_args(cfg: RunConfig) -> list[str]:
-    """`camon-sim`'s arguments for this episode, endpoints apart (the
-    in-process episode parses the same ones)."""
-    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
-    return ["--team", cfg.team, "--clock", cfg.clock, "--frame-hz", str(cfg.frame_hz), *lease]
+class Processes(Protocol):
+    """What the driver asks of the episode's parts: processes (`ProcessGroup`)
+    or the in-process team's tasks (`local_team.Parts`)."""
+
+    def alive(self, name: str) -> bool: ...
+
+    def returncode(self, name: str) -> int | None: ...
 
 
-def agent_args(cfg: RunConfig, rid: int, log_dir: str, stay: bool = False) -> list[str]:
-    """`camon-agent`'s arguments for robot `rid`, endpoints apart."""
-    lease = ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
-    extra = ["--organization", cfg.organization, "--planner", cfg.planner, "--describer", cfg.describer,
-             "--conversation", os.path.join(log_dir, f"conversation-{rid}.jsonl")]
-    if "openai" in (cfg.planner, cfg.describer):
-        extra += ["--llm-base-url", cfg.llm_base_url, "--llm-model", cfg.llm_model]
-    if cfg.context_tokens:
-        extra += ["--context-tokens", str(cfg.context_tokens)]
-    # A robot that stays takes each episode's seed from the simulator.
-    seed = ["--stay"] if stay else ["--seed", str(cfg.seed)]
-    return ["--id", str(rid), "--team", cfg.team, "--policy", cfg.policy, *seed, *lease,
-            *(extra if cfg.policy == "camon" else [])]
+def _lease(cfg: RunConfig) -> list[str]:
+    return ["--lease-ms", str(cfg.lease_ms)] if cfg.lease_ms else []
 
 
 def _spawn_team(cfg: RunConfig, group: ProcessGroup, endpoint: str, token: str, log_dir: str,
                 stay: bool = False) -> None:
     # Only this launcher may reset the episode: the simulator wants its token.
-    group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, *sim_args(cfg)),
+    group.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, *cfg.sim().argv(), *_lease(cfg)),
                 env={"CAMON_OPERATOR_TOKEN": token})
     if cfg.record:  # before the robots: it hears the episode from its first message
         group.spawn("recorder", python_cmd("camon.tools.recorder", "--connect", endpoint, "--team", cfg.team,
                                            "--out", cfg.record, "--log-level", "warning"))
     for i in range(cfg.agents):
         group.spawn(f"agent{i}", python_cmd("agent_process.main", "--connect", endpoint,
-                                            *agent_args(cfg, i, log_dir, stay)))
+                                            *cfg.robot(i, log_dir, stay).argv(), *_lease(cfg)))
 
 
 def run_episode(cfg: RunConfig, progress: bool = True, stop: threading.Event | None = None) -> dict:
@@ -223,52 +140,12 @@ def in_process_check(cfg: RunConfig) -> None:
 
 def run_in_process(cfg: RunConfig, progress: bool = True, stop: threading.Event | None = None) -> dict:
     """`camon run --in-process`: the same episode with the simulator, the
-    robots and this driver as tasks of one process over the in-process bus
-    (sim_server.local_team), which is a child process, since `camon` never
-    imports the simulator. In turns the result is the real run's, on one
+    robots and this driver as tasks of this process over the in-process bus
+    (`camon.tools.local_team`). In turns the result is the real run's, on one
     core rather than several processes; it runs no chaos and no dashboard."""
-    import json
-    from dataclasses import asdict
+    from camon.tools.local_team import run_team
 
-    in_process_check(cfg)
-    stop = stop or threading.Event()
-    argv = [sys.executable, "-m", "sim_server.inprocess", "team", "--config", json.dumps(asdict(cfg))]
-    return child_result([*argv, *(["--progress"] if progress else [])], stop)
-
-
-def child_result(argv: list[str], stop: threading.Event) -> dict:
-    """Run a child that prints its result JSON on its last line of stdout;
-    SIGTERM to it when `stop` is set (SIGKILL 10 s later). RunError when it
-    fails or is stopped."""
-    import json
-    import subprocess
-
-    child = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
-    asked_at = None
-    try:
-        while True:
-            try:  # reading all along: a result larger than the pipe's buffer must not block the child
-                stdout, _ = child.communicate(timeout=0.2)
-                break
-            except subprocess.TimeoutExpired:
-                if stop.is_set() and asked_at is None:
-                    child.terminate()  # it ends its episode and exits 130
-                    asked_at = time.monotonic()
-                elif asked_at is not None and time.monotonic() - asked_at > 10.0:
-                    child.kill()
-    finally:
-        if child.poll() is None:
-            child.kill()
-            child.wait()
-    out = stdout.strip().splitlines()
-    if stop.is_set():
-        raise RunError("interrupted before the episode ended")
-    if child.returncode != 0 or not out:
-        raise RunError(f"the in-process episode failed (exit {child.returncode}): see the error above")
-    try:
-        return json.loads(out[-1])
-    except json.JSONDecodeError as e:
-        raise RunError(f"the in-process episode's last line is not its result JSON: {e}") from e
+    return run_team(cfg, progress=progress, stop=stop)
 
 
 class Team:
@@ -288,7 +165,7 @@ class Team:
         self.stop = stop or threading.Event()
         self.log_dir = cfg.log_dir or tempfile.mkdtemp(prefix="camon-team-")
         self._group: ProcessGroup | None = None
-        self._session = None
+        self._session: Any = None
         self._token = secrets.token_hex(16)
 
     def __enter__(self) -> Team:
@@ -322,52 +199,46 @@ class Team:
 
 class _Watch:
     """Everything the launcher sees on the wire: counts by kind, claims,
-    telemetry."""
+    telemetry. Fed by the launcher's loop, as each sample arrives."""
 
     def __init__(self):
-        self.lock = threading.Lock()
         self.messages: dict[str, int] = {}
         self.bytes: dict[str, int] = {}
-        self.claims: list[tuple[float, object]] = []
-        self.telemetry: dict[int, object] = {}
+        self.claims: list[tuple[float, Claim]] = []
+        self.telemetry: dict[int, Telemetry] = {}
         self.asks: dict[int, list] = {}
         self.malformed = 0
         self.forged: set[bytes] = set()  # claims the launcher forged itself: not the team's
         self.held: list = []  # liveliness tokens forged by --chaos forge-alive
         self.agents = 10_000  # the team size, once known: telemetry from other ids is dropped
 
-    def on_sample(self, key: str, data: bytes) -> None:  # Zenoh's thread: count, decode, store
+    def on_sample(self, key: str, data: bytes) -> None:
+        """Count, decode, store."""
         kind = wire_kind(key)
-        with self.lock:
-            self.messages[kind] = self.messages.get(kind, 0) + 1
-            self.bytes[kind] = self.bytes.get(kind, 0) + len(data)
+        self.messages[kind] = self.messages.get(kind, 0) + 1
+        self.bytes[kind] = self.bytes.get(kind, 0) + len(data)
         try:
             if kind == "claim":
-                with self.lock:
-                    if bytes(data) in self.forged:
-                        return
+                if bytes(data) in self.forged:
+                    return
                 c = decode(data, Claim)
                 if TeamKeys.sender(key) != c.holder:
                     raise ValueError(f"claim for robot {c.holder} on {key}")
-                with self.lock:
-                    self.claims.append((time.time(), c))
+                self.claims.append((time.time(), c))
             elif kind == "telemetry":
                 t = decode(data, Telemetry)
                 if TeamKeys.sender(key) != t.robot or \
                         not 0 <= t.robot < self.agents:
                     raise ValueError(f"telemetry for robot {t.robot} on {key}: not a robot of this team")
-                with self.lock:
-                    self.telemetry[t.robot] = t
-                    self.asks.setdefault(t.robot, []).extend(t.asks_new)
+                self.telemetry[t.robot] = t
+                self.asks.setdefault(t.robot, []).extend(t.asks_new)
         except Exception:
-            with self.lock:
-                self.malformed += 1
+            self.malformed += 1
 
     def holder(self) -> int | None:
-        with self.lock:
-            if not self.claims:
-                return None
-            return max(self.claims, key=lambda tc: (tc[1].epoch, tc[1].holder))[1].holder
+        if not self.claims:
+            return None
+        return max(self.claims, key=lambda tc: (tc[1].epoch, tc[1].holder))[1].holder
 
 
 async def _drive_on_bus(cfg: RunConfig, group: ProcessGroup, session, keys: Keys, log_dir: str, t0: float,
@@ -379,10 +250,10 @@ async def _drive_on_bus(cfg: RunConfig, group: ProcessGroup, session, keys: Keys
         bus.close()
 
 
-async def drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0: float, progress: bool,
+async def drive(cfg: RunConfig, group: Processes, bus: Bus, log_dir: str, t0: float, progress: bool,
                 stop: threading.Event, token: str = "", stay: bool = False) -> dict:
     """Reset the episode, follow its score to the end, and return its result:
-    the operator's part of `camon run`, over any bus (sim_server.local_team
+    the operator's part of `camon run`, over any bus (camon.tools.local_team
     drives a team of tasks with it)."""
     sim = SimClient(bus)
     deadline = time.monotonic() + 60.0
@@ -430,6 +301,7 @@ async def drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0:
                 continue
             last = score
             while chaos and score.round >= chaos[0].at:
+                assert isinstance(group, ProcessGroup)  # chaos needs processes: in_process_check refuses it
                 done_chaos.append(await do_chaos(chaos.pop(0), group, watch, score.round, bus, cfg, info.episode))
             if bar:
                 bar.show(score)
@@ -461,4 +333,4 @@ async def drive(cfg: RunConfig, group: ProcessGroup, bus: Bus, log_dir: str, t0:
         s.close()
     for h in watch.held:
         h.close()
-    return result_of(cfg, info, last, group, watch, done_chaos, log_dir, t0)
+    return result_of(cfg, info, last, group, watch, done_chaos, log_dir, t0).to_dict()

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Sequence
+from typing import IO
 
 _PR_SET_PDEATHSIG = 1
 
@@ -36,7 +37,7 @@ class ProcessGroup:
         """Start a child; with capture, its stdout is a text pipe (stderr to the log)."""
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f"process {name!r} is already running")
-        out = subprocess.DEVNULL
+        out: int | IO[bytes] = subprocess.DEVNULL
         if self.log_dir:
             os.makedirs(self.log_dir, exist_ok=True)
             out = open(os.path.join(self.log_dir, f"{name}.log"), "ab")  # noqa: SIM115 - closed in close()

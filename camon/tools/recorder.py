@@ -134,8 +134,8 @@ def add_record_args(p: argparse.ArgumentParser) -> None:
 
 
 def run_record(args: argparse.Namespace) -> int:
+    from camon.bus.process import stop_on_signals
     from camon.bus.zconf import ConfigError, config_from_args, open_session
-    from camon.tools.proc import stop_on_signals
 
     if args.linger < 0 or args.wait_sim <= 0 or not 0 <= args.nice <= 19:
         print("camon record: --linger must be >= 0, --wait-sim positive and --nice 0..19", file=sys.stderr)
@@ -171,7 +171,7 @@ def run_record(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from camon.tools.proc import setup_logging
+    from camon.bus.process import setup_logging
 
     p = argparse.ArgumentParser(prog="camon record", description=__doc__.split("\n\n")[0])
     add_record_args(p)

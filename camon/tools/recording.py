@@ -23,7 +23,7 @@ import time
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import IO
+from typing import IO, Any
 
 import msgspec
 from mcap.exceptions import McapError
@@ -50,7 +50,7 @@ from camon.protocol import (
 
 PROFILE = "camon"
 # The structs of the kinds a team puts (queries are not seen by a subscriber).
-KIND_TYPES: dict[str, type[msgspec.Struct]] = {
+KIND_TYPES: dict[str, type[Any]] = {  # msgspec Structs of camon.protocol
     "claim": Claim, "telemetry": Telemetry, "finding": Finding, "interrupt": Interrupt,
     "score": Score, "frame": Frame, "obs": Observation, "act": Action,
 }

@@ -8,6 +8,11 @@ the recorded payloads byte for byte, on the recording's clock.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
+if TYPE_CHECKING:
+    from camon.tools.dashboard.state import TeamView
+
 import argparse
 import asyncio
 import json
@@ -273,7 +278,8 @@ def make_replay_app(player: Player):
         finally:
             task.cancel()
 
-    return make_app(_ReplayView(player), lifespan,
+    # Duck-typed: it answers what the app reads of a TeamView.
+    return make_app(cast("TeamView", _ReplayView(player)), lifespan,
                     extra=[Route("/api/replay", control, methods=["GET", "POST"])])
 
 

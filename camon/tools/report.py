@@ -8,6 +8,7 @@ import time
 from dataclasses import asdict
 
 from camon.protocol import lock_violations
+from camon.tools.result import AgentResult, Ask, Comm, EpisodeResult, Invariants, Leader
 
 SERVED_OUTCOMES = ("leader", "recovered", "self", "superseded", "broadcast")
 # What the result JSON carries from the simulator's score (docs/metrics.md).
@@ -57,19 +58,17 @@ def _decisions(by_kind: dict) -> int:
     return c.calls if c is not None else 0
 
 
-def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0: float) -> dict:
+def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0: float) -> EpisodeResult:
     """The result JSON of a finished episode, from the last score and what the watch saw."""
-
-    with watch.lock:
-        tel = dict(watch.telemetry)
-        asks = {k: list(v) for k, v in watch.asks.items()}
-        claims = list(watch.claims)
-        wire_msgs, wire_bytes = dict(watch.messages), dict(watch.bytes)
+    tel = dict(watch.telemetry)
+    asks = {k: list(v) for k, v in watch.asks.items()}
+    claims = list(watch.claims)
+    wire_msgs, wire_bytes = dict(watch.messages), dict(watch.bytes)
     all_asks = [a for v in asks.values() for a in v]
     # Team messages as each robot's bus counted them at its wire boundary
     # (queries and replies are not seen by a subscriber).
-    sent = {}
-    sent_bytes = {}
+    sent: dict[str, int] = {}
+    sent_bytes: dict[str, int] = {}
     for t in tel.values():
         for k, n in t.sent.items():
             sent[k] = sent.get(k, 0) + n
@@ -101,9 +100,8 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             double += d + f
         if (c.epoch, c.holder) not in seen:
             seen.add((c.epoch, c.holder))
-            leaders.append({"epoch": c.epoch, "holder": c.holder, "chain": list(c.chain), "round": c.round,
-                            "t": round(ts, 3),
-                            "why": c.why})
+            leaders.append(Leader(epoch=c.epoch, holder=c.holder, chain=list(c.chain), round=c.round,
+                                  t=round(ts, 3), why=c.why))
     for entry in chaos:
         after = sorted(a for a in all_asks if a[0] >= entry["t"])
         entry["next_ask_ms"] = round(after[0][1], 2) if after else None
@@ -123,49 +121,50 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
     from camon.planning.tokens import sum_by_kind
 
     team_llm = sum_by_kind(t.llm for t in tel.values())
-    return {
-        "config": {**asdict(cfg), "log_dir": log_dir},
-        "episode": info.episode,
-        "goals": list(info.goals),
-        "found": list(last.found),
-        "metrics": {k: last.metrics[k] for k in RESULT_METRICS if k in last.metrics},
-        "comm": {
-            "messages": team_msgs, "bytes": sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
-            "consultations": consultations,
-            "messages_per_consultation": round(consult_msgs / consultations, 3) if consultations else None,
-            "interrupts_per_consultation": round(interrupts / consultations, 3) if consultations else None,
-            "remote_consultations": remote,
-            "messages_per_remote_consultation": round(consult_msgs / remote, 3) if remote else None,
-            "bootstrap_messages": bootstrap,
-            "asks": consultations, "handoffs": max(0, len(leaders) - 1),
-            "interrupts": wire_msgs.get("interrupt", 0), "findings": sent.get("finding", 0), "recoveries": recoveries,
-            "fallbacks": fallbacks,
-            "supersessions": sum(t.supersessions for t in tel.values()),
-            "refutations": sum(t.refutations for t in tel.values()),
-            "grants_taken_back": sum(t.grants_taken_back for t in tel.values()),
-            "foregone": sum(t.foregone for t in tel.values()),
-            "dropped_by_robots": team_dropped,
-            "ask_latency_ms": _percentiles([a[1] for a in all_asks]),
-            "by_kind": sent, "wire": {"messages": wire_msgs, "bytes": wire_bytes},
-            "ask_log": sorted([round(a[0], 3), round(a[1], 2), a[2], rid] for rid, v in asks.items() for a in v),
-        },
-        "leaders": leaders,
-        "llm": llm_summary(team_llm, _decisions(team_llm)),
-        "agents": [{"id": r.id, "steps": r.steps, "path_length": r.path_length, "collisions": r.collisions,
-                    "found": list(tel[r.id].found) if r.id in tel else [],
-                    "found_rounds": dict(tel[r.id].found_rounds) if r.id in tel else {},
-                    "llm": llm_summary(tel[r.id].llm, _decisions(tel[r.id].llm)) if r.id in tel else None,
-                    # Exited cleanly, or still running and still in the simulator's sight: a
-                    # SIGSTOPped robot is a running process but gone from the team.
-                    "alive": bool(group.returncode(f"agent{r.id}") == 0
-                                  or (group.alive(f"agent{r.id}") and r.alive))}
-                   for r in last.robots],
-        "chaos": chaos,
-        "invariants": {"double_locks": double,
-                       "split_brain_epochs": sum(1 for h in holders.values() if len(h) > 1)},
-        "dropped": dict(last.dropped),
-        "wall_s": round(time.monotonic() - t0, 3),
-    }
+    return EpisodeResult(
+        config={**asdict(cfg), "log_dir": log_dir},
+        episode=info.episode,
+        goals=list(info.goals),
+        found=list(last.found),
+        metrics={k: last.metrics[k] for k in RESULT_METRICS if k in last.metrics},
+        comm=Comm(
+            messages=team_msgs, bytes=sum(n for k, n in sent_bytes.items() if k in TEAM_KINDS),
+            consultations=consultations,
+            messages_per_consultation=round(consult_msgs / consultations, 3) if consultations else None,
+            interrupts_per_consultation=round(interrupts / consultations, 3) if consultations else None,
+            remote_consultations=remote,
+            messages_per_remote_consultation=round(consult_msgs / remote, 3) if remote else None,
+            bootstrap_messages=bootstrap,
+            asks=consultations, handoffs=max(0, len(leaders) - 1),
+            interrupts=wire_msgs.get("interrupt", 0), findings=sent.get("finding", 0), recoveries=recoveries,
+            fallbacks=fallbacks,
+            supersessions=sum(t.supersessions for t in tel.values()),
+            refutations=sum(t.refutations for t in tel.values()),
+            grants_taken_back=sum(t.grants_taken_back for t in tel.values()),
+            foregone=sum(t.foregone for t in tel.values()),
+            dropped_by_robots=team_dropped,
+            ask_latency_ms=_percentiles([a[1] for a in all_asks]),
+            by_kind=sent, wire={"messages": wire_msgs, "bytes": wire_bytes},
+            ask_log=[Ask(*e) for e in sorted([round(a[0], 3), round(a[1], 2), a[2], rid]
+                                            for rid, v in asks.items() for a in v)],
+        ),
+        leaders=leaders,
+        llm=llm_summary(team_llm, _decisions(team_llm)),
+        agents=[AgentResult(id=r.id, steps=r.steps, path_length=r.path_length, collisions=r.collisions,
+                            found=list(tel[r.id].found) if r.id in tel else [],
+                            found_rounds=dict(tel[r.id].found_rounds) if r.id in tel else {},
+                            llm=llm_summary(tel[r.id].llm, _decisions(tel[r.id].llm)) if r.id in tel else None,
+                            # Exited cleanly, or still running and still in the simulator's sight: a
+                            # SIGSTOPped robot is a running process but gone from the team.
+                            alive=bool(group.returncode(f"agent{r.id}") == 0
+                                       or (group.alive(f"agent{r.id}") and r.alive)))
+                for r in last.robots],
+        chaos=chaos,
+        invariants=Invariants(double_locks=double,
+                              split_brain_epochs=sum(1 for h in holders.values() if len(h) > 1)),
+        dropped=dict(last.dropped),
+        wall_s=round(time.monotonic() - t0, 3),
+    )
 
 
 def format_table(result: dict) -> str:

@@ -17,7 +17,7 @@ another's):
 
 - robot N: puts under its own keys only (`leader/claim/N`, `agent/N/act`,
   `agent/*/interrupt/N`, `telemetry/N`, `team/finding/N`), asks naming itself
-  (`leader/ask/N`, `agent/*/ask/N`, `agent/*/status/N`, `agent/N/observe`,
+  (`leader/ask/N`, `agent/*/ask/N`, `agent/N/observe`,
   `sim/episode`), serves the leader's asks (`leader/ask/*`, any robot may
   lead) and its own queryables, and holds the token `alive/agent/N`;
 - the simulator: alone publishes observations, scores and frames and
@@ -69,10 +69,8 @@ def team_rules(team: str, agents: int) -> tuple[list[dict], list[dict], list[dic
                                          f"{r}/agent/*/interrupt/{n}", f"{r}/telemetry/{n}",
                                          f"{r}/team/finding/{n}"]),
             rule(f"{me} asks", ["query"], [f"{r}/leader/ask/{n}", f"{r}/agent/*/ask/{n}",
-                                           f"{r}/agent/*/status/{n}", f"{r}/agent/{n}/observe",
-                                           f"{r}/sim/episode"]),
-            rule(f"{me} serves", ["declare_queryable", "reply"], [f"{r}/leader/ask/*", f"{r}/agent/{n}/ask/*",
-                                                                   f"{r}/agent/{n}/status/*"]),
+                                           f"{r}/agent/{n}/observe", f"{r}/sim/episode"]),
+            rule(f"{me} serves", ["declare_queryable", "reply"], [f"{r}/leader/ask/*", f"{r}/agent/{n}/ask/*"]),
             rule(f"{me} token", ["liveliness_token"], [f"{r}/alive/agent/{n}"]),
         ])
     identity("sim", [

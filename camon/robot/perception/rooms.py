@@ -98,7 +98,7 @@ class RoomSegmenter:
         small = np.bincount(markers.ravel(), minlength=n) < min_core
         small[0] = False
         if small.any():
-            markers[small[markers]] = 0
+            markers[small[markers]] = 0  # type: ignore[index]  # numpy's stubs: an int label array indexes
         # Grow over the floor right up to the wall cells themselves: the
         # thickened walls only serve to separate the cores.
         floor = cv2.morphologyEx(known.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)

@@ -371,9 +371,9 @@ class TeamView:
             # Seconds, as Prometheus' naming rules (and promtool) want them.
             for name, doc, h in (("camon_ask_latency_seconds", "Leader ask round trip", self.ask_ms),
                                  ("camon_llm_latency_seconds", "Planner call latency", self.llm_ms)):
-                fam = HistogramMetricFamily(name, doc, labels=["team"])
-                fam.add_metric([self.team], h.buckets(1e-3), sum_value=h.total / 1000.0)
-                fams.append(fam)
+                hist = HistogramMetricFamily(name, doc, labels=["team"])
+                hist.add_metric([self.team], h.buckets(1e-3), sum_value=h.total / 1000.0)
+                fams.append(hist)
             events = CounterMetricFamily("camon_leader_events", "Leader timeline events by kind",
                                          labels=["team", "kind"])
             for k, v in Counter(e["kind"] for e in self.events).items():
