@@ -62,3 +62,23 @@ def test_the_command_reads_folders_and_archives(tmp_path):
     r = run(tmp_path / "new", tmp_path / "old" / "episodes")
     assert r.returncode == 1 and "metrics.progress: 0.5 != 1.0" in r.stdout
     assert run(tmp_path / "new", tmp_path / "nowhere").returncode == 2
+
+
+def test_exact_leaves_out_only_what_the_machine_decides():
+    a, b = _result(), _result()
+    b["wall_s"], b["config"]["log_dir"], b["config"]["team"] = 99.0, "/tmp/b", "other"
+    b["comm"]["ask_latency_ms"] = {"p50": 3.0}
+    b["comm"]["ask_log"] = [[1700000555.0, 9.0, "leader", 0]]
+    b["leaders"][0]["t"] = 1700000555.0
+    b["comm"]["wire"] = {"messages": {"frame": 9}}
+    a["comm"]["wire"] = {"messages": {"frame": 7}}
+    assert compare({"e.json": a}, {"e.json": b}, exact=True) == (["e.json"], {})
+    # What the coarse comparison forgives, the exact one does not: tokens,
+    # a sender's count, an ask's outcome or round, a new field.
+    for change in (lambda r: r.update(llm={"tokens": 900}), lambda r: r["comm"]["by_kind"].update(sim_info=3),
+                   lambda r: r["comm"]["ask_log"][0].__setitem__(2, "fallback"),
+                   lambda r: r["comm"]["ask_log"][0].__setitem__(3, 5),
+                   lambda r: r["agents"][0].update(found_rounds={"bed": 3})):
+        other = copy.deepcopy(a)
+        change(other)
+        assert list(compare({"e.json": a}, {"e.json": other}, exact=True)[1]) == ["e.json"]

@@ -30,7 +30,8 @@ from camon.tools.paired import Paired, paired, pairs_for_power, sentence
 
 
 def _episode(progress: float, messages: int, mpc: float | None) -> dict:
-    return {"metrics": {"success": float(progress == 1.0), "progress": progress, "spl": progress / 2,
+    return {"goals": ["bed"], "found": ["bed"] if progress == 1.0 else [],
+            "metrics": {"success": float(progress == 1.0), "progress": progress, "spl": progress / 2,
                         "ppl": progress / 4, "steps": 100}, "comm": {"messages": messages,
                                                                      "messages_per_consultation": mpc},
             "wall_s": 1.0}

@@ -3,21 +3,15 @@ asyncio loop, no Zenoh, nothing changed in either. What the distributed
 runtime does over Zenoh (tests/test_runtime_*.py) it does here too, so the
 process code is not a second implementation of the team."""
 
-import argparse
 import asyncio
 
 from agent_process.camon_policy import CamonPolicy
+from agent_process.config import RobotConfig
 from agent_process.robot import RobotLoop
 from camon.bus import LocalBus
 from camon.protocol import Camera, EpisodeRequest, Score, TeamKeys, decode
 from sim_server.server import SimServer
 from sim_server.world import WorldConfig
-
-
-def _args(**kw) -> argparse.Namespace:
-    base = dict(organization="camon", planner="commonsense", describer="semantic", llm_base_url=None,
-                llm_model=None, conversation=None, seed=None)
-    return argparse.Namespace(**{**base, **kw})
 
 
 async def _episode(agents: int, steps: int, organization: str) -> tuple[Score, list[RobotLoop]]:
@@ -31,7 +25,7 @@ async def _episode(agents: int, steps: int, organization: str) -> tuple[Score, l
     for rid in range(agents):
         bus = LocalBus(net)
         loop = RobotLoop(bus, rid, None, wait_s=10, obs_timeout_s=30)
-        loop.policy = CamonPolicy(bus, rid, _args(organization=organization))
+        loop.policy = CamonPolicy(bus, RobotConfig(id=rid, organization=organization))
         loops.append(loop)
     tasks = [asyncio.create_task(sim.run(stop))] + [asyncio.create_task(lp.run(stop)) for lp in loops]
     await asyncio.sleep(0.05)  # the robots' tokens are there before the reset, as with camon run

@@ -1,4 +1,4 @@
-"""`camon run --in-process` and `camon eval --in-process` (sim_server.local_team):
+"""`camon run --in-process` and `camon eval --in-process` (camon.tools.local_team):
 the episode a real `camon run` gives, from the same parts as tasks of one
 process over the in-process bus; what it refuses; Ctrl-C."""
 
@@ -12,7 +12,8 @@ import threading
 import pytest
 
 from camon.tools.evaluate import EvalConfig, run_eval
-from camon.tools.launcher import RunError, child_result
+from camon.tools.executor import child_result
+from camon.tools.launcher import RunError
 from camon.tools.report import TEAM_KINDS
 from tests.test_run_cli import CAMON, assert_all_gone, processes_with
 
@@ -97,7 +98,7 @@ def test_an_in_process_run_stops_on_a_signal(sig):
     try:
         line = p.stderr.readline()  # the first progress line: the episode runs
         assert line.startswith("step"), line
-        assert len(processes_with(team)) == 2  # camon, and the one child that holds every part
+        assert len(processes_with(team)) == 1  # camon itself holds every part: no child
         p.send_signal(sig)
         rc = p.wait(timeout=30)
         assert rc == 130

@@ -23,7 +23,7 @@ from camon.robot.motion import (
 )
 from camon.robot.perception.mapping import SemanticMap
 from camon.robot.team_link import Assignment, IndependentTeam
-from sim_server.inprocess import run_solo
+from camon.tools.solo import run_solo
 from sim_server.world import World, WorldConfig
 from tests.helpers import on_both_cores, sweep
 from tests.helpers.bench import bench_rows
@@ -291,31 +291,31 @@ class _Answers(IndependentTeam):
 
 def _agent_with_options(team, rooms=(3, 5)):
     a = Agent(0, ["bed"], team=team)
-    a.options = lambda: [Option(room=r, type="bedroom", distance=1.0 + r) for r in rooms]
+    a.team_link.options = lambda: [Option(room=r, type="bedroom", distance=1.0 + r) for r in rooms]
     return a
 
 
 def test_an_answer_naming_a_room_not_offered_is_replaced_by_the_own_proposal():
     team = _Answers(room=9)  # 9: not among the rooms this robot offered
     a = _agent_with_options(team)
-    asyncio.run(a._decide_room())
+    asyncio.run(a.team_link._decide_room())
     assert team.asked == 1
     assert a.target_room in (3, 5)  # its own proposal, one of the offered rooms
     assert a.stats.unusable_assignments == 1
     ok = _Answers(room=5)
     b = _agent_with_options(ok)
-    asyncio.run(b._decide_room())
+    asyncio.run(b.team_link._decide_room())
     assert b.target_room == 5 and b.stats.unusable_assignments == 0
 
 
 def test_a_decision_with_nothing_to_go_for_is_not_asked_again_every_step():
     team = _Answers(room=None)
     a = _agent_with_options(team, rooms=())  # no rooms offered: the proposal has none either
-    a.options = lambda: [Option(room=7, type="kitchen", distance=2.0)]
+    a.team_link.options = lambda: [Option(room=7, type="kitchen", distance=2.0)]
     a.rooms.rooms.clear()  # room 7 is offered but not (any longer) in the map
     for step in range(20):
         a.step = step
-        asyncio.run(a._room_action())
+        asyncio.run(a.room_search._room_action())
     assert team.asked == 3  # steps 0, 8 and 16, not 20 times
 
 
@@ -365,31 +365,31 @@ def test_a_teammates_lock_never_keeps_a_robot_from_a_goal_it_mapped():
     team = _Teammates(locks=["bed"])
     a = _agent_seeing_a_bed(team)
     assert "bed" not in a.remaining()  # not searched for: robot 1 holds it
-    assert a._goal_instance() == 7  # but approached once mapped, and the team is told
+    assert a.goal_approach._goal_instance() == 7  # but approached once mapped, and the team is told
     assert team.told == [("bed", "sighted")]
-    a._goal_instance()
+    a.goal_approach._goal_instance()
     assert team.told == [("bed", "sighted")]  # once
 
 
 def test_a_goal_a_teammate_goes_for_is_left_to_it_and_a_given_up_one_is_withdrawn():
     a = _agent_seeing_a_bed(_Teammates(sighted={"bed": 1}))
-    assert a._goal_instance() is None
+    assert a.goal_approach._goal_instance() is None
     # Both told the team in one round: the lower id keeps it.
     b = _agent_seeing_a_bed(_Teammates(sighted={"bed": 1}), robot=0)
     b._sighted.add("bed")
-    assert b._goal_instance() == 7
+    assert b.goal_approach._goal_instance() == 7
     c = _agent_seeing_a_bed(_Teammates(sighted={"bed": 0}), robot=2)
     c._sighted.add("bed")
-    assert c._goal_instance() is None and c.team.told == [("bed", "gave_up")]
+    assert c.goal_approach._goal_instance() is None and c.team.told == [("bed", "gave_up")]
     # Rejected twice: given up and withdrawn, then tried again once the map around it has grown.
     team = _Teammates()
     d = _agent_seeing_a_bed(team)
-    assert d._goal_instance() == 7
+    assert d.goal_approach._goal_instance() == 7
     d.rejected[7] = 2
     d.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 3.14)  # looking away: nothing new near it
-    assert d._goal_instance() is None and team.told == [("bed", "sighted"), ("bed", "gave_up")]
+    assert d.goal_approach._goal_instance() is None and team.told == [("bed", "sighted"), ("bed", "gave_up")]
     d.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)  # the floor around it comes into view
-    assert d._goal_instance() == 7 and d.rejected[7] == 0
+    assert d.goal_approach._goal_instance() == 7 and d.rejected[7] == 0
 
 
 def test_a_room_only_teammates_know_is_walked_to():
@@ -400,7 +400,7 @@ def test_a_room_only_teammates_know_is_walked_to():
 
     a = _agent_with_options(_Point(room=None))
     a.step = 10
-    assert asyncio.run(a._decide_room()) is None
+    assert asyncio.run(a.team_link._decide_room()) is None
     assert a._frontier == (4.0, 2.0) and a.locks == ["bed"] and a.target_room is None
     assert a.stats.unusable_assignments == 0 and a._no_decision_until > 10
 
@@ -411,7 +411,7 @@ def test_with_nothing_left_a_camon_robot_holds_still_and_the_greedy_one_walks():
                                  ("camon", IndependentTeam(), "wander")):  # alone: nobody to leave it to
         a = Agent(0, ["bed"], explorer=explorer, team=team)
         a.map.update(depth, 0.0, 0.0, 0.0)
-        a._sync_collisions()
+        a.exploration._sync_collisions()
         a.step = 30
         a.mode = "frontier"
         assert asyncio.run(a._plan_action(None))[1] == mode
@@ -421,15 +421,15 @@ def test_a_look_around_turns_only_towards_unknown_floor():
     a = Agent(0, ["bed"])
     a.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)  # open floor ahead, seen
     # Everything but the view ahead is unknown: the shorter way round covers it all.
-    assert len(a._panorama_turns()) == 9
+    assert len(a.room_search._panorama_turns()) == 9
     for yaw in (math.pi / 2, math.pi, -math.pi / 2):  # seen all round
         a.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, yaw)
-    assert a._panorama_turns() == []
+    assert a.room_search._panorama_turns() == []
     # Seen ahead and to the right: it turns left only, and not all the way round.
     b = Agent(0, ["bed"])
     b.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, 0.0)
     b.map.update(np.full((240, 320), 5.0, np.float32), 0.0, 0.0, -math.pi / 2)
-    turns = b._panorama_turns()
+    turns = b.room_search._panorama_turns()
     assert turns and set(turns) == {"left"} and len(turns) < 9
 
 
@@ -448,7 +448,7 @@ def _room_with_a_gap(offset_cells: int, gap_cells: int) -> Agent:
     m.explored[:] = inside | gap
     m.obstacle[:] = wall & ~gap
     m._bbox = (m.origin[0], m.origin[0] + h, m.origin[1], m.origin[1] + w)
-    a._sync_collisions()
+    a.exploration._sync_collisions()
     a.pose, a.step = (0.0, 0.0, 0.0), 30
     return a
 
@@ -459,7 +459,7 @@ def test_a_gap_the_coarse_grid_closes_is_found_on_the_fine_one():
     def coarse_reaches(a: Agent) -> bool:
         g = build_grid(a.map, a.collisions)
         (tx, ty, _), = frontier_targets(a.map)
-        return bool(np.isfinite(distance_field(g.traversable, a._here(g), g.res)[g.cell(tx, ty)]))
+        return bool(np.isfinite(distance_field(g.traversable, a.exploration._here(g), g.res)[g.cell(tx, ty)]))
 
     # 0.5 m is wide enough for the robot (0.36 m across, 0.22 m planned
     # clearance each side at 5 cm), but pooled to 10 cm in one of the two
@@ -467,30 +467,30 @@ def test_a_gap_the_coarse_grid_closes_is_found_on_the_fine_one():
     closed = [a for a in (_room_with_a_gap(k, 10) for k in (-5, -4)) if not coarse_reaches(a)]
     assert closed, "pooling should close a 0.5 m gap in one alignment"
     a = closed[0]
-    action, mode = a._frontier_action()
+    action, mode = a.exploration._frontier_action()
     assert mode == "frontier" and action != "noop" and a.stats.fine_plans == 1
-    assert a._grid().res == pytest.approx(a.map.res)  # planning on the fine grid for a while
+    assert a.exploration._grid().res == pytest.approx(a.map.res)  # planning on the fine grid for a while
     a.step += 100
-    assert a._grid().res == pytest.approx(2 * a.map.res)  # then coarse again
+    assert a.exploration._grid().res == pytest.approx(2 * a.map.res)  # then coarse again
     # A gap too narrow for the robot on any grid: nothing to go to, tried once.
     b = _room_with_a_gap(-3, 6)
-    assert b._frontier_action() == ("noop", "idle") and b.stats.fine_plans == 1
+    assert b.exploration._frontier_action() == ("noop", "idle") and b.stats.fine_plans == 1
 
 
 def test_collision_marks_that_shut_the_robot_in_are_forgotten():
     # A 0.7 m gap, open on any grid, with a bump marked in it (a teammate
     # passing out of view): no way out on either grid until the marks go.
     a = _room_with_a_gap(-7, 14)
-    a._mark_collision(0.75, 0.0, 0.0)
+    a.exploration._mark_collision(0.75, 0.0, 0.0)
     assert a.collisions.any()
-    action, mode = a._frontier_action()
+    action, mode = a.exploration._frontier_action()
     assert mode == "frontier" and action != "noop"
     assert a.stats.fine_plans == 1 and a.stats.marks_cleared == 1 and not a.collisions.any()
     # Shut in by the walls themselves: the marks are dropped once, then nothing.
     b = _room_with_a_gap(-3, 6)
-    b._mark_collision(0.0, 0.0, math.pi)
-    assert b._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
-    assert b._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
+    b.exploration._mark_collision(0.0, 0.0, math.pi)
+    assert b.exploration._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
+    assert b.exploration._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
 
 
 def test_a_teammate_in_view_is_placed_where_it_stands():
@@ -535,7 +535,7 @@ def test_a_frontier_a_teammate_is_nearer_to_is_left_to_it():
         return a
 
     def heading(a: Agent) -> float:
-        action, mode = a._frontier_action()
+        action, mode = a.exploration._frontier_action()
         assert mode == "frontier"
         return a._frontier[0]
 
@@ -559,14 +559,14 @@ def test_the_way_into_a_target_room_is_kept_while_the_robot_walks():
     for n in [(3.2, 0.8), (3.2, -0.8)]:
         g.add_node(n, cell=tuple(int(v) for v in smap.world_to_cell(*n)))
     a.pose = (0.0, 0.5, 0.0)
-    assert a._entry_point(7) == (3.2, 0.8)
+    assert a.room_search._entry_point(7) == (3.2, 0.8)
     # Walked to where the other waypoint is the nearer: the first is kept.
     a.pose = (0.5, -0.6, 0.0)
-    assert a._entry_point(7) == (3.2, 0.8)
+    assert a.room_search._entry_point(7) == (3.2, 0.8)
     # The rooms segmented anew, the kept point no longer in the room: the
     # nearest is chosen again.
     a._labels[int(smap.world_to_cell(0.0, 0.0)[0]):, :] = 0  # the room's half at y > 0
-    assert a._entry_point(7) == (3.2, -0.8)
+    assert a.room_search._entry_point(7) == (3.2, -0.8)
 
 
 def _teammate_frame(depth_m: float) -> AgentObservation:
@@ -604,8 +604,8 @@ def test_a_room_is_searched_once_nothing_left_is_likely_in_what_is_unseen_of_it(
     def done(goals: list[str], kind: str, explored: float, seen: tuple[str, ...] = (), found: tuple[str, ...] = ()):
         a = Agent(0, goals)
         a.my_found = set(found)
-        return a._room_done(Room(id=4, mask=np.zeros((1, 1), bool), explored=explored, categories=list(seen),
-                                 type=kind))
+        return a.room_search._room_done(Room(id=4, mask=np.zeros((1, 1), bool), explored=explored,
+                                             categories=list(seen), type=kind))
 
     # Half a bedroom seen, only an oven left (prior 0.00): searched.
     assert done(["oven"], "bedroom", 0.5)
@@ -625,22 +625,22 @@ def test_a_found_that_fails_at_the_edge_of_reach_is_called_again_from_nearer():
     from camon.robot.tuning import REACH_M, REACH_MIN_M
 
     a = Agent(0, ["washing_machine"])
-    a._goal_instance = lambda: 5
+    a.goal_approach._goal_instance = lambda: 5
     fail = AgentObservation(step=1, x=0.0, y=0.0, yaw=0.0, rgb=None, depth=np.zeros((1, 1)),
                             semantic=np.zeros((1, 1), int), instance=np.zeros((1, 1), int), found=False)
     # Called with the map's nearest cell 0.95 m away, the object 1.01 m away in truth: refused.
     a._found_try = (5, 0.95)
-    a._on_found(fail)
+    a.goal_approach._on_found(fail)
     assert a.reach[5] == pytest.approx(0.80) and a.rejected[5] == 1 and a._found_try is None
     # Failing again from nearer brings it nearer still, never under the floor.
     a._found_try = (5, 0.70)
-    a._on_found(fail)
+    a.goal_approach._on_found(fail)
     assert a.reach[5] == REACH_MIN_M and a.rejected[5] == 2
     # A failure for another instance than the one tried leaves reach alone.
     b = Agent(0, ["washing_machine"])
-    b._goal_instance = lambda: 6
+    b.goal_approach._goal_instance = lambda: 6
     b._found_try = (5, 0.95)
-    b._on_found(fail)
+    b.goal_approach._on_found(fail)
     assert b.reach == {} and b.rejected[6] == 1
     assert REACH_M > 0.80
 
@@ -661,13 +661,13 @@ def test_a_frontier_next_to_a_room_teammates_have_mostly_seen_costs_more():
     seen = RoomRecord(id=7, type="kitchen", explored=0.8, centroid=(4.0, 0.0))
     barely = RoomRecord(id=8, type="bedroom", explored=0.2, centroid=(-4.0, 0.0))
     a = Agent(0, ["bed"], team=_TeamRooms([seen, barely]))
-    covered = a._covered_by_team()
+    covered = a.exploration._covered_by_team()
     assert covered == [(4.0, 0.0)]
-    assert Agent(0, ["bed"], team=_TeamRooms([seen]), explorer="greedy")._covered_by_team() == []
+    assert Agent(0, ["bed"], team=_TeamRooms([seen]), explorer="greedy").exploration._covered_by_team() == []
     # Next to the room teammates have mostly seen: the teammate penalty.
-    assert a._teammate_cost(3.0, 1.0, covered) == TEAMMATE_PENALTY_M
+    assert a.exploration._teammate_cost(3.0, 1.0, covered) == TEAMMATE_PENALTY_M
     # Next to the one they barely saw, or far from both: nothing.
-    assert a._teammate_cost(-3.0, 1.0, covered) == 0.0
-    assert a._teammate_cost(0.0, 8.0, covered) == 0.0
+    assert a.exploration._teammate_cost(-3.0, 1.0, covered) == 0.0
+    assert a.exploration._teammate_cost(0.0, 8.0, covered) == 0.0
     # An independent robot's team knows no rooms.
     assert Agent(0, ["bed"]).team.unknown_rooms() == []

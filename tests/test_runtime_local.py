@@ -94,7 +94,7 @@ def test_a_proposal_the_leader_can_only_support_is_not_asked():
         await decide(r1, net)
         assert r1.stats.asks == 1 and r1.lead.leading
         await decide(r2, net)  # robot 2 leads now
-        assert ("toilet", 2) in r1._state.locks
+        assert ("toilet", 2) in r1.state.locks
         sent = sum(sum(rt.bus.stats.sent.values()) for rt in (r0, r1, r2))
         # One option, and every room of S_g is one of robot 1's: nothing to
         # choose. It goes ahead without a message, leaving out the goal
@@ -140,7 +140,7 @@ def test_queries_that_are_not_from_a_live_robot_change_nothing():
         (reply,) = await stray.request(TeamKeys.leader_ask(0), encode(req), "ask")
         assert not reply.ok and "must come from the robot it names" in decode(reply.payload, AskReply).reason
         assert r0.lead.leading and r0.lead.epoch == 2 and r0.stats.handoffs == 0
-        assert r0.stats.malformed["ask"] == 3 and r0.stats.dropped["ask_not_from_asker"] == 1
+        assert r0.stats.dropped["malformed_ask"] == 3 and r0.stats.dropped["ask_not_from_asker"] == 1
 
     run(go())
 
