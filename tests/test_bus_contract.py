@@ -186,6 +186,7 @@ async def test_liveliness_tokens_are_watched_and_listed(a: Bus, b: Bus, settle):
     assert await watch.get(timeout=5.0) == ("alive/agent/0", True)  # those already there first
     later = a.token("alive/agent/1")
     assert await watch.get(timeout=5.0) == ("alive/agent/1", True)
+    await settle()  # a get at once may miss the newest token (see Bus.alive)
     assert sorted(await b.alive("alive/agent/*")) == ["alive/agent/0", "alive/agent/1"]
     early.close()
     assert await watch.get(timeout=5.0) == ("alive/agent/0", False)

@@ -206,7 +206,12 @@ class Bus(Protocol):
         """Liveliness tokens matching, those already there first, then changes."""
         ...
 
-    async def alive(self, pattern: str, timeout: float = 1.0) -> list[str]: ...
+    async def alive(self, pattern: str, timeout: float = 1.0) -> list[str]:
+        """The tokens matching, as of now. Over Zenoh a session that also
+        watches the pattern may answer from its own view, which can miss a
+        token declared in the last few milliseconds (seen: 1 get in 5 right
+        after the watch saw the token): callers that wait for tokens poll."""
+        ...
 
     def close(self) -> None: ...
 
