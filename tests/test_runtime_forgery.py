@@ -37,8 +37,9 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     assert [f["epoch"] for f in claim["forged"]][0] == 2**64 - 1
     comm = res["comm"]
     dropped = comm["dropped_by_robots"]
-    # Every robot dropped the overflow and the ghost (the claim for a live robot is valid on its face).
-    assert dropped.get("epoch_range", 0) >= 3 and dropped.get("holder_not_live", 0) >= 3, dropped
+    # Every robot dropped the overflow (refused while decoding: no epoch is above 2**53) and the ghost (the
+    # claim for a live robot is valid on its face).
+    assert dropped.get("malformed_claim", 0) >= 3 and dropped.get("holder_not_live", 0) >= 3, dropped
     assert comm["refutations"] >= 1, comm
     assert "replies" in asked, asked  # a grant nobody takes, a refusal, or silence from a handing-over leader
     assert comm["fallbacks"].get("no_reply", 0) <= 1, comm["fallbacks"]

@@ -130,12 +130,13 @@ def test_queries_that_are_not_from_a_live_robot_change_nothing():
         for payload in (b"", b"\x00garbage", msgspec.msgpack.encode({"asker": 1})):
             (reply,) = await stray.request(TeamKeys.leader_ask(1), payload, "ask")
             assert not reply.ok and decode(reply.payload, AskReply).kind == "error"
-        # A well-formed request in the name of a robot that is not alive.
+        # A well-formed request in the name of a robot the team does not have.
         req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
         ghost = msgspec.structs.replace(req, asker=7, status=msgspec.structs.replace(req.status, robot=7,
                                                                                    record=RobotRecord(id=7)))
         (reply,) = await stray.request(TeamKeys.leader_ask(7), encode(ghost), "ask")
-        assert not reply.ok and "not a live robot" in decode(reply.payload, AskReply).reason
+        assert not reply.ok and "ask_robot" in decode(reply.payload, AskReply).reason
+        assert r0.stats.dropped["ask_robot"] == 1
         # Robot 1's ask on a key that names another robot: the key is who asks.
         (reply,) = await stray.request(TeamKeys.leader_ask(0), encode(req), "ask")
         assert not reply.ok and "must come from the robot it names" in decode(reply.payload, AskReply).reason

@@ -3,7 +3,8 @@ the one codec (`encode`, `decode`, which checks the schema version). The
 simulator, the dashboard and the launcher depend on this package, not on the
 robot."""
 
-from camon.protocol.codec import SCHEMA_VERSION, MalformedMessage, Message, Record, decode, encode
+from camon.protocol.bounds import COORD_MAX, TEXT_MAX, clamp_text
+from camon.protocol.codec import SCHEMA_VERSION, MalformedMessage, Message, OversizeMessage, Record, decode, encode
 from camon.protocol.keys import Keys, TeamKeys, wire_kind
 from camon.protocol.records import LlmCounts, Option, Proposal, Response, RobotRecord, RoomRecord
 from camon.protocol.settings import (
@@ -49,7 +50,8 @@ from camon.protocol.team import (
 )
 
 __all__ = [
-    "EPOCH_MAX", "HOUSE_SIZES", "MAX_GOALS", "MAX_ROBOTS", "check_episode",
+    "COORD_MAX", "EPOCH_MAX", "HOUSE_SIZES", "TEXT_MAX", "OversizeMessage", "clamp_text", "MAX_GOALS",
+    "MAX_ROBOTS", "check_episode",
     "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "AskReply",
     "AskRequest", "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest",
     "ErrorReply", "Finding", "Frame", "GlobalState", "HouseSize", "Interrupt", "Keys", "LlmCounts", "MalformedMessage",

@@ -8,22 +8,32 @@ drop. msgspec validates while decoding, so a receiver has one error to handle.
 
 from __future__ import annotations
 
-from typing import Any, TypeVar, cast
+from typing import Any, ClassVar, TypeVar, cast
 
 import msgspec
 
-# 2: observations carry depth in millimetres and zstd-packed images.
 SCHEMA_VERSION = 3
 
 
 class MalformedMessage(ValueError):
     """A payload that is not a valid message of the expected type."""
 
+    reason = "malformed"  # the word receivers count it under
+
+
+class OversizeMessage(MalformedMessage):
+    """A payload larger than its message kind may be: refused unread."""
+
+    reason = "oversize"
+
 
 class Message(msgspec.Struct, forbid_unknown_fields=False, kw_only=True):
     """The base of every message on the wire."""
 
     v: int = SCHEMA_VERSION
+    # The largest payload of this kind a receiver reads (camon.protocol.bounds
+    # says how the team's are sized); a larger one is refused before parsing.
+    max_bytes: ClassVar[int] = 64 * 1024 * 1024
 
     def __post_init__(self) -> None:
         if self.v != SCHEMA_VERSION:
@@ -46,7 +56,9 @@ def encode(msg: msgspec.Struct) -> bytes:
 
 def decode(payload: bytes | bytearray | memoryview, kind: type[T]) -> T:
     """Decode and validate (types, ranges, the schema version); raises
-    MalformedMessage on anything else."""
+    MalformedMessage on anything else (OversizeMessage over the kind's size)."""
+    if len(payload) > kind.max_bytes:
+        raise OversizeMessage(f"a {kind.__name__} of {len(payload)} bytes: the limit is {kind.max_bytes}")
     dec = _decoders.get(kind)
     if dec is None:
         dec = _decoders[kind] = msgspec.msgpack.Decoder(kind)

@@ -5,47 +5,67 @@ from __future__ import annotations
 
 from typing import Literal
 
+from camon.protocol.bounds import (
+    Id,
+    Ids,
+    Metres,
+    Name,
+    Names,
+    Point,
+    Share,
+    Text,
+    clamp_text,
+)
 from camon.protocol.codec import Record
 
 
 class RoomRecord(Record):
     """What the team knows of one room (S: the recorded states of rooms)."""
 
-    id: int
-    type: str  # the room-type guess: living_room, kitchen, ..., or "unknown"
-    description: str = ""
-    explored: float = 0.0  # share of the room's floor seen, 0..1
-    objects: list[str] = []  # categories seen in it
-    centroid: tuple[float, float] = (0.0, 0.0)
-    explored_by: list[int] = []  # robots that have been in it
+    id: Id
+    type: Name  # the room-type guess: living_room, kitchen, ..., or "unknown"
+    description: Text = ""
+    explored: Share = 0.0  # share of the room's floor seen, 0..1
+    objects: Names = []  # categories seen in it
+    centroid: Point = (0.0, 0.0)
+    explored_by: Ids = []  # robots that have been in it
+
+    def __post_init__(self) -> None:
+        self.description = clamp_text(self.description)  # a real model's long description still goes out
 
 
 class RobotRecord(Record):
     """What the team knows of one robot."""
 
-    id: int
-    position: tuple[float, float] = (0.0, 0.0)
-    room: int | None = None  # the room it stands in
-    target: int | None = None  # the room it is heading to
-    locks: list[str] = []  # goals it has locked for itself
+    id: Id
+    position: Point = (0.0, 0.0)
+    room: Id | None = None  # the room it stands in
+    target: Id | None = None  # the room it is heading to
+    locks: Names = []  # goals it has locked for itself
     alive: bool = True
 
 
 class Option(Record):
     """One optional action A_i: a room the robot may go to."""
 
-    room: int
-    type: str
-    description: str = ""
-    distance: float = 0.0  # metres along the robot's own map
+    room: Id
+    type: Name
+    description: Text = ""
+    distance: Metres = 0.0  # metres along the robot's own map
+
+    def __post_init__(self) -> None:
+        self.description = clamp_text(self.description)
 
 
 class Proposal(Record):
     """Ps_i: the member's answer."""
 
-    locks: list[str]
+    locks: Names
     action: int  # a room id among the options
-    thoughts: str = ""
+    thoughts: Text = ""
+
+    def __post_init__(self) -> None:
+        self.thoughts = clamp_text(self.thoughts)
 
 
 class Response(Record, omit_defaults=True):
@@ -53,11 +73,14 @@ class Response(Record, omit_defaults=True):
 
     action: int
     stance: Literal["support", "oppose"]
-    locks: list[str]
-    thoughts: str = ""
+    locks: Names
+    thoughts: Text = ""
     # Where the room is, when the asker has no id of its own for it (a room
     # only teammates have seen): it goes there and maps it.
-    point: tuple[float, float] | None = None
+    point: Point | None = None
+
+    def __post_init__(self) -> None:
+        self.thoughts = clamp_text(self.thoughts)
 
 
 class LlmCounts(Record):

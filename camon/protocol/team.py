@@ -3,10 +3,34 @@ interrupts, the global state S_g, and telemetry."""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, ClassVar, Literal
 
+import msgspec
+
+from camon.protocol.bounds import (
+    LIST_MAX,
+    SMALL_LIST_MAX,
+    Coord,
+    Count,
+    Id,
+    Ids,
+    Millis,
+    Name,
+    Names,
+    Point,
+    Text,
+    clamp_text,
+)
 from camon.protocol.codec import Message
 from camon.protocol.records import LlmCounts, Option, Proposal, Response, RobotRecord, RoomRecord
+
+Rooms = Annotated[list[RoomRecord], msgspec.Meta(max_length=LIST_MAX)]
+Robots = Annotated[list[RobotRecord], msgspec.Meta(max_length=SMALL_LIST_MAX)]
+Locks = Annotated[list[tuple[Name, Id]], msgspec.Meta(max_length=SMALL_LIST_MAX)]
+Epoch = Annotated[int, msgspec.Meta(ge=0, le=2**53)]
+Step = Annotated[int, msgspec.Meta(ge=-1, lt=10**9)]
+Counts = Annotated[dict[Name, Count], msgspec.Meta(max_length=SMALL_LIST_MAX)]
+KB = 1024
 
 EPOCH_MAX = 2**53  # exact in every JSON reader; a claim beyond is refused
 
@@ -23,13 +47,13 @@ class GlobalState(Message):
     robot's own room id ("robot:room") to the team-wide one. Locks are a list
     of (goal, robot) so that a double lock is visible on the wire."""
 
-    robots: list[RobotRecord] = []
-    rooms: list[RoomRecord] = []
-    aliases: dict[str, int] = {}
-    found: list[str] = []
-    locks: list[tuple[str, int]] = []
-    steps: int = 0
-    max_steps: int = 0
+    robots: Robots = []
+    rooms: Rooms = []
+    aliases: Annotated[dict[Name, Id], msgspec.Meta(max_length=LIST_MAX)] = {}
+    found: Names = []
+    locks: Locks = []
+    steps: Step = 0
+    max_steps: Step = 0
 
     def robot(self, rid: int) -> RobotRecord | None:
         return next((r for r in self.robots if r.id == rid), None)
@@ -41,60 +65,80 @@ class GlobalState(Message):
 class Status(Message):
     """A robot's state, sent with every ask and served for the bootstrap."""
 
-    robot: int
+    robot: Id
     record: RobotRecord
-    rooms: list[RoomRecord] = []
-    found: list[str] = []
-    steps: int = 0
-    max_steps: int = 0
+    rooms: Rooms = []
+    found: Names = []
+    steps: Step = 0
+    max_steps: Step = 0
 
 
 class AskRequest(Message):
-    asker: int
-    epoch_seen: int
+    # A real ask of 12 robots in the large house is under 40 KB (about 1 KB a
+    # room it mapped, options included): ten times that and more.
+    max_bytes: ClassVar[int] = 512 * KB
+
+    asker: Id
+    epoch_seen: Epoch
     proposal: Proposal
     status: Status
-    options: list[Option]
-    recover_from: int | None = None  # the dead holder, when asking a previous one
+    options: Annotated[list[Option], msgspec.Meta(max_length=LIST_MAX)]
+    recover_from: Id | None = None  # the dead holder, when asking a previous one
 
 
 class AskReply(Message):
     """grant: the response and leadership; answer: the response only (the
     fixed leader); status: a robot's state (broadcast); redirect, error."""
 
+    max_bytes: ClassVar[int] = 1024 * KB  # S_g and a status: see Claim
+
     kind: Literal["grant", "answer", "status", "redirect", "error"]
-    epoch: int = 0
-    holder: int | None = None
-    chain: list[int] = []
+    epoch: Epoch = 0
+    holder: Id | None = None
+    chain: Ids = []
     response: Response | None = None
     state: GlobalState | None = None
     status: Status | None = None
-    reason: str = ""
+    reason: Text = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.reason = clamp_text(self.reason)
 
 
 ClaimWhy = Literal["", "bootstrap", "fixed", "grant", "alone", "refute", "supersede", "take_back"]
 
 
 class Claim(Message):
-    holder: int
-    epoch: int
-    chain: list[int] = []
+    # S_g of 12 robots in the large house is under 80 KB (every room the team
+    # mapped, with its description): ten times that and more.
+    max_bytes: ClassVar[int] = 1024 * KB
+
+    holder: Id
+    epoch: Epoch
+    chain: Ids = []
     state: GlobalState | None = None
     # How the holder came to lead (the leader timeline): a grant, the
     # bootstrap, leading alone, a refutation, a supersession, a grant taken back.
     why: ClaimWhy = ""
-    round: int = -1  # the claimant's round when it took the lead (its step; -1: not known)
+    round: Step = -1  # the claimant's round when it took the lead (its step; -1: not known)
 
 
 class Interrupt(Message):
-    epoch: int
-    by: int
-    robot: int
-    room: int | None = None  # team-wide room id
-    local_room: int | None = None  # the robot's own id for it, when known
-    point: tuple[float, float] | None = None  # the room's centroid
-    locks: list[str] = []
-    thoughts: str = ""
+    max_bytes: ClassVar[int] = 64 * KB  # a target, locks and a sentence: under 1 KB
+
+    epoch: Epoch
+    by: Id
+    robot: Id
+    room: Id | None = None  # team-wide room id
+    local_room: Id | None = None  # the robot's own id for it, when known
+    point: Point | None = None  # the room's centroid
+    locks: Names = []
+    thoughts: Text = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.thoughts = clamp_text(self.thoughts)
 
 
 class Finding(Message):
@@ -102,47 +146,57 @@ class Finding(Message):
     every teammate learns it in the round it happens, one put for the team.
     `gave_up` withdraws a sighting (the robot could not reach it)."""
 
-    robot: int
-    category: str
+    max_bytes: ClassVar[int] = 4 * KB  # a goal and a point: under 100 bytes
+
+    robot: Id
+    category: Name
     kind: Literal["found", "sighted", "gave_up"]
-    round: int = -1  # the robot's step when it learned it
-    position: tuple[float, float] | None = None  # where it saw it
+    round: Step = -1  # the robot's step when it learned it
+    position: Point | None = None  # where it saw it
 
 
 class Telemetry(Message):
     """A robot's report on telemetry/<id>, for the dashboard and the launcher."""
 
+    # A report every five steps: under 30 KB with a real model's conversation.
+    max_bytes: ClassVar[int] = 1024 * KB
+
     robot: int
-    t: float
+    t: Annotated[float, msgspec.Meta(ge=0.0, le=1e11)]  # seconds since the epoch
     step: int
-    x: float
-    y: float
-    organization: str
-    holder: int | None
-    epoch: int
+    x: Coord
+    y: Coord
+    organization: Name
+    holder: Id | None
+    epoch: Epoch
     leading: bool
-    locks: list[str]
-    found: list[str]
-    target: int | None
-    asks: int
-    found_rounds: dict[str, int] = {}  # goal -> the round this robot first knew it was found
-    asks_new: list[tuple[float, float, str]] = []  # (start time, ms, outcome) since the last report
-    llm_ms_new: list[float] = []  # planner call latencies since the last report
-    turns_new: list[tuple[str, str]] = []  # (speaker, text) of the conversation since the last report
-    handoffs: int = 0
-    recoveries: int = 0
-    interrupts_sent: int = 0
-    supersessions: int = 0  # silent live holders this robot superseded
-    refutations: int = 0  # forged claims in this robot's name it refuted
-    grants_taken_back: int = 0  # grants never confirmed by their grantee's claim
-    foregone: int = 0  # decisions not asked: the leader could only have supported them
-    dropped: dict[str, int] = {}  # team messages refused, by reason
-    fallbacks: dict[str, int] = {}
-    sent: dict[str, int] = {}
-    sent_bytes: dict[str, int] = {}
-    received: dict[str, int] = {}
-    received_bytes: dict[str, int] = {}
-    llm: dict[str, LlmCounts] = {}  # this episode's language-model calls so far, by kind
+    locks: Names
+    found: Names
+    target: Id | None
+    asks: Count
+    # goal -> the round this robot first knew it was found
+    found_rounds: Annotated[dict[Name, Step], msgspec.Meta(max_length=SMALL_LIST_MAX)] = {}
+    # (start time, ms, outcome) of its asks since the last report
+    asks_new: Annotated[list[tuple[float, Millis, Name]], msgspec.Meta(max_length=LIST_MAX)] = []
+    # planner call latencies since the last report
+    llm_ms_new: Annotated[list[Millis], msgspec.Meta(max_length=LIST_MAX)] = []
+    # (speaker, text) of the conversation since the last report
+    turns_new: Annotated[list[tuple[Name, Text]], msgspec.Meta(max_length=LIST_MAX)] = []
+    handoffs: Count = 0
+    recoveries: Count = 0
+    interrupts_sent: Count = 0
+    supersessions: Count = 0  # silent live holders this robot superseded
+    refutations: Count = 0  # forged claims in this robot's name it refuted
+    grants_taken_back: Count = 0  # grants never confirmed by their grantee's claim
+    foregone: Count = 0  # decisions not asked: the leader could only have supported them
+    dropped: Counts = {}  # team messages refused, by reason
+    fallbacks: Counts = {}
+    sent: Counts = {}
+    sent_bytes: Counts = {}
+    received: Counts = {}
+    received_bytes: Counts = {}
+    # this episode's language-model calls so far, by kind
+    llm: Annotated[dict[Name, LlmCounts], msgspec.Meta(max_length=SMALL_LIST_MAX)] = {}
     done: bool = False
 
     def __post_init__(self) -> None:

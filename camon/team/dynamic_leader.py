@@ -243,8 +243,8 @@ class DynamicLeader(TeamOrganization):
     def _on_claim(self, s: Sample) -> None:
         try:
             claim = decode(s.payload, Claim)
-        except MalformedMessage:
-            self.rt.drop("malformed_claim", "a claim on %s that does not decode", s.key)
+        except MalformedMessage as e:
+            self.rt.drop(f"{e.reason}_claim", "a claim on %s: %s", s.key, e)
             return
         if TeamKeys.sender(s.key) != claim.holder:
             self.rt.drop("claim_not_from_holder", "claim for robot %s on %s", claim.holder, s.key)

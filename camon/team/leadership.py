@@ -54,12 +54,12 @@ from camon.protocol import (
     Status,
     epoch_for,
 )
+from camon.team.checks import House, state_problem
 from camon.team.merge import (
     apply_coordination,
     leader_context,
     mark_alive,
     merge_status,
-    state_problem,
     to_local_room,
 )
 from camon.team.timing import Consultation, Timing
@@ -77,6 +77,8 @@ class Leadership:
         self.me = me
         self.goals = list(goals)
         self.team_size = team_size
+        # What a claim's or a grant's S_g is checked against (the runtime adds the house's bounds).
+        self.house = House(tuple(goals), team_size)
         self.timing = timing or Timing()
         self.epoch = 0  # the highest epoch seen
         self.holder: int | None = None
@@ -155,7 +157,7 @@ class Leadership:
             return "epoch_not_holders"
         if any(not isinstance(r, int) or r < 0 for r in claim.chain) or len(claim.chain) > CHAIN_MAX:
             return "chain"
-        if claim.state is not None and state_problem(claim.state, self.goals) is not None:
+        if claim.state is not None and state_problem(claim.state, self.house) is not None:
             return "state_invariants"
         return None
 
@@ -289,7 +291,7 @@ class Leadership:
             return None
         if reply.epoch % max(1, self.team_size) != self.me % max(1, self.team_size):
             return None
-        if reply.epoch >= EPOCH_MAX or state_problem(reply.state, self.goals):
+        if reply.epoch >= EPOCH_MAX or state_problem(reply.state, self.house):
             return None
         return self._lead(reply.epoch, reply.state, reply.chain)
 

@@ -16,8 +16,8 @@ from camon.protocol import (
     Proposal,
     RoomRecord,
     Status,
-    lock_violations,
 )
+from camon.team.checks import ROOMS_MAX
 
 SAME_ROOM_M = 1.2  # two robots' rooms whose centroids are this close are one room
 DETOUR = 1.4  # a path through a house is about this much longer than the straight line
@@ -33,6 +33,8 @@ def merge_status(state: GlobalState, st: Status, goals: list[str]) -> GlobalStat
     for room in st.rooms:
         key = f"{st.robot}:{room.id}"
         gid = aliases.get(key)
+        if gid is None and len(rooms) >= ROOMS_MAX:
+            continue  # no house has so many: an S_g past it would be refused by every receiver
         if gid is None:
             near = [r for r in rooms.values() if math.dist(r.centroid, room.centroid) < SAME_ROOM_M]
             gid = min(near, key=lambda r: math.dist(r.centroid, room.centroid)).id if near else \
@@ -147,15 +149,3 @@ def mark_alive(state: GlobalState, alive: set[int]) -> GlobalState:
     robots = [msgspec.structs.replace(r, alive=r.id in alive) for r in state.robots]
     locks = [(g, rid) for g, rid in state.locks if rid in alive]
     return msgspec.structs.replace(state, robots=robots, locks=locks)
-
-
-def state_problem(state: GlobalState, goals: list[str]) -> str | None:
-    """What is wrong with a state from the wire (None: nothing)."""
-    double, on_found = lock_violations(state)
-    if double or on_found:
-        return "locks"
-    if any(g not in goals for g, _ in state.locks) or any(g not in goals for g in state.found):
-        return "goals"
-    if any(rid < 0 for _, rid in state.locks):
-        return "locks"
-    return None

@@ -46,12 +46,14 @@ from camon.protocol import (
     Status,
     TeamKeys,
     Telemetry,
+    clamp_text,
     decode,
     encode,
     lock_violations,
 )
 from camon.robot.agent import Agent
 from camon.robot.team_link import Assignment
+from camon.team.checks import House, ask_problem, state_problem
 from camon.team.leadership import Leadership, Timing
 from camon.team.merge import rooms_known_to, to_local_room
 from camon.team.organization import organization_for
@@ -82,7 +84,8 @@ class TeamRuntime:
 
     def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
                  planner: Planner | None = None, clock: Callable[[], float] = time.monotonic,
-                 timing: Timing | None = None, lockstep: bool = False, wire_since: BusStats | None = None):
+                 timing: Timing | None = None, lockstep: bool = False, wire_since: BusStats | None = None,
+                 bounds: tuple[float, float, float, float] | None = None):
         # The bus's counts at the start of this episode: telemetry reports the
         # episode's own traffic, in a robot that serves episode after episode.
         self._wire_since = wire_since
@@ -94,6 +97,7 @@ class TeamRuntime:
         self.lockstep = lockstep
         self.planner = planner or Planner(robot=robot)
         self.lead = Leadership(robot, goals, agents, timing or (Timing.lockstep() if lockstep else None))
+        self.lead.house = House(tuple(goals), agents, bounds)
         self.stats = RuntimeStats()
         self.agent: Agent | None = None
         self._found: set[str] = set()
@@ -227,8 +231,8 @@ class TeamRuntime:
     def on_finding(self, s: Sample) -> None:
         try:
             f = decode(s.payload, Finding)
-        except MalformedMessage:
-            self.drop("malformed_finding", "a finding on %s that does not decode", s.key)
+        except MalformedMessage as e:
+            self.drop(f"{e.reason}_finding", "a finding on %s: %s", s.key, e)
             return
         if TeamKeys.sender(s.key) != f.robot:
             self.drop("finding_not_from_sender", "finding for robot %s on %s", f.robot, s.key)
@@ -237,6 +241,9 @@ class TeamRuntime:
             return  # our own, back from the bus
         if not 0 <= f.robot < self.agents or f.category not in self.goals:
             self.drop("finding_foreign", "finding of %s by robot %s", f.category, f.robot)
+            return
+        if not self.lead.house.inside(f.position):
+            self.drop("finding_out_of_house", "finding of %s at %s", f.category, f.position)
             return
         if f.kind == "found":
             self.know_found([f.category])
@@ -321,11 +328,19 @@ class TeamRuntime:
         return decided
 
     def assignment(self, response: Response, state: GlobalState | None) -> Assignment:
+        house = self.lead.house
+        if state is not None and (problem := state_problem(state, house)) is not None:
+            self.drop(f"reply_{problem}", "an answer whose S_g is not believable: %s", problem)
+            state = None
+        point = response.point
+        if not house.inside(point):
+            self.drop("reply_out_of_house", "an answer that points at %s", point)
+            point = None
         if state is not None:
             self.state = state
             self.know_found(state.found)
-        return Assignment(response.action, [g for g in response.locks if g not in self._found], "leader",
-                          response.thoughts, point=response.point)  # type: ignore[arg-type]  # optional there too
+        return Assignment(response.action, [g for g in response.locks if g not in self._found and g in self.goals],
+                          "leader", response.thoughts, point=point)  # type: ignore[arg-type]  # optional there too
 
     # ------------------------------------------------------------- listening
 
@@ -335,11 +350,15 @@ class TeamRuntime:
         try:
             req = decode(payload, AskRequest)
         except MalformedMessage as e:
-            self.drop("malformed_ask", "an ask on %s that does not decode", key)
+            self.drop(f"{e.reason}_ask", "an ask on %s: %s", key, e)
             return AskReply(kind="error", reason=f"malformed request: {e}")
         if TeamKeys.sender(key) != req.asker:
             self.drop("ask_not_from_asker", "ask for robot %s on %s", req.asker, key)
             return AskReply(kind="error", reason=f"an ask on {key} must come from the robot it names")
+        problem = ask_problem(req, self.lead.house)
+        if problem is not None:
+            self.drop(problem, "ask from robot %s", req.asker)
+            return AskReply(kind="error", reason=f"an ask the team cannot take in: {problem}")
         return req
 
     async def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes | None]:
@@ -351,11 +370,15 @@ class TeamRuntime:
     def on_interrupt(self, s: Sample) -> None:
         try:
             it = decode(s.payload, Interrupt)
-        except MalformedMessage:
-            self.drop("malformed_interrupt", "an interrupt on %s that does not decode", s.key)
+        except MalformedMessage as e:
+            self.drop(f"{e.reason}_interrupt", "an interrupt on %s: %s", s.key, e)
             return
         if TeamKeys.sender(s.key) != it.by:
             self.drop("interrupt_not_from_sender", "interrupt by robot %s on %s", it.by, s.key)
+            return
+        house = self.lead.house
+        if not house.robot(it.by) or not house.inside(it.point) or not house.all_goals(it.locks):
+            self.drop("interrupt_out_of_house", "interrupt by robot %s to %s", it.by, it.point)
             return
         if self.lead.on_interrupt(it):
             self._pending_interrupt = it  # applied by the robot's loop, between steps
@@ -382,7 +405,7 @@ class TeamRuntime:
         self._reported = len(self.stats.ask_log)
         llm = self.planner.stats.latencies_ms[self._llm_reported:]
         self._llm_reported += len(llm)
-        turns = [(t.speaker, t.text) for t in agent.history[self._turns_reported:]]
+        turns = [(t.speaker, clamp_text(t.text)) for t in agent.history[self._turns_reported:]]
         self._turns_reported = len(agent.history)
         s = self.stats
         return Telemetry(robot=self.me, t=time.time(), step=agent.step, x=agent.pose[0], y=agent.pose[1],
