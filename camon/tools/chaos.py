@@ -18,7 +18,7 @@ from camon.protocol import TeamKeys
 from camon.tools.procgroup import ProcessGroup
 
 CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
-                 "forge-obs", "forge-reset", "forge-alive", "forge-garbage")
+                 "forge-obs", "forge-reset", "forge-alive", "forge-garbage", "forge-points", "forge-big")
 
 
 @dataclass(frozen=True)
@@ -31,7 +31,10 @@ class Chaos:
     (`forge-reset`) a reset of the episode without the operator's token,
     (`forge-alive`) liveliness tokens for robots no team has, or
     (`forge-garbage`) random bytes on every leader and team key, and
-    findings from the wrong party."""
+    findings from the wrong party, (`forge-points`) NaN and out-of-house
+    points in interrupts, findings, claims and asks on the keys of the robots
+    they name, or (`forge-big`) a well-formed ask of 21 MB (one room's
+    description) in a member's name."""
 
     action: str
     at: int  # the simulator round
@@ -45,7 +48,7 @@ class Chaos:
                 (rid and not rid.isdigit()):
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
                              f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, or forge-claim, forge-ask, forge-obs, "
-                             f"forge-reset, forge-alive, forge-garbage @ROUND")
+                             f"forge-reset, forge-alive, forge-garbage, forge-points, forge-big @ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -70,6 +73,8 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     top = max((c.epoch for _, c in watch.claims), default=0)
     if ch.action in ("forge-reset", "forge-alive", "forge-garbage"):
         return await _forge_other(ch, watch, bus, cfg, entry)
+    if ch.action in ("forge-points", "forge-big"):
+        return await _forge_values(ch, watch, bus, cfg, entry)
     if ch.action == "forge-obs":
         # The last observation of an episode, for robot 0, far in the future.
         from camon.protocol import Observation, encode
@@ -147,6 +152,66 @@ async def _forge_other(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         entry["puts"] = len(keys_put) * len(junk) + 2
         entry["replies"] = replies
     sys.stderr.write(f"\nchaos: {ch.action} at round {entry['round']}\n")
+    return entry
+
+
+async def _forge_values(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
+    """Values no robot may act on, in well-formed messages on the keys of the
+    robots they name (built as plain data: the codec would refuse them)."""
+    import msgspec
+
+    from camon.protocol import AskReply, decode, epoch_for
+    from camon.protocol.categories import OBJECT_CATEGORIES
+
+    holder = watch.holder()
+    top = max((c.epoch for _, c in watch.claims), default=0)
+    if holder is None or cfg.agents < 2:
+        entry["skipped"] = "no leader yet" if holder is None else "no robot but the leader"
+        return entry
+    member = next(r for r in range(cfg.agents) if r != holder)
+    entry["target"] = member
+    nan, far = float("nan"), 500.0
+    room = {"id": 0, "type": "kitchen", "description": "Tiles.", "explored": 0.1, "objects": [],
+            "centroid": [nan, nan], "explored_by": [member]}
+    record = {"id": member, "position": [far, far], "locks": []}
+    status = {"v": 3, "robot": member, "record": record, "rooms": [room], "found": [], "steps": 1, "max_steps": 1}
+    ask = {"v": 3, "asker": member, "epoch_seen": top, "proposal": {"locks": [], "action": 0, "thoughts": ""},
+           "status": status, "options": [{"room": 0, "type": "kitchen", "distance": nan}]}
+    replies: list[str] = []
+    if ch.action == "forge-big":
+        room["centroid"] = [1.0, 1.0]
+        record["position"] = [1.0, 1.0]
+        room["description"] = "a very long room " * 1_250_000
+        asks = [ask]
+    else:
+        asks = [ask]
+        puts = []
+        for r in range(cfg.agents):
+            for point in ([nan, nan], [far, -far]):
+                puts.append((TeamKeys.interrupt(r, holder), {"v": 3, "epoch": top, "by": holder, "robot": r,
+                                                               "point": point, "locks": [], "thoughts": ""}))
+            # A sighting of every category: the episode's goals are among them.
+            puts += [(TeamKeys.finding(r), {"v": 3, "robot": r, "category": c, "kind": "sighted", "round": 1,
+                                            "position": [nan, far]}) for c in OBJECT_CATEGORIES]
+        state = {"v": 3, "robots": [record], "rooms": [room], "aliases": {}, "found": [], "locks": []}
+        puts.append((TeamKeys.claim(member), {"v": 3, "holder": member, "epoch": epoch_for(member, top + 1, cfg.agents),
+                                              "state": state, "why": "grant"}))
+        for key, data in puts:
+            payload = msgspec.msgpack.encode(data)
+            if key.startswith("leader/claim"):
+                watch.forged.add(payload)
+            bus.put(key, payload, "forged_values")
+        entry["puts"] = len(puts)
+    for a in asks:
+        payload = msgspec.msgpack.encode(a)
+        entry["ask_bytes"] = len(payload)
+        for r in await bus.request(TeamKeys.leader_ask(member), payload, "forged_values", timeout=5.0):
+            try:
+                replies.append(decode(r.payload, AskReply).kind)
+            except Exception:
+                replies.append("not_an_answer")
+    entry["replies"] = replies
+    sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {member} at round {entry['round']}\n")
     return entry
 
 

@@ -1,0 +1,54 @@
+"""Values no robot may act on, from another Zenoh client during real episodes
+(camon run, real processes on 127.0.0.1, plain TCP): NaN and out-of-house
+points in interrupts, findings, a claim and an ask on the keys of the robots
+they name, then a well-formed ask of 21 MB. Before the bounds, the NaN
+interrupt killed its robot within a second and the big ask came back as a
+21 MB claim. Now every robot lives, each message is refused and counted
+by reason, and the episode (lockstep) is the one the same seed gives without
+the attack, figure for figure."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow
+CAMON = os.path.join(os.path.dirname(sys.executable), "camon")
+
+
+def _run(tmp_path, name, *chaos):
+    out = tmp_path / f"{name}.json"
+    args = [CAMON, "run", "--agents", "4", "--goals", "4", "--house", "small", "--seed", "3", "--max-steps", "150",
+            "--team", f"{name}{os.getpid()}", "--quiet", "--out", str(out), "--log-dir", str(tmp_path / name)]
+    for c in chaos:
+        args += ["--chaos", c]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path):
+    attacked = _run(tmp_path, "attacked", "forge-points@20", "forge-big@40")
+    plain = _run(tmp_path, "plain")
+    assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
+    points, big = attacked["chaos"]
+    assert "skipped" not in points and "skipped" not in big, attacked["chaos"]
+    assert big["ask_bytes"] > 20_000_000 and big["replies"] == ["error"], big
+    assert points["replies"] == ["error"], points
+    dropped = attacked["comm"]["dropped_by_robots"]
+    n = 4
+    assert dropped.get("malformed_interrupt", 0) == n and dropped.get("interrupt_out_of_house", 0) == n, dropped
+    assert dropped.get("malformed_finding", 0) >= n * n, dropped  # a sighting of each goal at NaN, to every robot
+    assert dropped.get("malformed_claim", 0) == n and dropped.get("oversize_ask", 0) == 1, dropped
+    assert dropped.get("malformed_ask", 0) == 1 and dropped.get("handler_error", 0) == 0, dropped
+    assert attacked["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}
+    # Nothing the robots did changed: the same finds, paths and steps as without the attack.
+    assert attacked["metrics"] == plain["metrics"], (attacked["metrics"], plain["metrics"])
+    assert [a["steps"] for a in attacked["agents"]] == [a["steps"] for a in plain["agents"]]
+    # The robots sent what they send without the attack, and two short refusals: nothing was amplified.
+    sent, alone = dict(attacked["comm"]["by_kind"]), plain["comm"]["by_kind"]
+    assert sent.pop("leader_ask_reply") == alone["leader_ask_reply"] + 2
+    assert sent == {k: n for k, n in alone.items() if k != "leader_ask_reply"}
+    assert 0 < attacked["comm"]["bytes"] - plain["comm"]["bytes"] < 2_000
