@@ -18,8 +18,8 @@ import sys
 from agent_process.config import RobotConfig, add_team_args
 from agent_process.faults import FaultAt, fault_step
 from camon.bus.process import LOG_LEVELS, setup_logging, signal_event, stop_on_signals
-from camon.bus.zconf import ConfigError, add_zenoh_args, config_from_args, open_session
-from camon.protocol import Keys
+from camon.bus.zconf import ConfigError, add_zenoh_args, config_from_args, open_session, refused, tcp_endpoints
+from camon.protocol import EpisodeInfo, Keys
 from camon.robot.policies import RandomWalk, Scripted
 
 log = logging.getLogger("camon.agent")
@@ -63,20 +63,47 @@ def main(argv: list[str] | None = None) -> int:
         print(f"camon-agent: {e}", file=sys.stderr)
         return 1
     try:
-        return asyncio.run(_run(session, keys, cfg, stop))
+        return asyncio.run(_run(session, keys, cfg, stop, conf))
     finally:
         session.close()
         log.info("stopped")
 
 
-async def _run(session, keys: Keys, cfg: RobotConfig, thread_stop) -> int:
+def _router_dead(session, endpoints: list[tuple[str, int]]):
+    """The check RobotLoop runs every second: the router this robot lost was
+    the simulator itself (EpisodeInfo.router) and its endpoint refuses
+    connections, so the process is dead. A separate router that goes may be
+    started again (the team waits for it), a cut link gives no answer and a
+    hung simulator still accepts: those are waited out (--obs-timeout)."""
+    # Seeded now: the simulator may go before the first check, a second in.
+    seen: set[str] = {str(z) for z in session.info.routers_zid()}
+
+    async def dead(info: EpisodeInfo) -> str | None:
+        routers = {str(z) for z in session.info.routers_zid()}
+        if routers:
+            seen.clear()
+            seen.update(routers)
+            return None
+        if not info.router or info.router not in seen or not endpoints:
+            return None
+        for host, port in endpoints:
+            if not await refused(host, port):
+                return None
+        return ("the simulator was this robot's router and " + ", ".join(f"{h}:{p}" for h, p in endpoints)
+                + " refuses connections")
+
+    return dead
+
+
+async def _run(session, keys: Keys, cfg: RobotConfig, thread_stop, conf) -> int:
     from agent_process.robot import MaplessPolicy, RobotLoop
     from camon.bus import ZenohBus
 
     stop = signal_event(thread_stop)
     bus = ZenohBus(session, keys.root)
     try:
-        loop = RobotLoop(bus, cfg.id, None, wait_s=cfg.wait_s, obs_timeout_s=cfg.obs_timeout_s, stay=cfg.stay)
+        loop = RobotLoop(bus, cfg.id, None, wait_s=cfg.wait_s, obs_timeout_s=cfg.obs_timeout_s, stay=cfg.stay,
+                         router_dead=_router_dead(session, tcp_endpoints(conf)))
         if cfg.policy == "camon":
             from agent_process.camon_policy import CamonPolicy
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections import Counter
+from collections.abc import Awaitable, Callable
 from typing import Any, Protocol
 
 from camon.bus import Bus, Subscription
@@ -32,6 +33,7 @@ from camon.protocol import (
 
 log = logging.getLogger("camon.agent")
 SIM_GONE_S = 3.0  # the simulator's token gone this long while teammates' stay: it is gone for good
+ROUTER_CHECK_S = 1.0  # how often a robot checks that the process routing its traffic still lives
 class Policy(Protocol):
     """What the loop needs from a robot's brain."""
 
@@ -56,13 +58,17 @@ class Policy(Protocol):
 
 class RobotLoop:
     def __init__(self, bus: Bus, robot: int, policy: Policy, *, wait_s: float = 120.0, obs_timeout_s: float = 120.0,
-                 stay: bool = False):
+                 stay: bool = False, router_dead: Callable[[EpisodeInfo], Awaitable[str | None]] | None = None):
         self.bus = bus
         self.id = robot
         self.policy = policy
         self.wait_s = wait_s
         self.obs_timeout_s = obs_timeout_s
         self.stay = stay
+        # Whether the simulator, as this robot's router, is dead: why, or None.
+        # A lost router takes every token with it, so no token rule can tell;
+        # without this the robot would wait out --obs-timeout.
+        self.router_dead = router_dead
         self.sim = SimClient(bus)
         self.dropped: Counter[str] = Counter()
         self.events: asyncio.Queue = asyncio.Queue()
@@ -157,8 +163,14 @@ class RobotLoop:
         last_obs_at = loop.time()
         sim_gone_at: float | None = None
         teammate_seen_at = 0.0
+        router_checked = loop.time()
         while True:
             now = loop.time()
+            if self.router_dead is not None and now - router_checked >= ROUTER_CHECK_S:
+                router_checked = now
+                if (dead := await self.router_dead(info)) is not None:
+                    log.error("%s: the simulator is gone; giving up at step %d", dead, last_step)
+                    return 1
             if self.policy.teammates_alive() > 0:
                 teammate_seen_at = now
             if sim_gone_at is not None and now - sim_gone_at > SIM_GONE_S and teammate_seen_at > sim_gone_at + 1.0:

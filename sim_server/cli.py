@@ -77,13 +77,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"camon-sim: {e}", file=sys.stderr)
         return 1
     try:
-        return asyncio.run(_serve(session, keys, cfg, stop))
+        return asyncio.run(_serve(session, keys, cfg, stop, str(session.info.zid()) if args.mode == "router" else ""))
     finally:
         session.close()
         log.info("simulator stopped")
 
 
-async def _serve(session, keys: Keys, cfg: SimConfig, thread_stop) -> int:
+async def _serve(session, keys: Keys, cfg: SimConfig, thread_stop, router_id: str = "") -> int:
     from camon.bus import ZenohBus
     from sim_server.server import SimServer
 
@@ -92,6 +92,7 @@ async def _serve(session, keys: Keys, cfg: SimConfig, thread_stop) -> int:
     server = None
     try:
         server = SimServer.from_config(bus, cfg, operator_token=os.environ.get("CAMON_OPERATOR_TOKEN"))
+        server.router_id = router_id
         server.start()
         if cfg.seed is not None:
             server.reset(EpisodeRequest(op="reset", seed=cfg.seed, agents=cfg.agents, goals=cfg.goals,

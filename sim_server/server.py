@@ -59,6 +59,7 @@ class SimServer:
         # With a token, only the operator who knows it resets an episode:
         # another client's reset is refused, and the episode goes on.
         self.operator_token = operator_token or None
+        self.router_id = ""  # this process's Zenoh id, when it routes the team's traffic (EpisodeInfo.router)
         self.world = World(config or WorldConfig())
         self.clock = clock
         self.turns = turns
@@ -226,6 +227,7 @@ class SimServer:
             rgb=w.rgb, bounds=w.house.bounds.as_tuple(),
             rooms=[RoomInfo(id=r.id, type=r.type, rect=r.rect.as_tuple()) for r in w.house.rooms],
             house=w.config.house, camera=w.config.camera,  # type: ignore[arg-type]  # checked by WorldConfig
+            router=self.router_id,
         )
 
     def reset(self, req: EpisodeRequest) -> EpisodeInfo:

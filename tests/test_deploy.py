@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from camon.tools.procgroup import python_cmd
 from tests.helpers.team import ScoreWatch, start_agent, start_router, start_sim
 
 
@@ -266,6 +267,33 @@ def test_robots_see_the_simulator_go_and_exit_within_seconds(procs, endpoint, tm
     for rid in range(2):
         log = (tmp_path / "logs" / f"agent{rid}.log").read_text()
         assert "the simulator's liveliness token is gone" in log, log[-2000:]
+
+
+@pytest.mark.slow
+def test_hand_started_robots_exit_within_seconds_when_the_simulator_that_routes_them_is_killed(procs, endpoint,
+                                                                                                 tmp_path):
+    """`camon-sim` as the router (its default), `camon-agent` started by hand
+    and connected to it: the simulator's SIGKILL takes the router and every
+    token with it, so only the router check can tell. Before it, the robots
+    waited out the observation timeout (120 s)."""
+    procs.spawn("sim", python_cmd("sim_server.cli", "--listen", endpoint, "--team", "routed", "--seed", "4",
+                                  "--agents", "2", "--goals", "3", "--max-steps", "300", "--frame-hz", "0"))
+    for rid in range(2):
+        start_agent(procs, rid, endpoint, "routed")
+    watch = ScoreWatch([endpoint], "routed")
+    try:
+        watch.until(lambda s: s.round >= 10, timeout=120, group=procs)
+    finally:
+        watch.close()
+    procs.signal("sim", signal.SIGKILL)
+    t0 = time.monotonic()
+    rcs = [procs.wait(f"agent{rid}", 60) for rid in range(2)]
+    waited = time.monotonic() - t0
+    assert rcs == [1, 1] and waited < 5.0, (rcs, waited)
+    for rid in range(2):
+        log = (tmp_path / "logs" / f"agent{rid}.log").read_text()
+        assert "the simulator was this robot's router" in log and "giving up" in log, log[-2000:]
+    print(f"both robots exited {waited:.1f} s after the simulator's SIGKILL")
 
 
 @pytest.mark.slow

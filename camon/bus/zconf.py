@@ -107,3 +107,34 @@ def config_from_args(args: argparse.Namespace, connect_default: Sequence[str] = 
         raise ConfigError(f"--lease-ms must be at least 200 and at most 600000, got {args.lease_ms}")
     return make_config(args.mode, args.listen, args.connect or list(connect_default), args.config,
                        lease_ms=args.lease_ms)
+
+
+def tcp_endpoints(conf: zenoh.Config) -> list[tuple[str, int]]:
+    """(host, port) of the config's connect endpoints that run over TCP
+    (tcp, tls, ws): the routers or peers this session depends on."""
+    try:
+        eps = json.loads(conf.get_json("connect/endpoints"))
+    except Exception:  # a config without the field
+        return []
+    out = []
+    for ep in eps if isinstance(eps, list) else []:
+        m = re.match(r"^(?:tcp|tls|ws)/(\[[^\]]+\]|[^:/]+):(\d+)", str(ep))
+        if m:
+            out.append((m.group(1).strip("[]"), int(m.group(2))))
+    return out
+
+
+async def refused(host: str, port: int, timeout: float = 0.5) -> bool:
+    """Whether `host:port` refuses a TCP connection: nothing listens there
+    (the process is dead), as opposed to no answer (a cut link, which may
+    heal) or an answer (a hung process: the kernel still accepts for it)."""
+    import asyncio
+
+    try:
+        _, writer = await asyncio.wait_for(asyncio.open_connection(host, port), timeout)
+    except ConnectionRefusedError:
+        return True
+    except (OSError, TimeoutError):
+        return False
+    writer.close()
+    return False

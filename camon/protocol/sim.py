@@ -61,6 +61,9 @@ class EpisodeInfo(Message):
     camera: Camera | None = None  # the robots' camera (their images' size, field of view, depth range)
     turns: bool = False  # lockstep in turns (EpisodeRequest.turns): the team protocol runs on rounds
     rgb: bool = True  # observations carry a colour image (EpisodeRequest.rgb)
+    # The simulator's own Zenoh id when it is also the router (camon-sim's
+    # default mode): a robot that loses that router has lost the simulator.
+    router: str = ""
 
     @property
     def in_turns(self) -> bool:

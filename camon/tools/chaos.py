@@ -205,9 +205,9 @@ async def _forge_values(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     for a in asks:
         payload = msgspec.msgpack.encode(a)
         entry["ask_bytes"] = len(payload)
-        for r in await bus.request(TeamKeys.leader_ask(member), payload, "forged_values", timeout=5.0):
+        for reply in await bus.request(TeamKeys.leader_ask(member), payload, "forged_values", timeout=5.0):
             try:
-                replies.append(decode(r.payload, AskReply).kind)
+                replies.append(decode(reply.payload, AskReply).kind)
             except Exception:
                 replies.append("not_an_answer")
     entry["replies"] = replies
