@@ -60,7 +60,7 @@ class CamonPolicy:
         self.round = 0
         self.team = TeamRuntime(self.bus, self.id, info.goals, info.agents, self.cfg.organization, planner,
                                 clock=(lambda: float(self.round)) if lockstep else time.monotonic, lockstep=lockstep,
-                                wire_since=self._wire_mark, bounds=info.bounds)
+                                wire_since=self._wire_mark, bounds=info.bounds, episode=info.episode)
         self.team.start()
         seed = robot_seed(self.cfg.seed if self.cfg.seed is not None else info.seed, self.id)
         self.agent = Agent(self.id, info.goals, planner=planner, team=self.team, camera=cam,

@@ -382,11 +382,19 @@ class SimServer:
         # first robot's): that robot thinks while the next one renders.
         self._held, self._turn = {}, None
         self._stepping = True
+
+        def stepped() -> None:
+            # The round's score goes out before any of its observations: a
+            # robot can only tell of a find after its observation showed it,
+            # so its teammates always hold the score that proves it
+            # (camon.team.knowledge).
+            self.round += 1
+            self._publish_score(force=self.clock == "lockstep" or self.world.done)
+
         try:
-            result = self.world.step(actions, on_observation=self._rendered)
+            result = self.world.step(actions, on_observation=self._rendered, on_stepped=stepped)
         finally:
             self._stepping = False
-        self.round += 1
         if result.done:
             # Whoever ended the episode, every robot gets a last observation
             # (the world skips robots after the last find: they would wait).
@@ -395,7 +403,6 @@ class SimServer:
                     last = self.world.observation(rid)
                     last.done = True
                     self._publish_obs(last)
-        self._publish_score(force=self.clock == "lockstep" or result.done)
 
     # ------------------------------------------------------------- publishing
 

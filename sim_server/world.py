@@ -269,12 +269,14 @@ class World:
                     best, best_d = obj, d
         return best
 
-    def step(self, actions: dict[int, str],
-             on_observation: Callable[[Observation], None] | None = None) -> StepResult:
+    def step(self, actions: dict[int, str], on_observation: Callable[[Observation], None] | None = None,
+             on_stepped: Callable[[], None] | None = None) -> StepResult:
         """Apply one action per robot (in id order), then observe each robot
         that acted. Robots not in `actions` stay where they are. With
         `on_observation`, each observation is handed over as soon as it is
-        rendered (the server publishes it while it renders the next robot)."""
+        rendered (the server publishes it while it renders the next robot);
+        `on_stepped` is called once the actions are applied, before any
+        rendering (the server publishes the round's score there)."""
         if self.house is None:
             raise RuntimeError("reset() before step()")
         for rid, action in actions.items():
@@ -319,6 +321,8 @@ class World:
             events.append(ev)
         for ev in events:
             self.scorer.update(ev)
+        if on_stepped is not None:
+            on_stepped()
         done = self.done
         obs = {}
         for ev in events:

@@ -90,7 +90,7 @@ def _believable(rt, house: House) -> None:
     if rt.state is not None:
         assert state_problem(rt.state, house) is None, rt.state
     assert rt.found() <= set(GOALS)
-    for goal, (robot, where) in rt._sightings.items():
+    for goal, (robot, where) in rt.knowledge.sightings.items():
         assert goal in GOALS and 0 <= robot < rt.agents and house.inside(where)
 
 

@@ -1,11 +1,14 @@
 """Values no robot may act on, from another Zenoh client during real episodes
 (camon run, real processes on 127.0.0.1, plain TCP): NaN and out-of-house
 points in interrupts, findings, a claim and an ask on the keys of the robots
-they name, then a well-formed ask of 21 MB. Before the bounds, the NaN
-interrupt killed its robot within a second and the big ask came back as a
-21 MB claim. Now every robot lives, each message is refused and counted
-by reason, and the episode (lockstep) is the one the same seed gives without
-the attack, figure for figure."""
+they name, then a well-formed ask of 21 MB; and finds nobody made, `found`
+and `sighted` for every goal in every robot's name and in one robot's, with
+an ask whose status claims every goal. Before the bounds, the NaN interrupt
+killed its robot within a second and the big ask came back as a 21 MB
+claim; before finds needed the simulator's score and sightings their
+robot's word, the forged finds took the episode's progress to 0. Now every
+robot lives, each message is refused and counted by reason, and the episode
+(lockstep) is the one the same seed gives without the attack."""
 
 import json
 import os
@@ -29,9 +32,13 @@ def _run(tmp_path, name, *chaos):
     return json.loads(out.read_text())
 
 
-def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path):
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("plain"), "plain")
+
+
+def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path, plain):
     attacked = _run(tmp_path, "attacked", "forge-points@20", "forge-big@40")
-    plain = _run(tmp_path, "plain")
     assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
     points, big = attacked["chaos"]
     assert "skipped" not in points and "skipped" not in big, attacked["chaos"]
@@ -52,3 +59,22 @@ def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path):
     assert sent.pop("leader_ask_reply") == alone["leader_ask_reply"] + 2
     assert sent == {k: n for k, n in alone.items() if k != "leader_ask_reply"}
     assert 0 < attacked["comm"]["bytes"] - plain["comm"]["bytes"] < 2_000
+
+
+def test_finds_and_sightings_nobody_made_change_nothing(tmp_path, plain):
+    attacked = _run(tmp_path, "finds", "forge-finds@20", "forge-finds:2@60")
+    assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
+    every, one = attacked["chaos"]
+    n, goals = 4, 4
+    assert every["target"] == list(range(n)) and one["target"] == [2], attacked["chaos"]
+    assert every["puts"] == n * goals * 2 and one["puts"] == goals * 2
+    assert every["replies"] and one["replies"], attacked["chaos"]  # the asks were answered, their finds not taken
+    dropped = attacked["comm"]["dropped_by_robots"]
+    # Each robot refutes every finding in its name; each doubts each goal once;
+    # the leader takes no find from either ask.
+    assert dropped.get("finding_forged", 0) == (n + 1) * goals * 2, dropped
+    assert 0 < dropped.get("found_unconfirmed", 0) <= n * goals, dropped
+    assert dropped.get("ask_found_unconfirmed", 0) == 2 and dropped.get("handler_error", 0) == 0, dropped
+    assert attacked["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}
+    assert attacked["metrics"]["progress"] >= plain["metrics"]["progress"] > 0, (attacked["metrics"], plain["metrics"])
+    print(f"progress {attacked['metrics']['progress']} under attack, {plain['metrics']['progress']} without")

@@ -144,13 +144,14 @@ class Interrupt(Message):
 class Finding(Message):
     """A goal a robot found, or saw and goes for, on team/finding/<robot>:
     every teammate learns it in the round it happens, one put for the team.
-    `gave_up` withdraws a sighting (the robot could not reach it)."""
+    `gave_up` withdraws a sighting (the robot could not reach it);
+    `refuted` is the robot's answer to a finding in its name it never put."""
 
     max_bytes: ClassVar[int] = 4 * KB  # a goal and a point: under 100 bytes
 
     robot: Id
     category: Name
-    kind: Literal["found", "sighted", "gave_up"]
+    kind: Literal["found", "sighted", "gave_up", "refuted"]
     round: Step = -1  # the robot's step when it learned it
     position: Point | None = None  # where it saw it
 

@@ -43,6 +43,7 @@ from camon.protocol import (
     Organization,
     RobotRecord,
     RoomRecord,
+    Score,
     Status,
     TeamKeys,
     Telemetry,
@@ -54,6 +55,7 @@ from camon.protocol import (
 from camon.robot.agent import Agent
 from camon.robot.team_link import Assignment
 from camon.team.checks import House, ask_problem, state_problem
+from camon.team.knowledge import TeamKnowledge
 from camon.team.leadership import Leadership, Timing
 from camon.team.merge import rooms_known_to, to_local_room
 from camon.team.organization import organization_for
@@ -85,7 +87,7 @@ class TeamRuntime:
     def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
                  planner: Planner | None = None, clock: Callable[[], float] = time.monotonic,
                  timing: Timing | None = None, lockstep: bool = False, wire_since: BusStats | None = None,
-                 bounds: tuple[float, float, float, float] | None = None):
+                 bounds: tuple[float, float, float, float] | None = None, episode: int | None = None):
         # The bus's counts at the start of this episode: telemetry reports the
         # episode's own traffic, in a robot that serves episode after episode.
         self._wire_since = wire_since
@@ -100,10 +102,9 @@ class TeamRuntime:
         self.lead.house = House(tuple(goals), agents, bounds)
         self.stats = RuntimeStats()
         self.agent: Agent | None = None
-        self._found: set[str] = set()
-        self._found_rounds: dict[str, int] = {}  # goal -> this robot's round when it first knew
-        # Goals a teammate saw and goes for: goal -> (robot, where it saw it).
-        self._sightings: dict[str, tuple[int, tuple[float, float] | None]] = {}
+        # Finds and sightings, each on the word that proves it.
+        self.knowledge = TeamKnowledge(robot, goals, episode)
+        self._found = self.knowledge.found
         self.closed = False
         self._pending_interrupt: Interrupt | None = None
         self._reported = 0
@@ -135,6 +136,7 @@ class TeamRuntime:
             return
         bus = self.bus
         self.listen(bus.watch("alive/agent/*"), self._on_alive)
+        self.listen(bus.subscribe(TeamKeys.SCORE, "score"), self._on_score)
         self._handles.append(bus.serve(TeamKeys.ask(self.me, "*"), self._serve_direct, "direct_ask"))
         self.organization.start()
 
@@ -157,21 +159,28 @@ class TeamRuntime:
     def found(self) -> set[str]:
         return self._found
 
-    def know_found(self, goals: Iterable[str]) -> None:
-        """Goals found by the team, from whichever message told this robot first."""
-        new = set(goals) - self._found
-        if not new:
+    def _round(self) -> int:
+        return self.agent.step if self.agent is not None else -1
+
+    def know_found(self, goals: Iterable[str], own: bool = False) -> None:
+        """Goals found by the team, from whichever message told this robot
+        first; a teammate's word only where the simulator's score agrees
+        (`camon.team.knowledge`)."""
+        self.knowledge.know_found(goals, self._round(), own=own,
+                                  count=lambda reason: self.drop(reason, "a find the score does not show"))
+
+    def _on_score(self, s: Sample) -> None:
+        try:
+            score = decode(s.payload, Score)
+        except MalformedMessage as e:
+            self.drop(f"{e.reason}_score", "a score on %s: %s", s.key, e)
             return
-        now = self.agent.step if self.agent is not None else -1
-        for g in new:
-            self._found_rounds.setdefault(g, now)
-            self._sightings.pop(g, None)
-        self._found |= new
+        self.knowledge.on_score(score, self._round())
 
     def sightings(self) -> dict[str, int]:
         """Goals a live teammate has seen and goes for: goal -> robot."""
         alive = self.alive()
-        return {g: rid for g, (rid, _) in self._sightings.items() if rid in alive and g not in self._found}
+        return {g: rid for g, (rid, _) in self.knowledge.sightings.items() if rid in alive and g not in self._found}
 
     def others(self) -> list[RobotRecord]:
         st = self.state
@@ -215,7 +224,7 @@ class TeamRuntime:
         return [r for r in st.rooms if r.id not in mine]
 
     def report_found(self, agent: Agent, category: str) -> None:
-        self.know_found([category])
+        self.know_found([category], own=True)
         self._tell(Finding(robot=self.me, category=category, kind="found", round=agent.step))
 
     def report_sighting(self, agent: Agent, category: str, position: tuple[float, float] | None,
@@ -226,7 +235,7 @@ class TeamRuntime:
 
     def _tell(self, finding: Finding) -> None:
         if self.organization.shares_findings and not self.closed:
-            self.bus.put(TeamKeys.finding(self.me), encode(finding), "finding")
+            self.bus.put(TeamKeys.finding(self.me), self.knowledge.said(finding), "finding")
 
     def on_finding(self, s: Sample) -> None:
         try:
@@ -237,20 +246,31 @@ class TeamRuntime:
         if TeamKeys.sender(s.key) != f.robot:
             self.drop("finding_not_from_sender", "finding for robot %s on %s", f.robot, s.key)
             return
-        if f.robot == self.me:
-            return  # our own, back from the bus
         if not 0 <= f.robot < self.agents or f.category not in self.goals:
             self.drop("finding_foreign", "finding of %s by robot %s", f.category, f.robot)
+            return
+        if f.robot == self.me:
+            # Ours back from the bus, or another client's in our name: the
+            # latter is answered with the truth, as a forged claim is.
+            if s.payload in self.knowledge.told:
+                return
+            self.drop("finding_forged", "a finding of %s in this robot's name it never put", f.category)
+            answer = self.knowledge.answer_to(s.payload, f, self._round())
+            if answer is not None:
+                self._tell(answer)
             return
         if not self.lead.house.inside(f.position):
             self.drop("finding_out_of_house", "finding of %s at %s", f.category, f.position)
             return
+        k = self.knowledge
         if f.kind == "found":
             self.know_found([f.category])
-        elif f.kind == "sighted" and f.category not in self._found:
-            self._sightings[f.category] = (f.robot, f.position)
-        elif f.kind == "gave_up" and self._sightings.get(f.category, (None,))[0] == f.robot:
-            del self._sightings[f.category]
+        elif f.kind == "sighted":
+            k.sighted(f.robot, f.category, f.position)  # type: ignore[arg-type]  # a Point, checked above
+        elif f.kind == "gave_up":
+            k.gave_up(f.robot, f.category)
+        else:
+            k.refuted(f.robot, f.category)
 
     def status(self) -> Status:
         a = self.agent
@@ -359,6 +379,13 @@ class TeamRuntime:
         if problem is not None:
             self.drop(problem, "ask from robot %s", req.asker)
             return AskReply(kind="error", reason=f"an ask the team cannot take in: {problem}")
+        shown = self.knowledge.score_found
+        if shown is not None and not shown.issuperset(req.status.found):
+            # S_g takes in no find the simulator's score does not show; the
+            # rest of the ask stands.
+            self.drop("ask_found_unconfirmed", "an ask from robot %s with finds %s the score does not show",
+                      req.asker, sorted(set(req.status.found) - shown))
+            req.status.found = sorted(set(req.status.found) & shown)
         return req
 
     async def _serve_direct(self, key: str, payload: bytes) -> tuple[bool, bytes | None]:
@@ -383,6 +410,11 @@ class TeamRuntime:
         if self.lead.on_interrupt(it):
             self._pending_interrupt = it  # applied by the robot's loop, between steps
 
+    def answer_forgeries(self) -> None:
+        """The refutations owed for findings forged in this robot's name."""
+        for answer in self.knowledge.owed_answers(self._round()):
+            self._tell(answer)
+
     def drop(self, reason: str, what: str, *args: object) -> None:
         self.stats.dropped[reason] += 1
         n = self.stats.dropped[reason]
@@ -390,6 +422,7 @@ class TeamRuntime:
             log.warning("dropped (%s, %d so far): " + what, reason, n, *args)
 
     def apply_pending(self, agent: Agent) -> None:
+        self.answer_forgeries()
         self.organization.between_steps()
         it, self._pending_interrupt = self._pending_interrupt, None
         if it is None:
@@ -412,7 +445,7 @@ class TeamRuntime:
                          organization=self.organization.name.value, holder=self.lead.holder, epoch=self.lead.epoch,
                          leading=self.lead.leading, locks=list(agent.locks),
                          found=sorted(self._found | agent.my_found), target=agent.target_room, asks=s.asks,
-                         found_rounds=dict(self._found_rounds),
+                         found_rounds=dict(self.knowledge.found_rounds),
                          asks_new=new, fallbacks=dict(s.fallbacks), sent=dict(st.sent),
                          sent_bytes=dict(st.sent_bytes), received=dict(st.received),
                          received_bytes=dict(st.received_bytes), done=done, llm_ms_new=[round(x, 3) for x in llm],

@@ -18,7 +18,8 @@ from camon.protocol import TeamKeys
 from camon.tools.procgroup import ProcessGroup
 
 CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
-                 "forge-obs", "forge-reset", "forge-alive", "forge-garbage", "forge-points", "forge-big")
+                 "forge-obs", "forge-reset", "forge-alive", "forge-garbage", "forge-points", "forge-big",
+                 "forge-finds")
 
 
 @dataclass(frozen=True)
@@ -33,8 +34,11 @@ class Chaos:
     (`forge-garbage`) random bytes on every leader and team key, and
     findings from the wrong party, (`forge-points`) NaN and out-of-house
     points in interrupts, findings, claims and asks on the keys of the robots
-    they name, or (`forge-big`) a well-formed ask of 21 MB (one room's
-    description) in a member's name."""
+    they name, (`forge-big`) a well-formed ask of 21 MB (one room's
+    description) in a member's name, or (`forge-finds`, `forge-finds:ID`)
+    team knowledge nobody earned: `found` and `sighted` for every goal in
+    every robot's name (or robot ID's) on its own key, and an ask in a
+    member's name whose status says every goal is found."""
 
     action: str
     at: int  # the simulator round
@@ -44,11 +48,12 @@ class Chaos:
     def parse(cls, text: str) -> Chaos:
         what, sep, at = text.partition("@")
         name, _, rid = what.partition(":")
-        if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (name.endswith("agent") != bool(rid)) or \
-                (rid and not rid.isdigit()):
+        if not sep or name not in CHAOS_ACTIONS or not at.isdigit() or (rid and not rid.isdigit()) or \
+                (name.endswith("agent") != bool(rid) and name != "forge-finds"):
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
-                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, or forge-claim, forge-ask, forge-obs, "
-                             f"forge-reset, forge-alive, forge-garbage, forge-points, forge-big @ROUND")
+                             f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-finds[:ID]@ROUND, or forge-claim, "
+                             f"forge-ask, forge-obs, forge-reset, forge-alive, forge-garbage, forge-points, "
+                             f"forge-big @ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -75,6 +80,8 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         return await _forge_other(ch, watch, bus, cfg, entry)
     if ch.action in ("forge-points", "forge-big"):
         return await _forge_values(ch, watch, bus, cfg, entry)
+    if ch.action == "forge-finds":
+        return await _forge_finds(ch, watch, bus, cfg, entry)
     if ch.action == "forge-obs":
         # The last observation of an episode, for robot 0, far in the future.
         from camon.protocol import Observation, encode
@@ -212,6 +219,43 @@ async def _forge_values(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
                 replies.append("not_an_answer")
     entry["replies"] = replies
     sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {member} at round {entry['round']}\n")
+    return entry
+
+
+async def _forge_finds(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
+    """Finds and sightings in the names of robots that made none, and an ask
+    whose status says every goal is found (the rest of it the member's own,
+    from its telemetry)."""
+    from camon.protocol import AskReply, AskRequest, Finding, Option, Proposal, RobotRecord, Status, decode, encode
+
+    holder = watch.holder()
+    goals = list(watch.goals)
+    names = [ch.robot] if ch.robot is not None else list(range(cfg.agents))
+    puts = 0
+    for r in names:
+        for g in goals:
+            for kind in ("found", "sighted"):
+                bus.put(TeamKeys.finding(r), encode(Finding(robot=r, category=g, kind=kind, round=entry["round"])),
+                        "forged_finds")
+                puts += 1
+    entry.update(target=names, puts=puts)
+    members = [r for r in range(cfg.agents) if r != holder]
+    if holder is not None and members:
+        member = members[0]
+        t = watch.telemetry.get(member)
+        record = RobotRecord(id=member, position=(t.x, t.y) if t else (0.0, 0.0), locks=list(t.locks) if t else [])
+        ask = AskRequest(asker=member, epoch_seen=max((c.epoch for _, c in watch.claims), default=0),
+                         proposal=Proposal(locks=[], action=0), options=[Option(room=0, type="kitchen", distance=1.0)],
+                         status=Status(robot=member, record=record, found=goals, steps=t.step if t else 0,
+                                       max_steps=cfg.max_steps))
+        replies: list[str] = []
+        for reply in await bus.request(TeamKeys.leader_ask(member), encode(ask), "forged_finds", timeout=5.0):
+            try:
+                replies.append(decode(reply.payload, AskReply).kind)
+            except Exception:
+                replies.append("not_an_answer")
+        entry.update(asker=member, replies=replies)
+    sys.stderr.write(f"\nchaos: forge-finds in the name of robots {names} at round {entry['round']}\n")
     return entry
 
 

@@ -211,6 +211,7 @@ class _Watch:
         self.forged: set[bytes] = set()  # claims the launcher forged itself: not the team's
         self.held: list = []  # liveliness tokens forged by --chaos forge-alive
         self.agents = 10_000  # the team size, once known: telemetry from other ids is dropped
+        self.goals: list[str] = []  # the episode's, once reset
 
     def on_sample(self, key: str, data: bytes) -> None:
         """Count, decode, store."""
@@ -285,6 +286,7 @@ async def drive(cfg: RunConfig, group: Processes, bus: Bus, log_dir: str, t0: fl
                                token=token, rgb=cfg.describer == "openai")
     except SimError as e:
         raise RunError(str(e)) from e
+    watch.goals = list(info.goals)
     bar = _Progress(cfg.max_steps) if progress else None
     limit = cfg.timeout_s or (180.0 + 1.0 * cfg.max_steps * max(1, cfg.agents) / 3)
     chaos = sorted((Chaos.parse(c) for c in cfg.chaos), key=lambda c: c.at)
