@@ -307,17 +307,52 @@ def test_safety_and_liveness_with_lost_duplicated_and_forged_messages(n, evs):
         assert served, (me, {r: (m.epoch, m.holder, m.leading, m.granted) for r, m in robots.items()}, alive)
 
 
-def test_a_robot_out_of_touch_takes_any_epoch_in_range_one_in_touch_bounds_the_jump():
+def test_a_silence_widens_the_epoch_range_only_as_fast_as_real_handoffs_could():
     robots = team(3)
     alive = {0, 1, 2}
     boot(robots, alive)
     far = Claim(holder=2, epoch=epoch_for(2, 5000, 3), state=GlobalState())
     m = robots[1]
     assert m.on_claim(Claim(holder=0, epoch=6), alive, now=100.0) == "adopted"
-    # In touch (a claim 1 s ago): a jump of 5000 epochs is refused ...
+    # A claim 1 s ago: a jump of 5000 epochs is more than the team could make ...
+    t = Timing()
+    assert m.epoch_allowance(101.0) == t.max_epoch_jump + int(t.epoch_rate * 9 * 1.0) < 5000
     assert m.on_claim(far, alive, now=101.0) == "dropped:epoch_range"
-    # ... but a robot that has heard nothing for a while (it rejoins) takes it.
-    assert m.on_claim(far, alive, now=101.0 + Timing().in_touch_s) == "adopted"
+    # ... but not after a few seconds of silence (a robot rejoining after a cut).
+    assert m.on_claim(far, alive, now=102.0) == "adopted"
+    # A claim just under the ceiling is out of range after any silence, however long.
+    ceiling = Claim(holder=2, epoch=epoch_for(2, EPOCH_MAX - 8, 3))
+    assert ceiling.epoch < EPOCH_MAX
+    assert m.on_claim(ceiling, alive, now=102.0 + 3600.0) == "dropped:epoch_range"
+    # A robot that cannot judge (no claim, no start) takes an epoch below half the ceiling only.
     fresh = Leadership(1, GOALS, 3)
     assert fresh.on_claim(far, alive, now=0.0) == "adopted"
+    assert fresh.on_claim(ceiling, alive, now=1.0) == "dropped:epoch_range"
     assert fresh.on_claim(Claim(holder=2, epoch=EPOCH_MAX + 2), alive, now=1.0) == "dropped:epoch_range"
+    # One that joined at round 0 (lockstep) judges from there.
+    joined = Leadership(1, GOALS, 3, Timing.lockstep())
+    joined.started_at = 0.0
+    assert joined.epoch_allowance(5.0) == 1024 + 8 * 9 * 5
+    assert joined.on_claim(ceiling, alive, now=5.0) == "dropped:epoch_range"
+
+
+def test_whatever_a_robot_takes_its_refutation_is_taken_by_those_that_took_it():
+    """The range check and the refutation agree: a forged claim in robot 2's
+    name at the very edge of every robot's range is refuted above it, and
+    the refutation is in range for each robot that took the forged claim,
+    however long it had been silent."""
+    for silence in (0.0, 1.0, 30.0, 3600.0):
+        robots = team(3)
+        alive = {0, 1, 2}
+        boot(robots, alive)
+        for m in robots.values():
+            m.on_claim(Claim(holder=0, epoch=robots[0].epoch), alive, now=0.0)
+        edge = min(m.epoch + m.epoch_allowance(silence) for m in robots.values())
+        forged = Claim(holder=2, epoch=max(e for e in range(edge - 3, edge + 1) if e % 3 == 2))
+        outcomes = {rid: m.on_claim(forged, alive, now=silence) for rid, m in robots.items()}
+        assert outcomes == {0: "stepped_down", 1: "adopted", 2: "refute"}, (silence, outcomes)
+        refutation = robots[2].refute(forged, status(2))
+        assert refutation.epoch > forged.epoch
+        for rid in (0, 1):
+            assert robots[rid].on_claim(refutation, alive, now=silence) == "adopted", (silence, rid)
+            assert robots[rid].holder == 2

@@ -1,7 +1,8 @@
 """Values no robot may act on, from another Zenoh client during real episodes
 (camon run, real processes on 127.0.0.1, plain TCP): NaN and out-of-house
 points in interrupts, findings, a claim and an ask on the keys of the robots
-they name, then a well-formed ask of 21 MB; and finds nobody made, `found`
+they name, then a well-formed ask of 21 MB, and claims just under the epoch
+ceiling before the first claim and later; and finds nobody made, `found`
 and `sighted` for every goal in every robot's name and in one robot's, with
 an ask whose status claims every goal. Before the bounds, the NaN interrupt
 killed its robot within a second and the big ask came back as a 21 MB
@@ -38,9 +39,9 @@ def plain(tmp_path_factory):
 
 
 def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path, plain):
-    attacked = _run(tmp_path, "attacked", "forge-points@20", "forge-big@40")
+    attacked = _run(tmp_path, "attacked", "forge-epoch@5", "forge-points@20", "forge-big@40", "forge-epoch@100")
     assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
-    points, big = attacked["chaos"]
+    epoch_early, points, big, epoch_late = attacked["chaos"]
     assert "skipped" not in points and "skipped" not in big, attacked["chaos"]
     assert big["ask_bytes"] > 20_000_000 and big["replies"] == ["error"], big
     assert points["replies"] == ["error"], points
@@ -50,6 +51,14 @@ def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path, plain):
     assert dropped.get("malformed_finding", 0) >= n * n, dropped  # a sighting of each goal at NaN, to every robot
     assert dropped.get("malformed_claim", 0) == n and dropped.get("oversize_ask", 0) == 1, dropped
     assert dropped.get("malformed_ask", 0) == 1 and dropped.get("handler_error", 0) == 0, dropped
+    # A claim in each robot's name just under the epoch ceiling, before the
+    # first claim (where a robot used to take any epoch) and later: refused
+    # by every robot, twice. Before, the first froze the leadership for the
+    # episode (the refutation landed above the ceiling).
+    assert [len(e["forged"]) for e in (epoch_early, epoch_late)] == [n, n], attacked["chaos"]
+    assert dropped.get("epoch_range", 0) == 2 * n * n, dropped
+    assert [(c["epoch"], c["holder"], c["round"]) for c in attacked["leaders"]] == \
+        [(c["epoch"], c["holder"], c["round"]) for c in plain["leaders"]]
     assert attacked["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}
     # Nothing the robots did changed: the same finds, paths and steps as without the attack.
     assert attacked["metrics"] == plain["metrics"], (attacked["metrics"], plain["metrics"])

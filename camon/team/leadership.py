@@ -27,10 +27,14 @@ the process code (camon/team/runtime.py) feeds it and sends what it returns.
   asker after it gave up is never delivered (the get has ended), so a robot
   never leads on a grant it did not take.
 - Validation: a claim changes nothing unless its epoch is within
-  `Timing.max_epoch_jump` of the highest seen, its holder is a live robot of
-  the team and its state keeps the invariants (one lock per goal, no lock on a
-  found goal, goals of this episode only). A claim in this robot's own name
-  that it did not make is refuted: the robot takes the lead above it.
+  `epoch_allowance` of the highest seen (what a legitimate history could
+  have reached since this robot last accepted a claim), its holder is a live
+  robot of the team and its state keeps the invariants (one lock per goal,
+  no lock on a found goal, goals of this episode only). A claim in this
+  robot's own name that it did not make is refuted: the robot takes the lead
+  above it. Whatever a robot accepts lies far enough below the codec's
+  ceiling (EPOCH_MAX) that every legitimate step above it, a refutation
+  included, is accepted in turn by the robots that took it.
 
 Time enters only as `now` arguments (seconds on any monotonic clock), so
 every timing rule is tested without sleeping.
@@ -65,6 +69,10 @@ from camon.team.merge import (
 from camon.team.timing import Consultation, Timing
 
 CHAIN_MAX = 8
+# What a robot that cannot judge the jump (no claim and no start time) takes
+# at most: half the codec's ceiling, so that all the team's steps above any
+# epoch it took still fit under EPOCH_MAX.
+FRESH_EPOCH_MAX = EPOCH_MAX // 2
 
 # The timing rules live in camon.team.timing; they are the leadership's, so importable from here too.
 __all__ = ["CHAIN_MAX", "Consultation", "Leadership", "Timing"]
@@ -95,6 +103,7 @@ class Leadership:
         self.seen: GlobalState | None = None
         self.silence: tuple[int, float] | None = None  # (unanswered asks in a row, since when)
         self.claim_at: float | None = None  # when the last claim was accepted (`now` of on_claim)
+        self.started_at: float | None = None  # `now` when this robot joined the episode (before any claim)
 
     # ------------------------------------------------------------- bootstrap
 
@@ -142,14 +151,24 @@ class Leadership:
         return Claim(holder=self.me, epoch=self.epoch, chain=list(self.chain), state=self.state,
                      why=self.why)  # type: ignore[arg-type]  # one of Claim's reasons, set by _lead
 
+    def epoch_allowance(self, now: float | None) -> int | None:
+        """How far above the highest epoch it knows this robot takes a claim
+        (None: anything below FRESH_EPOCH_MAX, for a robot that cannot judge):
+        `Timing.max_epoch_jump`, plus what the team could legitimately have
+        advanced since this robot last accepted a claim (or joined), at
+        `Timing.epoch_rate` per unit of `now` per robot squared. A silence
+        does not open the range: it widens it as fast as real handoffs could."""
+        since = self.claim_at if self.claim_at is not None else self.started_at
+        if now is None or since is None:
+            return self.timing.max_epoch_jump if self.epoch > 0 else None
+        return self.timing.max_epoch_jump + int(self.timing.epoch_rate * self.team_size ** 2 * max(0.0, now - since))
+
     def claim_problem(self, claim: Claim, alive: set[int], now: float | None = None) -> str | None:
         """Why a claim must change nothing (None: it may). Reasons are short
-        words, counted by the runtime. The jump bound holds for a robot in
-        touch with the team; one that has accepted no claim for a while (it
-        just started, or its link was down) takes any epoch in range."""
-        in_touch = self.epoch > 0 and (now is None or (self.claim_at is not None
-                                                       and now - self.claim_at < self.timing.in_touch_s))
-        if not 0 < claim.epoch < EPOCH_MAX or (in_touch and claim.epoch > self.epoch + self.timing.max_epoch_jump):
+        words, counted by the runtime."""
+        allowance = self.epoch_allowance(now)
+        top = FRESH_EPOCH_MAX if allowance is None else min(EPOCH_MAX - 1, self.epoch + allowance)
+        if not 0 < claim.epoch <= top:
             return "epoch_range"
         if claim.holder not in alive:
             return "holder_not_live"

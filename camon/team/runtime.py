@@ -100,6 +100,7 @@ class TeamRuntime:
         self.planner = planner or Planner(robot=robot)
         self.lead = Leadership(robot, goals, agents, timing or (Timing.lockstep() if lockstep else None))
         self.lead.house = House(tuple(goals), agents, bounds)
+        self.lead.started_at = clock()
         self.stats = RuntimeStats()
         self.agent: Agent | None = None
         # Finds and sightings, each on the word that proves it.

@@ -14,8 +14,12 @@ class Timing:
     `Timing.lockstep`); the others are seconds of the wall clock."""
 
     confirm_s: float = 1.0  # now: a grant with no claim from its grantee by then is taken back
-    max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused ...
-    in_touch_s: float = 5.0  # now: ... by a robot that accepted a claim this recently (a rejoining one cannot judge)
+    max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused, plus ...
+    # ... per unit of `now` since the robot last accepted a claim, times the
+    # team size squared: what the team could legitimately have advanced
+    # meanwhile (at most a grant of up to N epochs per robot per step, with
+    # room for lost grants given again; realtime allows 50 steps a second).
+    epoch_rate: float = 400.0
     supersede_after: int = 4  # asks in a row that a live holder leaves unanswered ...
     supersede_window_s: float = 1.0  # now: ... over at least this long: the holder is superseded
     ask_timeout_s: float = 1.5  # one ask; a busy leader on a loaded machine still answers within it
@@ -32,7 +36,7 @@ class Timing:
         long: only a hung robot leaves an ask unanswered (a dead one's token
         goes, and its asks end then), and a short one would make the episode
         depend on the machine's load."""
-        return cls(confirm_s=2, in_touch_s=50, supersede_window_s=0, ask_timeout_s=10.0, decide_deadline_s=1,
+        return cls(confirm_s=2, epoch_rate=8.0, supersede_window_s=0, ask_timeout_s=10.0, decide_deadline_s=1,
                    max_asks=6, backoff_s=(0.001, 0.05))
 
 

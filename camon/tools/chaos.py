@@ -19,7 +19,7 @@ from camon.tools.procgroup import ProcessGroup
 
 CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
                  "forge-obs", "forge-reset", "forge-alive", "forge-garbage", "forge-points", "forge-big",
-                 "forge-finds")
+                 "forge-finds", "forge-epoch")
 
 
 @dataclass(frozen=True)
@@ -38,7 +38,9 @@ class Chaos:
     description) in a member's name, or (`forge-finds`, `forge-finds:ID`)
     team knowledge nobody earned: `found` and `sighted` for every goal in
     every robot's name (or robot ID's) on its own key, and an ask in a
-    member's name whose status says every goal is found."""
+    member's name whose status says every goal is found, or (`forge-epoch`)
+    a claim in each robot's name at an epoch just under the codec's ceiling
+    (before the first claim, or after a silence)."""
 
     action: str
     at: int  # the simulator round
@@ -53,7 +55,7 @@ class Chaos:
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
                              f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-finds[:ID]@ROUND, or forge-claim, "
                              f"forge-ask, forge-obs, forge-reset, forge-alive, forge-garbage, forge-points, "
-                             f"forge-big @ROUND")
+                             f"forge-big, forge-epoch @ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -82,6 +84,18 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         return await _forge_values(ch, watch, bus, cfg, entry)
     if ch.action == "forge-finds":
         return await _forge_finds(ch, watch, bus, cfg, entry)
+    if ch.action == "forge-epoch":
+        from camon.protocol import EPOCH_MAX
+
+        entry["forged"] = []
+        for rid in range(cfg.agents):
+            c = Claim(holder=rid, epoch=epoch_for(rid, EPOCH_MAX - 4 * cfg.agents, cfg.agents))
+            data = encode(c)
+            watch.forged.add(data)
+            bus.put(TeamKeys.claim(rid), data, "forged_claim")
+            entry["forged"].append({"holder": rid, "epoch": c.epoch})
+        sys.stderr.write(f"\nchaos: forge-epoch in every robot's name at round {entry['round']}\n")
+        return entry
     if ch.action == "forge-obs":
         # The last observation of an episode, for robot 0, far in the future.
         from camon.protocol import Observation, encode
