@@ -35,3 +35,26 @@ def test_another_version_or_a_broken_file_is_refused(tmp_path):
         EpisodeResult.load(tmp_path / "bad.json")
     with pytest.raises(ValueError):
         EpisodeResult.from_dict({"error": "the simulator died", "organization": "camon"})
+
+
+def test_forged_claims_and_two_leaders_by_hand():
+    """Hand-built histories for the invariants that read the wire and the
+    robots' telemetry (camon.tools.report)."""
+    from camon.protocol import Claim
+    from camon.tools.report import forged_claims, two_leaders
+
+    claims = [Claim(holder=0, epoch=3, why="bootstrap"), Claim(holder=1, epoch=4),
+              Claim(holder=1, epoch=1000),  # forged in robot 1's name ...
+              Claim(holder=1, epoch=1003, why="refute"),  # ... and refuted by it
+              Claim(holder=9, epoch=9)]  # a robot the team of 3 does not have
+    assert forged_claims(claims, 3) == {(1000, 1), (9, 9)}
+    assert forged_claims(claims[:2], 3) == set()
+    # Robot 0 leads at 3, hands over to 1 (epoch 4): one stale report in the
+    # round of the handoff is no second leader; two in a row are.
+    handoff = [(1.0, 0, 3), (2.0, 1, 4), (3.0, 0, None), (4.0, 1, 4)]
+    assert two_leaders(handoff) == 0
+    assert two_leaders([(1.0, 0, 3), (2.0, 1, 4), (3.0, 0, 3), (4.0, 1, 4)]) == 0  # stale once
+    split = [(1.0, 0, 3), (2.0, 1, 4), (3.0, 0, 3), (4.0, 1, 4), (5.0, 0, 3), (6.0, 0, 3)]
+    assert two_leaders(split) == 2
+    assert two_leaders([(1.0, 0, 6), (2.0, 1, 6), (3.0, 1, 6)]) == 1  # one epoch, two holders
+    assert two_leaders([(1.0, 0, 3), (2.0, 1, 4), (3.0, 2, 8), (4.0, 0, 9), (5.0, 0, 9)]) == 0  # always ahead

@@ -212,6 +212,8 @@ class _Watch:
         self.held: list = []  # liveliness tokens forged by --chaos forge-alive
         self.agents = 10_000  # the team size, once known: telemetry from other ids is dropped
         self.goals: list[str] = []  # the episode's, once reset
+        # Every telemetry report: (t, robot, the epoch it leads at, or None).
+        self.reports: list[tuple[float, int, int | None]] = []
 
     def on_sample(self, key: str, data: bytes) -> None:
         """Count, decode, store."""
@@ -232,6 +234,7 @@ class _Watch:
                         not 0 <= t.robot < self.agents:
                     raise ValueError(f"telemetry for robot {t.robot} on {key}: not a robot of this team")
                 self.telemetry[t.robot] = t
+                self.reports.append((t.t, t.robot, t.epoch if t.leading else None))
                 self.asks.setdefault(t.robot, []).extend(t.asks_new)
         except Exception:
             self.malformed += 1

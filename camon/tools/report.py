@@ -93,7 +93,10 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
     seen = set()
     holders: dict[int, set] = {}
     double = 0
+    forged = forged_claims([c for _, c in claims], cfg.agents)
     for ts, c in sorted(claims, key=lambda tc: (tc[1].epoch, tc[0])):
+        if (c.epoch, c.holder) in forged:
+            continue
         holders.setdefault(c.epoch, set()).add(c.holder)
         if c.state is not None:
             d, f = lock_violations(c.state)
@@ -161,10 +164,45 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
                 for r in last.robots],
         chaos=chaos,
         invariants=Invariants(double_locks=double,
-                              split_brain_epochs=sum(1 for h in holders.values() if len(h) > 1)),
+                              split_brain_epochs=sum(1 for h in holders.values() if len(h) > 1),
+                              two_leaders=two_leaders(list(watch.reports)), forged_claims=len(forged)),
         dropped=dict(last.dropped),
         wall_s=round(time.monotonic() - t0, 3),
     )
+
+
+def forged_claims(claims: list, agents: int) -> set[tuple[int, int]]:
+    """(epoch, holder) of the claims no robot made: for a robot the team does
+    not have, or in a robot's name and refuted by it (its refutation leads at
+    the next epoch of its own, `agents` above the forged one)."""
+    out = {(c.epoch, c.holder) for c in claims if not 0 <= c.holder < agents}
+    seen = {(c.epoch, c.holder) for c in claims}
+    for c in claims:
+        if c.why == "refute" and (c.epoch - agents, c.holder) in seen:
+            out.add((c.epoch - agents, c.holder))
+    return out
+
+
+def two_leaders(reports: list[tuple[float, int, int | None]]) -> int:
+    """Telemetry reports (t, robot, epoch it leads at or None) in which a
+    robot leads at an epoch below, or at the same as, one another robot
+    reported leading at before, and did so in its report before too: a
+    belief that outlived a handoff by five steps is a second leader."""
+    top: dict[int, int] = {}  # robot -> the highest epoch it reported leading at so far
+    stale_before: set[int] = set()
+    count = 0
+    for _, robot, epoch in sorted(reports, key=lambda r: r[0]):
+        others = max((e for r, e in top.items() if r != robot), default=None)
+        stale = epoch is not None and others is not None and epoch <= others
+        if stale and robot in stale_before:
+            count += 1
+        if stale:
+            stale_before.add(robot)
+        else:
+            stale_before.discard(robot)
+        if epoch is not None:
+            top[robot] = max(epoch, top.get(robot, epoch))
+    return count
 
 
 def format_table(result: dict) -> str:
@@ -201,7 +239,8 @@ def format_table(result: dict) -> str:
             lines.append(f"ask latency ms p50 {lat['p50']}  p95 {lat['p95']}  p99 {lat['p99']}")
         inv = result["invariants"]
         lines.append(f"invariants: double locks {inv['double_locks']}, split-brain epochs "
-                     f"{inv['split_brain_epochs']}")
+                     f"{inv['split_brain_epochs']}, two leaders {inv.get('two_leaders', 0)}"
+                     + (f", forged claims {inv['forged_claims']}" if inv.get("forged_claims") else ""))
         for ch in result.get("chaos", []):
             lines.append(f"chaos: {ch['action']} robot {ch['target']} at round {ch['round']}; next ask "
                          f"{ch.get('next_ask_ms')} ms ({ch.get('next_ask_outcome')})")

@@ -73,9 +73,16 @@ class AgentResult(msgspec.Struct):
     alive: bool  # exited cleanly, or still running and in the simulator's sight
 
 
-class Invariants(msgspec.Struct):
+class Invariants(msgspec.Struct, omit_defaults=True):
     double_locks: int  # a goal locked by two robots in one S_g
-    split_brain_epochs: int  # epochs claimed by two holders
+    split_brain_epochs: int  # epochs claimed by two holders (forged claims left out)
+    # Robots' telemetry reports saying they lead at an epoch below one another
+    # robot reported leading at earlier, for the second report in a row (five
+    # of its steps): two robots that both believe they lead. Left out when 0.
+    two_leaders: int = 0
+    # Claims on the wire that were no robot's: for a robot the team does not
+    # have, or in a robot's name and refuted by it. Left out when 0.
+    forged_claims: int = 0
 
 
 class EpisodeResult(msgspec.Struct, kw_only=True):
