@@ -311,15 +311,15 @@ def test_a_silence_widens_the_epoch_range_only_as_fast_as_real_handoffs_could():
     robots = team(3)
     alive = {0, 1, 2}
     boot(robots, alive)
-    far = Claim(holder=2, epoch=epoch_for(2, 5000, 3), state=GlobalState())
+    far = Claim(holder=2, epoch=epoch_for(2, 20_000, 3), state=GlobalState())
     m = robots[1]
     assert m.on_claim(Claim(holder=0, epoch=6), alive, now=100.0) == "adopted"
-    # A claim 1 s ago: a jump of 5000 epochs is more than the team could make ...
+    # A claim 1 s ago: a jump of 20000 epochs is more than the team could make ...
     t = Timing()
-    assert m.epoch_allowance(101.0) == t.max_epoch_jump + int(t.epoch_rate * 9 * 1.0) < 5000
+    assert m.epoch_allowance(101.0) == t.max_epoch_jump + int(t.epoch_rate * 9 * 1.0) < 20_000
     assert m.on_claim(far, alive, now=101.0) == "dropped:epoch_range"
     # ... but not after a few seconds of silence (a robot rejoining after a cut).
-    assert m.on_claim(far, alive, now=102.0) == "adopted"
+    assert m.on_claim(far, alive, now=103.0) == "adopted"
     # A claim just under the ceiling is out of range after any silence, however long.
     ceiling = Claim(holder=2, epoch=epoch_for(2, EPOCH_MAX - 8, 3))
     assert ceiling.epoch < EPOCH_MAX
@@ -332,7 +332,7 @@ def test_a_silence_widens_the_epoch_range_only_as_fast_as_real_handoffs_could():
     # One that joined at round 0 (lockstep) judges from there.
     joined = Leadership(1, GOALS, 3, Timing.lockstep())
     joined.started_at = 0.0
-    assert joined.epoch_allowance(5.0) == 1024 + 8 * 9 * 5
+    assert joined.epoch_allowance(5.0) == 1024 + 16 * 9 * 5
     assert joined.on_claim(ceiling, alive, now=5.0) == "dropped:epoch_range"
 
 

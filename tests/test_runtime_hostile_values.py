@@ -4,7 +4,7 @@ points in interrupts, findings, a claim and an ask on the keys of the robots
 they name, then a well-formed ask of 21 MB, and claims just under the epoch
 ceiling before the first claim and later; and finds nobody made, `found`
 and `sighted` for every goal in every robot's name and in one robot's, with
-an ask whose status claims every goal. Before the bounds, the NaN interrupt
+an ask whose status claims every goal, after a flood of 2,000 asks. Before the bounds, the NaN interrupt
 killed its robot within a second and the big ask came back as a 21 MB
 claim; before finds needed the simulator's score and sightings their
 robot's word, the forged finds took the episode's progress to 0. Now every
@@ -71,9 +71,16 @@ def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path, plain):
 
 
 def test_finds_and_sightings_nobody_made_change_nothing(tmp_path, plain):
-    attacked = _run(tmp_path, "finds", "forge-finds@20", "forge-finds:2@60")
+    attacked = _run(tmp_path, "finds", "forge-flood@14", "forge-finds@30", "forge-finds:2@60")
     assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
-    every, one = attacked["chaos"]
+    flood, every, one = attacked["chaos"]
+    # 2,000 asks in the members' names: each robot's asks beyond ask_burst a
+    # round are refused, so the grants they won, and the epochs, stay within
+    # what real asks could reach (without the limit: 667 grants, epoch 2013).
+    assert flood["asks"] == 2000 and "skipped" not in flood, flood
+    assert attacked["comm"]["dropped_by_robots"].get("ask_rate", 0) > 1000, attacked["comm"]["dropped_by_robots"]
+    assert flood["replies"].get("grant", 0) < 200, flood
+    assert max(c["epoch"] for c in attacked["leaders"]) < 1000, attacked["leaders"]
     n, goals = 4, 4
     assert every["target"] == list(range(n)) and one["target"] == [2], attacked["chaos"]
     assert every["puts"] == n * goals * 2 and one["puts"] == goals * 2

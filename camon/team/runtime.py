@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -102,6 +102,7 @@ class TeamRuntime:
         self.lead.house = House(tuple(goals), agents, bounds)
         self.lead.started_at = clock()
         self.stats = RuntimeStats()
+        self._asks_served: dict[int, deque[float]] = {}  # asker -> when its last asks were taken in
         self.agent: Agent | None = None
         # Finds and sightings, each on the word that proves it.
         self.knowledge = TeamKnowledge(robot, goals, episode)
@@ -380,6 +381,12 @@ class TeamRuntime:
         if problem is not None:
             self.drop(problem, "ask from robot %s", req.asker)
             return AskReply(kind="error", reason=f"an ask the team cannot take in: {problem}")
+        recent = self._asks_served.setdefault(req.asker, deque(maxlen=self.lead.timing.ask_burst))
+        now = self.clock()
+        if len(recent) == recent.maxlen and now - recent[0] < 1.0:
+            self.drop("ask_rate", "an ask from robot %s beyond %d in a unit of the clock", req.asker, recent.maxlen)
+            return AskReply(kind="error", reason=f"more than {recent.maxlen} asks from robot {req.asker} at once")
+        recent.append(now)
         shown = self.knowledge.score_found
         if shown is not None and not shown.issuperset(req.status.found):
             # S_g takes in no find the simulator's score does not show; the

@@ -14,12 +14,17 @@ class Timing:
     `Timing.lockstep`); the others are seconds of the wall clock."""
 
     confirm_s: float = 1.0  # now: a grant with no claim from its grantee by then is taken back
+    # now: asks a robot serves from one asker per unit of `now` at most (a
+    # consultation makes at most a few, one step a few at most): a flood in a
+    # robot's name is refused beyond it, so grants, each up to N epochs
+    # further, cannot outrun `epoch_rate`.
+    ask_burst: int = 400
     max_epoch_jump: int = 1024  # a claim further above the highest epoch seen is refused, plus ...
     # ... per unit of `now` since the robot last accepted a claim, times the
-    # team size squared: what the team could legitimately have advanced
-    # meanwhile (at most a grant of up to N epochs per robot per step, with
-    # room for lost grants given again; realtime allows 50 steps a second).
-    epoch_rate: float = 400.0
+    # team size squared: what the team can legitimately have advanced
+    # meanwhile (every robot's asks at `ask_burst`, each granted N epochs
+    # further, twice over for take-backs, refutations and takeovers).
+    epoch_rate: float = 800.0
     supersede_after: int = 4  # asks in a row that a live holder leaves unanswered ...
     supersede_window_s: float = 1.0  # now: ... over at least this long: the holder is superseded
     ask_timeout_s: float = 1.5  # one ask; a busy leader on a loaded machine still answers within it
@@ -36,8 +41,8 @@ class Timing:
         long: only a hung robot leaves an ask unanswered (a dead one's token
         goes, and its asks end then), and a short one would make the episode
         depend on the machine's load."""
-        return cls(confirm_s=2, epoch_rate=8.0, supersede_window_s=0, ask_timeout_s=10.0, decide_deadline_s=1,
-                   max_asks=6, backoff_s=(0.001, 0.05))
+        return cls(confirm_s=2, ask_burst=8, epoch_rate=16.0, supersede_window_s=0, ask_timeout_s=10.0,
+                   decide_deadline_s=1, max_asks=6, backoff_s=(0.001, 0.05))
 
 
 class Consultation:

@@ -19,7 +19,7 @@ from camon.tools.procgroup import ProcessGroup
 
 CHAOS_ACTIONS = ("kill-leader", "stop-leader", "kill-agent", "stop-agent", "forge-claim", "forge-ask",
                  "forge-obs", "forge-reset", "forge-alive", "forge-garbage", "forge-points", "forge-big",
-                 "forge-finds", "forge-epoch")
+                 "forge-finds", "forge-epoch", "forge-flood")
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,8 @@ class Chaos:
     every robot's name (or robot ID's) on its own key, and an ask in a
     member's name whose status says every goal is found, or (`forge-epoch`)
     a claim in each robot's name at an epoch just under the codec's ceiling
-    (before the first claim, or after a silence)."""
+    (before the first claim, or after a silence), or (`forge-flood`) 2,000
+    well-formed asks in the members' names, fifty at a time."""
 
     action: str
     at: int  # the simulator round
@@ -55,7 +56,7 @@ class Chaos:
             raise ValueError(f"bad --chaos {text!r}: use kill-leader@ROUND, stop-leader@ROUND, "
                              f"kill-agent:ID@ROUND, stop-agent:ID@ROUND, forge-finds[:ID]@ROUND, or forge-claim, "
                              f"forge-ask, forge-obs, forge-reset, forge-alive, forge-garbage, forge-points, "
-                             f"forge-big, forge-epoch @ROUND")
+                             f"forge-big, forge-epoch, forge-flood @ROUND")
         return cls(name, int(at), int(rid) if rid else None)
 
 
@@ -84,6 +85,8 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         return await _forge_values(ch, watch, bus, cfg, entry)
     if ch.action == "forge-finds":
         return await _forge_finds(ch, watch, bus, cfg, entry)
+    if ch.action == "forge-flood":
+        return await _forge_flood(watch, bus, cfg, entry)
     if ch.action == "forge-epoch":
         from camon.protocol import EPOCH_MAX
 
@@ -270,6 +273,48 @@ async def _forge_finds(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
                 replies.append("not_an_answer")
         entry.update(asker=member, replies=replies)
     sys.stderr.write(f"\nchaos: forge-finds in the name of robots {names} at round {entry['round']}\n")
+    return entry
+
+
+FLOOD_ASKS = 2000
+
+
+async def _forge_flood(watch, bus: Bus, cfg, entry: dict) -> dict:
+    """Asks in the members' names, each one a robot could send (its own
+    record, from its telemetry), as fast as the leader answers."""
+    import asyncio
+
+    from camon.protocol import AskReply, AskRequest, Option, Proposal, RobotRecord, Status, decode, encode
+
+    holder = watch.holder()
+    members = [r for r in range(cfg.agents) if r != holder]
+    if holder is None or not members:
+        entry["skipped"] = "no leader yet" if holder is None else "no robot but the leader"
+        return entry
+    top = max((c.epoch for _, c in watch.claims), default=0)
+    asks = []
+    for r in members:
+        t = watch.telemetry.get(r)
+        record = RobotRecord(id=r, position=(t.x, t.y) if t else (0.0, 0.0), locks=list(t.locks) if t else [])
+        asks.append((r, encode(AskRequest(asker=r, epoch_seen=top, proposal=Proposal(locks=[], action=0),
+                                          options=[Option(room=0, type="kitchen", distance=1.0)],
+                                          status=Status(robot=r, record=record, steps=t.step if t else 0,
+                                                        max_steps=cfg.max_steps)))))
+    kinds: dict[str, int] = {}
+
+    async def one(r: int, payload: bytes) -> None:
+        for reply in await bus.request(TeamKeys.leader_ask(r), payload, "forged_flood", timeout=5.0):
+            try:
+                kind: str = decode(reply.payload, AskReply).kind
+            except Exception:
+                kind = "not_an_answer"
+            kinds[kind] = kinds.get(kind, 0) + 1
+
+    for start in range(0, FLOOD_ASKS, 50):
+        await asyncio.gather(*(one(*asks[i % len(asks)]) for i in range(start, min(FLOOD_ASKS, start + 50))))
+    entry.update(target=members, asks=FLOOD_ASKS, replies=kinds)
+    sys.stderr.write(f"\nchaos: forge-flood of {FLOOD_ASKS} asks in the names of robots {members} "
+                     f"at round {entry['round']}\n")
     return entry
 
 

@@ -64,10 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="robot: camon (the full robot, default) or a map-less test policy")
     add_team_args(run)
     run.add_argument("--chaos", action="append", default=[], metavar="SPEC",
-                     help="kill-leader@ROUND, stop-leader@ROUND (SIGSTOP), kill-agent:ID@ROUND, stop-agent:ID@ROUND, "
-                          "or another client's forged messages: forge-claim, forge-ask, forge-obs, forge-reset, "
-                          "forge-alive, forge-garbage, forge-points, forge-big, forge-finds[:ID], forge-epoch @ROUND "
-                          "(repeatable; docs/guide.md)")
+                     help="kill-leader@ROUND, stop-leader@ROUND (SIGSTOP), kill-agent:ID@ROUND, "
+                          "stop-agent:ID@ROUND, or another client's forged messages: forge-claim, forge-ask, "
+                          "forge-obs, forge-reset, forge-alive, forge-garbage, forge-points, forge-big, "
+                          "forge-finds[:ID], forge-epoch, forge-flood @ROUND (repeatable; docs/guide.md)")
     run.add_argument("--lease-ms", type=int, help="Zenoh link lease for every process: how soon a hung peer "
                                                   "is noticed (default Zenoh's 10000)")
     run.add_argument("--out", metavar="FILE", help="write the result as JSON")
