@@ -111,16 +111,22 @@ async def _send(net: LocalBus.Net, kind: str, payload: bytes, sender: int = 1) -
     await net.settle()
 
 
+async def _led_team():
+    """Three robots in the house of BOUNDS, robot 0 leading."""
+    net, rts = await team(3)
+    for rt in rts:
+        rt.lead.house = House(tuple(GOALS), 3, BOUNDS)
+    await rts[0].maybe_bootstrap()
+    await net.settle()
+    return net, rts
+
+
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(kind=st.sampled_from(KINDS), pick=st.integers(min_value=0), value=st.sampled_from(HOSTILE),
        more=st.lists(st.tuples(st.integers(min_value=0), st.sampled_from(HOSTILE)), max_size=3))
 def test_hostile_values_in_any_field_change_nothing_a_robot_acts_on(kind, pick, value, more):
     async def go():
-        net, rts = await team(3)
-        for rt in rts:
-            rt.lead.house = House(tuple(GOALS), 3, BOUNDS)
-        await rts[0].maybe_bootstrap()
-        await net.settle()
+        net, rts = await _led_team()
         sender = 1
         data = _plain(_valid(sender)[kind])
         for p, v in [(pick, value), *more]:
@@ -156,11 +162,7 @@ ATTACKS = [  # the ones seen to kill robots or poison S_g, by field path
                          ids=[f"{k}-{'.'.join(map(str, p))}" for k, p, _ in ATTACKS])
 def test_the_attacks_seen_are_refused_and_counted(kind, path, value):
     async def go():
-        net, rts = await team(3)
-        for rt in rts:
-            rt.lead.house = House(tuple(GOALS), 3, BOUNDS)
-        await rts[0].maybe_bootstrap()
-        await net.settle()
+        net, rts = await _led_team()
         before = sum(sum(rt.stats.dropped.values()) for rt in rts)
         await _send(net, kind, msgspec.msgpack.encode(_set(_plain(_valid(1)[kind]), path, value)))
         house = House(tuple(GOALS), 3, BOUNDS)

@@ -100,3 +100,11 @@ def test_an_organization_is_chosen_in_one_place():
     assert not found, "\n".join(found)
     assert _org_comparisons(ast.parse("if self.org == Organization.CAMON: pass")) == [1]
     assert _org_comparisons(ast.parse("if org != 'x': pass")) == [1]
+
+
+def test_no_module_is_over_450_lines_but_the_house_generator():
+    """The size this project set itself, so that a module stays readable in
+    one sitting; the house generator is one long table of rules."""
+    long = {str(p.relative_to(ROOT)): n for _, p in _modules()
+            if (n := len(p.read_text().splitlines())) > 450 and p.name != "houses.py"}
+    assert long == {}, long

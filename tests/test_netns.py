@@ -128,14 +128,7 @@ class History:
                 s = self.q.get(timeout=0.5)
             except queue.Empty:
                 continue
-            s["seen"] = time.time()
-            if "tel" in s:
-                self.reports.append(s)
-                continue
-            if "round" not in s:
-                continue
-            self.scores.append(s)
-            if pred(s):
+            if self._take(s) and pred(s):
                 return s
         raise AssertionError(f"{what}: not within {timeout:.0f} s; the last score: "
                              f"{self.scores[-1] if self.scores else None}")
@@ -145,10 +138,17 @@ class History:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             try:
-                s = self.q.get(timeout=0.2)
+                self._take(self.q.get(timeout=0.2))
             except queue.Empty:
                 continue
-            (self.reports if "tel" in s else self.scores).append(s)
+
+    def _take(self, s: dict) -> bool:
+        """Into the history; whether it is a score."""
+        if "tel" in s:
+            self.reports.append(s)
+        elif "round" in s:
+            self.scores.append(s)
+        return "round" in s
 
     def leader(self) -> int | None:
         """The robot whose latest report says it leads at the highest epoch."""

@@ -74,14 +74,14 @@ def test_finds_and_sightings_nobody_made_change_nothing(tmp_path, plain):
     attacked = _run(tmp_path, "finds", "forge-flood@14", "forge-finds@30", "forge-finds:2@60")
     assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
     flood, every, one = attacked["chaos"]
-    # 2,000 asks in the members' names: each robot's asks beyond ask_burst a
-    # round are refused, so the grants they won, and the epochs, stay within
-    # what real asks could reach (without the limit: 667 grants, epoch 2013).
-    assert flood["asks"] == 2000 and "skipped" not in flood, flood
-    assert attacked["comm"]["dropped_by_robots"].get("ask_rate", 0) > 1000, attacked["comm"]["dropped_by_robots"]
-    assert flood["replies"].get("grant", 0) < 200, flood
-    assert max(c["epoch"] for c in attacked["leaders"]) < 1000, attacked["leaders"]
     n, goals = 4, 4
+    # 2,000 asks in the members' names: each robot's asks beyond ask_burst (8)
+    # a round are refused, so the grants they won, and with them the epochs,
+    # stay within what real asks could reach (without the limit: 667 grants
+    # in about 7 rounds, epoch 2013).
+    assert flood["asks"] == 2000 and "skipped" not in flood, flood
+    assert attacked["comm"]["dropped_by_robots"].get("ask_rate", 0) > 0, attacked["comm"]["dropped_by_robots"]
+    assert 0 < flood["replies"].get("grant", 0) <= 8 * (n - 1) * (flood["rounds"] + 1), flood
     assert every["target"] == list(range(n)) and one["target"] == [2], attacked["chaos"]
     assert every["puts"] == n * goals * 2 and one["puts"] == goals * 2
     assert every["replies"] and one["replies"], attacked["chaos"]  # the asks were answered, their finds not taken

@@ -14,6 +14,7 @@ from camon.protocol import (
     GlobalState,
     Option,
     Proposal,
+    RobotRecord,
     RoomRecord,
     Status,
 )
@@ -149,3 +150,22 @@ def mark_alive(state: GlobalState, alive: set[int]) -> GlobalState:
     robots = [msgspec.structs.replace(r, alive=r.id in alive) for r in state.robots]
     locks = [(g, rid) for g, rid in state.locks if rid in alive]
     return msgspec.structs.replace(state, robots=robots, locks=locks)
+
+
+def teammates(st: GlobalState | None, me: int, sightings: dict[str, int], alive: set[int]) -> list[RobotRecord]:
+    """The other robots as robot `me` sees them in S_g: where they are,
+    their targets in its own room ids (where it knows the room), and their
+    locks, a goal a teammate saw and goes for counting as locked by it."""
+    held: dict[int, list[str]] = {}
+    for g, rid in (st.locks if st is not None else []):
+        held.setdefault(rid, []).append(g)
+    for g, rid in sightings.items():
+        if g not in held.get(rid, []):
+            held.setdefault(rid, []).append(g)
+    robots = {r.id: r for r in st.robots} if st is not None else {}
+    return [RobotRecord(id=rid, position=robots[rid].position if rid in robots else (0.0, 0.0),
+                        target=to_local_room(st, me, robots[rid].target) if st is not None and rid in robots
+                        else None,
+                        locks=sorted(held.get(rid, [])),
+                        alive=robots[rid].alive if rid in robots else rid in alive)
+            for rid in sorted(set(robots) | set(held)) if rid != me]

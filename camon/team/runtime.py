@@ -47,7 +47,6 @@ from camon.protocol import (
     Status,
     TeamKeys,
     Telemetry,
-    clamp_text,
     decode,
     encode,
     lock_violations,
@@ -57,8 +56,9 @@ from camon.robot.team_link import Assignment
 from camon.team.checks import House, ask_problem, state_problem
 from camon.team.knowledge import TeamKnowledge
 from camon.team.leadership import Leadership, Timing
-from camon.team.merge import rooms_known_to, to_local_room
+from camon.team.merge import rooms_known_to, teammates
 from camon.team.organization import organization_for
+from camon.team.telemetry import TelemetryReporter
 
 log = logging.getLogger("camon.runtime")
 T = TypeVar("T")
@@ -88,9 +88,7 @@ class TeamRuntime:
                  planner: Planner | None = None, clock: Callable[[], float] = time.monotonic,
                  timing: Timing | None = None, lockstep: bool = False, wire_since: BusStats | None = None,
                  bounds: tuple[float, float, float, float] | None = None, episode: int | None = None):
-        # The bus's counts at the start of this episode: telemetry reports the
-        # episode's own traffic, in a robot that serves episode after episode.
-        self._wire_since = wire_since
+        self.reporter = TelemetryReporter(wire_since)
         self.bus = bus
         self.me = robot
         self.goals = list(goals)
@@ -109,9 +107,6 @@ class TeamRuntime:
         self._found = self.knowledge.found
         self.closed = False
         self._pending_interrupt: Interrupt | None = None
-        self._reported = 0
-        self._llm_reported = 0
-        self._turns_reported = 0
         self._watched: set[int] = set()
         self._subs: list[Subscription[Any]] = []
         self._handles: list[Handle] = []
@@ -185,23 +180,7 @@ class TeamRuntime:
         return {g: rid for g, (rid, _) in self.knowledge.sightings.items() if rid in alive and g not in self._found}
 
     def others(self) -> list[RobotRecord]:
-        st = self.state
-        held: dict[int, list[str]] = {}
-        for g, rid in (st.locks if st is not None else []):
-            held.setdefault(rid, []).append(g)
-        # A goal a teammate saw and goes for is as good as locked by it.
-        for g, rid in self.sightings().items():
-            if g not in held.get(rid, []):
-                held.setdefault(rid, []).append(g)
-        robots = {r.id: r for r in st.robots} if st is not None else {}
-        alive = self.alive()
-        # Targets in this robot's own room ids, where it knows the room.
-        return [RobotRecord(id=rid, position=robots[rid].position if rid in robots else (0.0, 0.0),
-                            target=to_local_room(st, self.me, robots[rid].target) if st is not None and rid in robots
-                            else None,
-                            locks=sorted(held.get(rid, [])),
-                            alive=robots[rid].alive if rid in robots else rid in alive)
-                for rid in sorted(set(robots) | set(held)) if rid != self.me]
+        return teammates(self.state, self.me, self.sightings(), self.alive())
 
     def rooms(self) -> list[RoomRecord]:
         """The team's record of each room this robot knows, in its own ids:
@@ -441,27 +420,7 @@ class TeamRuntime:
     # ------------------------------------------------------------- telemetry
 
     def telemetry(self, agent: Agent, done: bool = False) -> Telemetry:
-        st = self.bus.stats if self._wire_since is None else self.bus.stats.since(self._wire_since)
-        new = self.stats.ask_log[self._reported:]
-        self._reported = len(self.stats.ask_log)
-        llm = self.planner.stats.latencies_ms[self._llm_reported:]
-        self._llm_reported += len(llm)
-        turns = [(t.speaker, clamp_text(t.text)) for t in agent.history[self._turns_reported:]]
-        self._turns_reported = len(agent.history)
-        s = self.stats
-        return Telemetry(robot=self.me, t=time.time(), step=agent.step, x=agent.pose[0], y=agent.pose[1],
-                         organization=self.organization.name.value, holder=self.lead.holder, epoch=self.lead.epoch,
-                         leading=self.lead.leading, locks=list(agent.locks),
-                         found=sorted(self._found | agent.my_found), target=agent.target_room, asks=s.asks,
-                         found_rounds=dict(self.knowledge.found_rounds),
-                         asks_new=new, fallbacks=dict(s.fallbacks), sent=dict(st.sent),
-                         sent_bytes=dict(st.sent_bytes), received=dict(st.received),
-                         received_bytes=dict(st.received_bytes), done=done, llm_ms_new=[round(x, 3) for x in llm],
-                         turns_new=turns, handoffs=s.handoffs, recoveries=s.recoveries,
-                         interrupts_sent=s.interrupts_sent, supersessions=s.supersessions,
-                         refutations=s.refutations, grants_taken_back=s.grants_taken_back, foregone=s.foregone,
-                         dropped=dict(s.dropped),
-                         llm=self.planner.tokens.snapshot())
+        return self.reporter.report(self, agent, done)
 
     def violations(self) -> tuple[int, int]:
         return lock_violations(self.state) if self.state is not None else (0, 0)

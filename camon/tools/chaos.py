@@ -60,11 +60,38 @@ class Chaos:
         return cls(name, int(at), int(rid) if rid else None)
 
 
+async def _ask(bus: Bus, robot: int, payload: bytes, kind: str, timeout: float = 5.0) -> list[str]:
+    """The kinds of the replies to an ask put in `robot`'s name on the leader
+    key ("not_an_answer" for a reply that is no AskReply)."""
+    from camon.protocol import AskReply, decode
+
+    kinds: list[str] = []
+    for reply in await bus.request(TeamKeys.leader_ask(robot), payload, kind, timeout=timeout):
+        try:
+            kinds.append(decode(reply.payload, AskReply).kind)
+        except Exception:  # another client's answer, or garbage
+            kinds.append("not_an_answer")
+    return kinds
+
+
+def _member_ask(watch, cfg, robot: int, found: list[str] | None = None) -> bytes:
+    """An ask robot `robot` could have sent: its own record and step, from
+    its telemetry, for room 0 of its map."""
+    from camon.protocol import AskRequest, Option, Proposal, RobotRecord, Status, encode
+
+    t = watch.telemetry.get(robot)
+    record = RobotRecord(id=robot, position=(t.x, t.y) if t else (0.0, 0.0), locks=list(t.locks) if t else [])
+    return encode(AskRequest(asker=robot, epoch_seen=max((c.epoch for _, c in watch.claims), default=0),
+                             proposal=Proposal(locks=[], action=0),
+                             options=[Option(room=0, type="kitchen", distance=1.0)],
+                             status=Status(robot=robot, record=record, found=list(found or []),
+                                           steps=t.step if t else 0, max_steps=cfg.max_steps)))
+
+
 async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     """Hostile but well-formed team messages from a client that is no robot."""
     episode = entry.pop("episode")
     from camon.protocol import (
-        AskReply,
         AskRequest,
         Claim,
         GlobalState,
@@ -72,7 +99,6 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         Proposal,
         RobotRecord,
         Status,
-        decode,
         encode,
         epoch_for,
     )
@@ -131,13 +157,7 @@ async def _forge(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         req = AskRequest(asker=victim, epoch_seen=top, proposal=Proposal(locks=[], action=0),
                          status=Status(robot=victim, record=RobotRecord(id=victim)),
                          options=[Option(room=0, type="unknown")])
-        kinds: list[str] = []
-        for r in await bus.request(TeamKeys.leader_ask(victim), encode(req), "forged_ask", timeout=2.0):
-            try:
-                kinds.append(decode(r.payload, AskReply).kind)
-            except Exception:
-                kinds.append("not_an_answer")
-        entry["replies"] = kinds
+        entry["replies"] = await _ask(bus, victim, encode(req), "forged_ask", timeout=2.0)
     sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {victim} at round {entry['round']}\n")
     return entry
 
@@ -184,7 +204,7 @@ async def _forge_values(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     robots they name (built as plain data: the codec would refuse them)."""
     import msgspec
 
-    from camon.protocol import AskReply, decode, epoch_for
+    from camon.protocol import epoch_for
     from camon.protocol.categories import OBJECT_CATEGORIES
 
     holder = watch.holder()
@@ -229,11 +249,7 @@ async def _forge_values(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     for a in asks:
         payload = msgspec.msgpack.encode(a)
         entry["ask_bytes"] = len(payload)
-        for reply in await bus.request(TeamKeys.leader_ask(member), payload, "forged_values", timeout=5.0):
-            try:
-                replies.append(decode(reply.payload, AskReply).kind)
-            except Exception:
-                replies.append("not_an_answer")
+        replies += await _ask(bus, member, payload, "forged_values")
     entry["replies"] = replies
     sys.stderr.write(f"\nchaos: {ch.action} in the name of robot {member} at round {entry['round']}\n")
     return entry
@@ -243,7 +259,7 @@ async def _forge_finds(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     """Finds and sightings in the names of robots that made none, and an ask
     whose status says every goal is found (the rest of it the member's own,
     from its telemetry)."""
-    from camon.protocol import AskReply, AskRequest, Finding, Option, Proposal, RobotRecord, Status, decode, encode
+    from camon.protocol import Finding, encode
 
     holder = watch.holder()
     goals = list(watch.goals)
@@ -259,19 +275,8 @@ async def _forge_finds(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
     members = [r for r in range(cfg.agents) if r != holder]
     if holder is not None and members:
         member = members[0]
-        t = watch.telemetry.get(member)
-        record = RobotRecord(id=member, position=(t.x, t.y) if t else (0.0, 0.0), locks=list(t.locks) if t else [])
-        ask = AskRequest(asker=member, epoch_seen=max((c.epoch for _, c in watch.claims), default=0),
-                         proposal=Proposal(locks=[], action=0), options=[Option(room=0, type="kitchen", distance=1.0)],
-                         status=Status(robot=member, record=record, found=goals, steps=t.step if t else 0,
-                                       max_steps=cfg.max_steps))
-        replies: list[str] = []
-        for reply in await bus.request(TeamKeys.leader_ask(member), encode(ask), "forged_finds", timeout=5.0):
-            try:
-                replies.append(decode(reply.payload, AskReply).kind)
-            except Exception:
-                replies.append("not_an_answer")
-        entry.update(asker=member, replies=replies)
+        entry.update(asker=member, replies=await _ask(bus, member, _member_ask(watch, cfg, member, goals),
+                                                      "forged_finds"))
     sys.stderr.write(f"\nchaos: forge-finds in the name of robots {names} at round {entry['round']}\n")
     return entry
 
@@ -284,35 +289,24 @@ async def _forge_flood(watch, bus: Bus, cfg, entry: dict) -> dict:
     record, from its telemetry), as fast as the leader answers."""
     import asyncio
 
-    from camon.protocol import AskReply, AskRequest, Option, Proposal, RobotRecord, Status, decode, encode
 
     holder = watch.holder()
     members = [r for r in range(cfg.agents) if r != holder]
     if holder is None or not members:
         entry["skipped"] = "no leader yet" if holder is None else "no robot but the leader"
         return entry
-    top = max((c.epoch for _, c in watch.claims), default=0)
-    asks = []
-    for r in members:
-        t = watch.telemetry.get(r)
-        record = RobotRecord(id=r, position=(t.x, t.y) if t else (0.0, 0.0), locks=list(t.locks) if t else [])
-        asks.append((r, encode(AskRequest(asker=r, epoch_seen=top, proposal=Proposal(locks=[], action=0),
-                                          options=[Option(room=0, type="kitchen", distance=1.0)],
-                                          status=Status(robot=r, record=record, steps=t.step if t else 0,
-                                                        max_steps=cfg.max_steps)))))
+    asks = [(r, _member_ask(watch, cfg, r)) for r in members]
     kinds: dict[str, int] = {}
 
     async def one(r: int, payload: bytes) -> None:
-        for reply in await bus.request(TeamKeys.leader_ask(r), payload, "forged_flood", timeout=5.0):
-            try:
-                kind: str = decode(reply.payload, AskReply).kind
-            except Exception:
-                kind = "not_an_answer"
+        for kind in await _ask(bus, r, payload, "forged_flood"):
             kinds[kind] = kinds.get(kind, 0) + 1
 
     for start in range(0, FLOOD_ASKS, 50):
         await asyncio.gather(*(one(*asks[i % len(asks)]) for i in range(start, min(FLOOD_ASKS, start + 50))))
-    entry.update(target=members, asks=FLOOD_ASKS, replies=kinds)
+    # The rounds it took, as the robots' telemetry (every five steps) tells.
+    last_step = max((t.step for t in watch.telemetry.values()), default=entry["round"])
+    entry.update(target=members, asks=FLOOD_ASKS, replies=kinds, rounds=max(0, last_step - entry["round"]) + 5)
     sys.stderr.write(f"\nchaos: forge-flood of {FLOOD_ASKS} asks in the names of robots {members} "
                      f"at round {entry['round']}\n")
     return entry
