@@ -10,7 +10,17 @@ from agent_process.config import RobotConfig
 from camon.bus import Bus, BusStats
 from camon.planning import ContextBudget, Planner, tokens
 from camon.planning.log import ConversationLog
-from camon.protocol import Camera, EpisodeInfo, Observation, Score, TeamKeys, Telemetry, encode, robot_seed
+from camon.protocol import (
+    Camera,
+    EpisodeInfo,
+    Observation,
+    Score,
+    StepCause,
+    TeamKeys,
+    Telemetry,
+    encode,
+    robot_seed,
+)
 from camon.robot.agent import Agent, AgentObservation
 from camon.robot.describe import Describer
 from camon.team import TeamRuntime
@@ -78,6 +88,9 @@ class CamonPolicy:
         if obs.step % TELEMETRY_EVERY == 0:
             self.bus.put(TeamKeys.telemetry(self.id), encode(team.telemetry(agent)), "telemetry")
         return action
+
+    def cause(self) -> StepCause:
+        return self.agent.cause() if self.agent is not None else "other"
 
     def on_score(self, score: Score) -> None:
         pass

@@ -25,6 +25,7 @@ from camon.protocol import (
     MalformedMessage,
     Observation,
     Score,
+    StepCause,
     TeamKeys,
     decode,
     encode,
@@ -40,6 +41,10 @@ class Policy(Protocol):
     def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None: ...
 
     async def act(self, obs: Observation) -> str: ...
+
+    def cause(self) -> StepCause:
+        """Why it took the action `act` returned last (`Action.cause`)."""
+        ...
 
     def on_score(self, score: Score) -> None: ...
 
@@ -245,12 +250,16 @@ class RobotLoop:
             last_step = obs.step
             action = await self.policy.act(obs)
             last_act = encode(Action(episode=obs.episode, robot=self.id, step=obs.step,
-                                     action=action))  # type: ignore[arg-type]  # checked by the simulator
+                                     action=action,  # type: ignore[arg-type]  # checked by the simulator
+                                     cause=self.policy.cause()))
             # What the decision scheduled (a new leader's claim and queryable)
             # goes out before the action: nobody can see the next round, and
             # ask, before the router knows where to send the ask.
             await asyncio.sleep(0)
             self.bus.put(TeamKeys.act(self.id), last_act, "act")
+
+
+_ACTION_CAUSES: dict[str, StepCause] = {"forward": "path", "left": "turn", "right": "turn", "found": "approach"}
 
 
 class MaplessPolicy:
@@ -261,6 +270,7 @@ class MaplessPolicy:
         self.id = robot
         self.seed = seed
         self.inner: Any = None
+        self._last = "noop"
 
     def new_episode(self, info: EpisodeInfo, first: Observation | None) -> None:
         self.inner = self._make(robot_seed(self.seed if self.seed is not None else info.seed, self.id))
@@ -271,7 +281,12 @@ class MaplessPolicy:
         _rgb, depth, semantic, _ = obs.arrays()
         if obs.found and obs.found_category and hasattr(self.inner, "found"):
             self.inner.found.add(obs.found_category)
-        return self.inner.act(depth, semantic, obs.collided)
+        self._last = self.inner.act(depth, semantic, obs.collided)
+        return self._last
+
+    def cause(self) -> StepCause:
+        # A map-less robot has no modes: its steps count by what they are.
+        return _ACTION_CAUSES.get(self._last, "idle")
 
     def on_score(self, score: Score) -> None:
         if hasattr(self.inner, "found"):

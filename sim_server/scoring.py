@@ -30,6 +30,7 @@ class StepEvent:
     step: int
     distance: float = 0.0
     collided: bool = False
+    teammate: bool = False  # the collision was into another robot
     found_category: str | None = None
     found_failed: bool = False
 
@@ -235,6 +236,16 @@ class Collisions(_Counter):
 
     def update(self, event: StepEvent) -> None:
         self.count += int(event.collided)
+
+
+@register_metric
+class TeammateCollisions(_Counter):
+    """Of the collisions, the forward steps another robot blocked."""
+
+    name = "teammate_collisions"
+
+    def update(self, event: StepEvent) -> None:
+        self.count += int(event.collided and event.teammate)
 
 
 @register_metric

@@ -77,6 +77,7 @@ class SimServer:
         self.left: set[int] = set()  # robots whose token went (and has not come back)
         self.seen: set[int] = set()
         self.pending: dict[int, str] = {}
+        self.causes: dict[int, str] = {}  # why each pending action was taken (Action.cause)
         # Turns: the round's observations as rendered, and whose turn it is
         # (its observation is out, its action not in yet), since when.
         self._held: dict[int, WorldObservation] = {}
@@ -242,6 +243,7 @@ class SimServer:
         self.episode += 1
         self.round = 0
         self.pending.clear()
+        self.causes.clear()
         self.seen = {r for r in self.present if r in self.world.robots}
         self._reset_at = time.monotonic()
         self._final_sent = False
@@ -293,6 +295,7 @@ class SimServer:
             self.present.discard(rid)
             self.left.add(rid)
             self.pending.pop(rid, None)
+            self.causes.pop(rid, None)
             if self.world.house is not None and rid in self.world.robots:
                 log.warning("robot %d is gone", rid)
                 self.world.retire(rid)
@@ -330,12 +333,13 @@ class SimServer:
         if not robot.alive:
             w.revive(act.robot)
         if self.clock == "realtime":
-            self._step({act.robot: act.action})
+            self._step({act.robot: act.action}, {act.robot: act.cause})
             return
         if act.robot in self.pending:
             self._warn("duplicate", "robot %d sent step %d twice", act.robot, act.step)
             return
         self.pending[act.robot] = act.action
+        self.causes[act.robot] = act.cause
         self._advance()
 
     def _advance(self) -> None:
@@ -348,7 +352,8 @@ class SimServer:
         waiting = self._waiting()
         if self.pending and waiting <= set(self.pending):
             actions, self.pending = self.pending, {}
-            self._step(actions)
+            causes, self.causes = self.causes, {}
+            self._step(actions, causes)
         elif self._in_turns():
             self._release()
 
@@ -377,7 +382,7 @@ class SimServer:
             self._publish_obs(o)
             return
 
-    def _step(self, actions: dict[int, str]) -> None:
+    def _step(self, actions: dict[int, str], causes: dict[int, str]) -> None:
         # Each observation goes out as soon as it is rendered (in turns: the
         # first robot's): that robot thinks while the next one renders.
         self._held, self._turn = {}, None
@@ -392,7 +397,7 @@ class SimServer:
             self._publish_score(force=self.clock == "lockstep" or self.world.done)
 
         try:
-            result = self.world.step(actions, on_observation=self._rendered, on_stepped=stepped)
+            result = self.world.step(actions, on_observation=self._rendered, on_stepped=stepped, causes=causes)
         finally:
             self._stepping = False
         if result.done:

@@ -28,7 +28,8 @@ def score_message(w: World, episode: int, round: int, done: bool, dropped: Mappi
         episode=episode, round=round, done=done, goals=list(w.goals), found=list(m.pop("found", [])),
         metrics={k: float(v) for k, v in m.items()},
         robots=[RobotScore(id=r.id, steps=r.steps, path_length=r.path_length, collisions=r.collisions,
-                           alive=r.alive, x=r.pose.x, y=r.pose.y, yaw=r.pose.yaw) for r in w.robots.values()],
+                           alive=r.alive, x=r.pose.x, y=r.pose.y, yaw=r.pose.yaw, steps_by_cause=dict(r.by_cause),
+                           teammate_collisions=r.teammate_collisions) for r in w.robots.values()],
         dropped=dict(dropped),
     )
 

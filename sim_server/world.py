@@ -10,13 +10,13 @@ robots by distance.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from camon.protocol import Camera
+from camon.protocol import STEP_CAUSES, Camera
 from camon.protocol.categories import VOID
 from sim_server.episodes import EpisodePlan, EpisodeSamplingError, sample_episode
 from sim_server.geometry import points_to_rects_distance
@@ -111,6 +111,9 @@ class RobotState:
     steps: int = 0
     path_length: float = 0.0
     collisions: int = 0
+    teammate_collisions: int = 0  # of `collisions`, those into another robot
+    # Each step under one cause (camon.protocol.STEP_CAUSES); they add up to `steps`.
+    by_cause: dict[str, int] = field(default_factory=dict)
     alive: bool = True
     last_instance: np.ndarray | None = field(default=None, repr=False)
 
@@ -234,21 +237,23 @@ class World:
         inside = b.x0 + ROBOT_RADIUS < x < b.x1 - ROBOT_RADIUS and b.y0 + ROBOT_RADIUS < y < b.y1 - ROBOT_RADIUS
         return (not inside) or float(d[0]) < ROBOT_RADIUS + margin
 
-    def _forward_blocked(self, robot: RobotState, x1: float, y1: float) -> bool:
+    def _forward_blocked(self, robot: RobotState, x1: float, y1: float) -> str | None:
+        """What a forward step to (x1, y1) runs into: "wall" (a wall, the
+        furniture, the house's edge), "teammate" (another robot), or None."""
         x0, y0 = robot.pose.x, robot.pose.y
         ts = np.linspace(0.2, 1.0, 5)
         px, py = x0 + ts * (x1 - x0), y0 + ts * (y1 - y0)
         if float(points_to_rects_distance(px, py, self.house.obstacle_array()).min()) < ROBOT_RADIUS:
-            return True
+            return "wall"
         b = self.house.bounds
         if not (b.x0 + ROBOT_RADIUS < x1 < b.x1 - ROBOT_RADIUS and b.y0 + ROBOT_RADIUS < y1 < b.y1 - ROBOT_RADIUS):
-            return True
+            return "wall"
         for other in self.robots.values():
             if other.id == robot.id or not other.alive:
                 continue
             if math.hypot(other.pose.x - x1, other.pose.y - y1) < 2 * ROBOT_RADIUS:
-                return True
-        return False
+                return "teammate"
+        return None
 
     def _place(self, robot: RobotState) -> None:
         body = self._model.body(f"robot{robot.id}").mocapid[0]
@@ -270,9 +275,12 @@ class World:
         return best
 
     def step(self, actions: dict[int, str], on_observation: Callable[[Observation], None] | None = None,
-             on_stepped: Callable[[], None] | None = None) -> StepResult:
+             on_stepped: Callable[[], None] | None = None, causes: Mapping[int, str] | None = None) -> StepResult:
         """Apply one action per robot (in id order), then observe each robot
-        that acted. Robots not in `actions` stay where they are. With
+        that acted. Robots not in `actions` stay where they are. `causes`
+        says why each robot took its step (camon.protocol.StepCause; none
+        given: "other"); a blocked forward step counts as `collide_wall` or
+        `collide_teammate` whatever its cause. With
         `on_observation`, each observation is handed over as soon as it is
         rendered (the server publishes it while it renders the next robot);
         `on_stepped` is called once the actions are applied, before any
@@ -284,6 +292,9 @@ class World:
                 raise InvalidAction(f"robot {rid} is not in this episode")
             if action not in ACTIONS:
                 raise InvalidAction(f"unknown action {action!r}; expected one of {', '.join(ACTIONS)}")
+        for rid, cause in (causes or {}).items():
+            if cause not in STEP_CAUSES[:-2]:
+                raise InvalidAction(f"unknown step cause {cause!r} for robot {rid}")
         events: list[StepEvent] = []
         collided: dict[int, bool] = {}
         found: dict[int, FoundResult] = {}
@@ -293,13 +304,17 @@ class World:
             if self.done or not robot.alive or robot.steps >= self.config.max_steps:
                 continue
             robot.steps += 1
+            cause = (causes or {}).get(rid, "other")
             ev = StepEvent(robot=rid, action=action, step=robot.steps)
             p = robot.pose
             if action == "forward":
                 x1, y1 = p.x + FORWARD_STEP * math.cos(p.yaw), p.y + FORWARD_STEP * math.sin(p.yaw)
-                if self._forward_blocked(robot, x1, y1):
+                if into := self._forward_blocked(robot, x1, y1):
                     robot.collisions += 1
                     ev.collided = True
+                    ev.teammate = into == "teammate"
+                    robot.teammate_collisions += ev.teammate
+                    cause = f"collide_{into}"
                 else:
                     robot.pose = Pose(x1, y1, p.yaw)
                     robot.path_length += FORWARD_STEP
@@ -316,6 +331,7 @@ class World:
                     self.found[obj.category] = (rid, robot.steps, obj.instance)
                     ev.found_category = obj.category
                     found[rid] = FoundResult(True, obj.category, obj.instance)
+            robot.by_cause[cause] = robot.by_cause.get(cause, 0) + 1
             collided[rid] = ev.collided
             self._place(robot)
             events.append(ev)

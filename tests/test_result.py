@@ -22,6 +22,7 @@ def test_a_result_of_camon_run_reads_back_typed_and_writes_the_same():
     assert r.invariants is not None and r.invariants.split_brain_epochs == 0
     again = json.loads(r.to_json())
     again.pop("version")
+    raw.pop("version", None)  # the recorded files of before results had versions have none
     assert again == raw  # nothing lost, nothing added but the version
 
 

@@ -58,6 +58,14 @@ def test_camon_run_writes_a_result_and_leaves_nothing(tmp_path):
     assert all(0 < a["steps"] <= 150 for a in res["agents"])
     # Real work: the robots moved.
     assert sum(a["path_length"] for a in res["agents"]) > 1.0
+    # Every step under one cause, said by the robot over Zenoh and counted by the simulator.
+    for a in res["agents"]:
+        assert sum(a["steps_by_cause"].values()) == a["steps"] and a["steps_by_cause"]["path"] > 0
+        assert a["steps_by_cause"].get("collide_wall", 0) + a["steps_by_cause"].get("collide_teammate", 0) \
+            == a["collisions"]
+        assert "other" not in a["steps_by_cause"]  # the robots said why
+    assert sum(res["steps_by_cause"].values()) == sum(a["steps"] for a in res["agents"])
+    assert "where the steps went" in r.stdout
     # Every planner call's tokens: what each robot logged equals what its
     # telemetry told the launcher, and the team's figure is the robots' sum.
     from camon.planning.log import read_log

@@ -21,6 +21,7 @@ from camon.protocol.settings import (
 )
 from camon.protocol.sim import (
     HOUSE_SIZES,
+    STEP_CAUSES,
     Action,
     ActionName,
     Clock,
@@ -33,6 +34,7 @@ from camon.protocol.sim import (
     RobotScore,
     RoomInfo,
     Score,
+    StepCause,
 )
 from camon.protocol.team import (
     EPOCH_MAX,
@@ -52,7 +54,7 @@ from camon.protocol.team import (
 __all__ = [
     "COORD_MAX", "EPOCH_MAX", "HOUSE_SIZES", "TEXT_MAX", "OversizeMessage", "clamp_text", "MAX_GOALS",
     "MAX_ROBOTS", "check_episode",
-    "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "AskReply",
+    "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "STEP_CAUSES", "StepCause", "AskReply",
     "AskRequest", "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest",
     "ErrorReply", "Finding", "Frame", "GlobalState", "HouseSize", "Interrupt", "Keys", "LlmCounts", "MalformedMessage",
     "Message", "Observation", "Option", "Organization", "PlannerName", "Proposal", "Record", "Response", "RobotRecord",

@@ -11,6 +11,16 @@ from camon.protocol.codec import MalformedMessage, Message
 from camon.protocol.settings import Camera
 
 ActionName = Literal["forward", "left", "right", "found", "noop"]
+# Why a robot took a step (`Action.cause`), so that an episode's steps can be
+# told apart by what they were spent on (`RobotScore.steps_by_cause`):
+# walking a path, turning on it, looking around a room, approaching a goal
+# and calling `found`, yielding to a teammate, recovering or backing off,
+# holding still for the team (nothing left for this robot while teammates
+# search on), idle (nothing it can reach). The simulator
+# alone decides a collision (`collide_wall`, `collide_teammate`), whatever
+# the robot said; a step with no cause (an environment's client) is `other`.
+StepCause = Literal["path", "turn", "look", "approach", "yield", "recover", "hold", "idle", "other"]
+STEP_CAUSES: tuple[str, ...] = (*get_args(StepCause), "collide_wall", "collide_teammate")
 Clock = Literal["lockstep", "realtime"]
 
 HouseSize = Literal["small", "medium", "large"]
@@ -82,6 +92,7 @@ class Action(Message):
     robot: int
     step: int
     action: ActionName
+    cause: StepCause = "other"
 
 
 # Images on the wire: depth in millimetres as uint16, and each image in a zstd
@@ -187,6 +198,9 @@ class RobotScore(Message):
     x: float
     y: float
     yaw: float
+    # Every step the robot took under one cause (STEP_CAUSES): they add up to `steps`.
+    steps_by_cause: dict[str, int] = {}
+    teammate_collisions: int = 0  # of `collisions`, the forward steps blocked by a teammate
 
 
 class Score(Message):

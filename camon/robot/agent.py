@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from camon.planning import Planner, RobotRecord, RoomRecord
-from camon.protocol import Camera
+from camon.protocol import Camera, StepCause
 from camon.protocol.categories import ROBOT
 from camon.robot.describe import Describer, RoomDescription
 from camon.robot.explore import Exploration
@@ -86,6 +86,21 @@ def _teammate_ahead(obs: AgentObservation, within_m: float = 0.8) -> bool:
     near = obs.depth[:, w // 3: 2 * w // 3]
     # (A depth of 0 is nearer than the sensor's range: a robot right ahead.)
     return bool(((sem == ROBOT) & (near < within_m)).sum() >= 20)
+
+
+# Why a step was taken, by the robot's mode (camon.protocol.StepCause); the
+# rest are a path's forward steps and turns. The simulator decides collisions.
+_MODE_CAUSES: dict[str, StepCause] = {
+    "panorama": "look", "goto_object": "approach", "face_object": "approach", "found": "approach",
+    "yield": "yield", "recover": "recover", "back_off": "recover", "hold": "hold", "idle": "idle",
+}
+
+
+def step_cause(action: str, mode: str) -> StepCause:
+    """The cause of a step taken with `action` in `mode`."""
+    if mode in _MODE_CAUSES:
+        return _MODE_CAUSES[mode]
+    return {"forward": "path", "left": "turn", "right": "turn", "found": "approach"}.get(action, "idle")  # type: ignore[return-value]
 
 
 @dataclass
@@ -199,6 +214,10 @@ class Agent(AgentParts):
 
     def remaining(self) -> list[str]:
         return self.goal_approach.remaining()
+
+    def cause(self) -> StepCause:
+        """Why the robot took its last action (`Action.cause`)."""
+        return step_cause(self.last_action, self.mode)
 
     async def act(self, obs: AgentObservation) -> str:
         """The action for an observation; awaits only when the robot consults

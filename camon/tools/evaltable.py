@@ -14,8 +14,10 @@ from typing import Any
 
 from camon.tools.config import GREEDY, EvalConfig
 from camon.tools.result import EpisodeResult
+from camon.tools.scaling import cause_series, plot_scaling, speedup_markdown, speedups, steps_markdown
 
-METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "collisions")
+METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "collisions",
+           "teammate_collisions", "t_star")
 
 
 def episode_name(org: str, agents: int, seed: int) -> str:
@@ -60,6 +62,7 @@ def _by_seed(cfg: EvalConfig, org: str, n: int) -> tuple[list[int], dict[str, di
     series["llm_calls"] = {s: float(r.llm["calls"]) for s, r in got if r.llm}
     series["wall_s"] = {s: r.wall_s for s, r in got}
     series["in_process"] = {s: float(bool(r.config.get("in_process"))) for s, r in got}
+    series.update(cause_series(got))
     return [s for s, _ in got], series
 
 
@@ -79,6 +82,10 @@ def aggregate(cfg: EvalConfig) -> list[dict]:
                 row[k] = None if m is None else round(m, 4)
                 row[f"{k}_sd"] = None if sd is None else round(sd, 4)
             rows.append(row)
+    scaling = speedups(data)
+    for row in rows:
+        row["speedup"] = next((s for s in scaling if (s["organization"], s["agents"]) == (row["organization"],
+                                                                                         row["agents"])), None)
     base = cfg.baseline_org
     for row in rows:
         if base is None or row["organization"] == base or (base, row["agents"]) not in data:
@@ -129,7 +136,8 @@ def markdown(rows: list[dict], cfg: EvalConfig) -> str:
                      f"{_cell(r, 'ppl_multion', 3)} | {_cell(r, 'makespan', 1)} | {_cell(r, 'time_spl', 3)} | "
                      f"{_cell(r, 'messages', 1)} | {_cell(r, 'messages_per_consultation', 2)} | "
                      f"{_cell(r, 'collisions', 1)} | {_cell(r, 'tokens', 0)} | {_cell(r, 'tokens_per_decision', 0)} |")
-    return "\n".join(lines + paired_markdown(rows, cfg)) + "\n"
+    scaling = [r["speedup"] for r in rows if r.get("speedup")]
+    return "\n".join(lines + speedup_markdown(scaling) + steps_markdown(rows) + paired_markdown(rows, cfg)) + "\n"
 
 
 def _in_process_line(rows: list[dict]) -> list[str]:
@@ -225,7 +233,7 @@ def plot(rows: list[dict], cfg: EvalConfig, root: Path) -> list[str]:
                         marker="o", capsize=3, label=name, linestyle="--" if name == GREEDY else "-")
         paths.append(_finish(plt, fig, ax, label, sorted(set(cfg.agents)),
                              f"{label} by team size ({len(cfg.seeds)} seeds, ± 1 sd)", root / f"{key}.png"))
-    return paths + _plot_paired(rows, cfg, root, plt)
+    return paths + plot_scaling(rows, root, plt) + _plot_paired(rows, cfg, root, plt)
 
 
 def _finish(plt, fig, ax, ylabel: str, sizes: list[int], title: str, path: Path) -> str:

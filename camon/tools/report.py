@@ -9,11 +9,12 @@ from dataclasses import asdict
 
 from camon.protocol import lock_violations
 from camon.tools.result import AgentResult, Ask, Comm, EpisodeResult, Invariants, Leader
+from camon.tools.steps import ordered_causes, steps_table, team_causes
 
 SERVED_OUTCOMES = ("leader", "recovered", "self", "superseded", "broadcast")
 # What the result JSON carries from the simulator's score (docs/metrics.md).
 RESULT_METRICS = ("success", "progress", "spl", "ppl", "ppl_multion", "makespan", "time_spl", "l_star", "t_star",
-                  "steps", "path_length", "collisions", "failed_found")
+                  "steps", "path_length", "collisions", "teammate_collisions", "failed_found")
 
 
 def _percentiles(values: list[float]) -> dict:
@@ -160,8 +161,11 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
                             # Exited cleanly, or still running and still in the simulator's sight: a
                             # SIGSTOPped robot is a running process but gone from the team.
                             alive=bool(group.returncode(f"agent{r.id}") == 0
-                                       or (group.alive(f"agent{r.id}") and r.alive)))
+                                       or (group.alive(f"agent{r.id}") and r.alive)),
+                            steps_by_cause=ordered_causes(r.steps_by_cause),
+                            teammate_collisions=r.teammate_collisions)
                 for r in last.robots],
+        steps_by_cause=team_causes([r.steps_by_cause for r in last.robots]),
         chaos=chaos,
         invariants=Invariants(double_locks=double,
                               split_brain_epochs=sum(1 for h in holders.values() if len(h) > 1),
@@ -220,7 +224,7 @@ def format_table(result: dict) -> str:
     for k in ("success", "progress", "spl", "ppl", "ppl_multion", "time_spl"):
         if k in m:
             lines.append(f"{k:<14}{m[k]:>10.3f}")
-    for k in ("steps", "makespan", "t_star", "collisions", "failed_found"):
+    for k in ("steps", "makespan", "t_star", "collisions", "teammate_collisions", "failed_found"):
         if k in m:
             lines.append(f"{k:<14}{int(m[k]):>10d}")
     lines.append(f"{'path_length':<14}{m['path_length']:>9.2f}m")
@@ -263,6 +267,7 @@ def format_table(result: dict) -> str:
         tokens = (a.get("llm") or {}).get("tokens", 0)
         lines.append(f"{a['id']:<7}{a['steps']:>7}{a['path_length']:>9.2f}{a['collisions']:>12}{tokens:>9}  "
                      f"{', '.join(a.get('found', [])) or '-'}{'' if a['alive'] else '  (dead)'}")
+    lines += steps_table(result)
     if c.get("log_dir"):
         lines += ["", f"logs: {c['log_dir']} (and each robot's prompts and answers)"]
     return "\n".join(lines)

@@ -71,6 +71,10 @@ class AgentResult(msgspec.Struct):
     found_rounds: dict[str, int]  # goal -> this robot's step when it first knew
     llm: dict[str, Any] | None  # its language-model calls and tokens
     alive: bool  # exited cleanly, or still running and in the simulator's sight
+    # Every step it took under one cause (camon.protocol.STEP_CAUSES, in that
+    # order, those it never took left out); they add up to `steps`.
+    steps_by_cause: dict[str, int] = {}
+    teammate_collisions: int = 0  # of `collisions`, forward steps another robot blocked
 
 
 class Invariants(msgspec.Struct, omit_defaults=True):
@@ -95,6 +99,7 @@ class EpisodeResult(msgspec.Struct, kw_only=True):
     leaders: list[Leader] = []
     llm: dict[str, Any] = {}  # the team's language-model calls and tokens, by kind
     agents: list[AgentResult] = []
+    steps_by_cause: dict[str, int] = {}  # the team's robot-steps by cause: the agents' added up
     chaos: list[dict[str, Any]] = []  # what --chaos did, and how soon the team served a decision after
     invariants: Invariants | None = None
     dropped: dict[str, int] = {}  # messages the simulator refused, by reason

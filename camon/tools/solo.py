@@ -13,6 +13,7 @@ from camon.planning import Planner
 from camon.robot.agent import Agent, AgentObservation
 from camon.robot.team_link import IndependentTeam
 from camon.tools.result import Comm, EpisodeResult
+from camon.tools.steps import ordered_causes, team_causes
 
 
 @dataclass
@@ -27,6 +28,7 @@ class SoloResult:
     trajectories: dict[int, list] = field(default_factory=dict)
     motion_ms: list[float] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
+    steps_by_cause: dict[int, dict[str, int]] = field(default_factory=dict)  # robot -> cause -> steps
 
 
 def run_solo(seed: int, *, agents: int = 1, goals: int = 3, max_steps: int = 1000, explorer: str = "camon",
@@ -50,7 +52,8 @@ def run_solo(seed: int, *, agents: int = 1, goals: int = 3, max_steps: int = 100
                             max(r.steps for r in world.robots.values()), time.perf_counter() - t0,
                             {rid: a.trajectory for rid, a in robots.items()},
                             [m for a in robots.values() for m in a.stats.motion_ms],
-                            {rid: vars(a.stats) | {"motion_ms": None} for rid, a in robots.items()})
+                            {rid: vars(a.stats) | {"motion_ms": None} for rid, a in robots.items()},
+                            {rid: ordered_causes(r.by_cause) for rid, r in world.robots.items()})
         return result
     finally:
         if own:
@@ -64,6 +67,7 @@ def greedy_row(seed: int, agents: int, goals: int, max_steps: int, house: str) -
     return EpisodeResult(config={"organization": "greedy", "agents": agents, "seed": seed, "goals": goals,
                                  "house": house, "max_steps": max_steps, "explorer": "greedy", "in_process": True},
                          goals=r.goals, found=r.found, metrics={**r.metrics, "steps": r.steps}, comm=Comm(),
+                         steps_by_cause=team_causes(list(r.steps_by_cause.values())),
                          wall_s=round(r.wall_s, 2)).to_dict()
 
 
@@ -74,7 +78,8 @@ async def _episode(world, robots: dict, obs: dict) -> None:
                    if not o.done}
         if not actions:
             break
-        obs = {**obs, **world.step(actions).observations}
+        causes = {rid: robots[rid].cause() for rid in actions}
+        obs = {**obs, **world.step(actions, causes=causes).observations}
 
 
 SOLO_COLUMNS = ("success", "progress", "spl", "ppl", "ppl_multion", "time_spl", "makespan")
