@@ -76,6 +76,7 @@ class CamonPolicy:
         self.agent = Agent(self.id, info.goals, planner=planner, team=self.team, camera=cam,
                            max_steps=info.max_steps, seed=seed, describer=self._describer(planner))
         self.team.attach(self.agent)
+        self.agent.destination = self.cfg.goto
         log.info("organization %s, planner %s", self.cfg.organization, planner.name)
 
     async def act(self, obs: Observation) -> str:

@@ -6,6 +6,7 @@ into it (`from_args`), the launcher turns one into the command's flags
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass
 
 from camon.protocol import DescriberName, Keys, Organization, PlannerName
@@ -29,6 +30,7 @@ class RobotConfig:
     wait_s: float = 120.0  # for the simulator's episode
     obs_timeout_s: float = 120.0  # mid-episode, without an observation: the simulator is gone
     stay: bool = False  # serve episode after episode
+    goto: tuple[float, float] | None = None  # walk to this point and hold, in place of the search (a scenario)
 
     def validate(self) -> None:
         if self.id < 0:
@@ -51,7 +53,7 @@ class RobotConfig:
         return cls(id=a.id, team=a.team, policy=a.policy, organization=a.organization, planner=a.planner,
                    describer=a.describer, llm_base_url=a.llm_base_url, llm_model=a.llm_model,
                    context_tokens=a.context_tokens, conversation=a.conversation, seed=a.seed, wait_s=a.wait,
-                   obs_timeout_s=a.obs_timeout, stay=a.stay)
+                   obs_timeout_s=a.obs_timeout, stay=a.stay, goto=a.goto)
 
     def argv(self) -> list[str]:
         """`camon-agent`'s flags for this configuration, endpoints apart."""
@@ -72,7 +74,20 @@ class RobotConfig:
             out += ["--wait", str(self.wait_s)]
         if self.obs_timeout_s != RobotConfig.obs_timeout_s:
             out += ["--obs-timeout", str(self.obs_timeout_s)]
+        if self.goto is not None:
+            out += ["--goto", f"{self.goto[0]},{self.goto[1]}"]
         return out
+
+
+def point(text: str) -> tuple[float, float]:
+    """An argparse type: x,y in metres, finite, or a clear error."""
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected x,y in metres, got {text!r}") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"expected finite x,y, got {text!r}")
+    return x, y
 
 
 def positive_int(text: str) -> int:

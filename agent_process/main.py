@@ -15,7 +15,7 @@ import asyncio
 import logging
 import sys
 
-from agent_process.config import RobotConfig, add_team_args
+from agent_process.config import RobotConfig, add_team_args, point
 from agent_process.faults import FaultAt, fault_step
 from camon.bus.process import LOG_LEVELS, setup_logging, signal_event, stop_on_signals
 from camon.bus.zconf import ConfigError, add_zenoh_args, config_from_args, open_session, refused, tcp_endpoints
@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mid-episode, give up (exit 1) after this many seconds without an observation: the "
                         "simulator or the router is gone for good (default 120)")
     p.add_argument("--stay", action="store_true", help="keep serving episode after episode (default: exit)")
+    p.add_argument("--goto", type=point, metavar="X,Y",
+                   help="a scenario: walk to this point (metres) and hold there, in place of the search")
     p.add_argument("--log-level", default="info", choices=LOG_LEVELS)
     return p
 

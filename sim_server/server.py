@@ -238,7 +238,7 @@ class SimServer:
             self.turns = req.turns
         t0 = time.monotonic()
         self.world.reset(req.seed, num_robots=req.agents, num_goals=req.goals, max_steps=req.max_steps,
-                         house=req.house, rgb=req.rgb)
+                         house=req.house, rgb=req.rgb, starts=req.starts)
         self.world.oracle.shortest(frozenset(self.world.goals))  # geodesics now, not mid-episode
         self.episode += 1
         self.round = 0

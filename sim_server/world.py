@@ -10,7 +10,7 @@ robots by distance.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -157,11 +157,15 @@ class World:
 
     def reset(self, seed: int, *, num_robots: int | None = None, num_goals: int | None = None,
               max_steps: int | None = None, goals: list[str] | None = None,
-              house: str | None = None, rgb: bool | None = None) -> dict[int, Observation]:
+              house: str | None = None, rgb: bool | None = None,
+              starts: Sequence[tuple[float, float, float]] | None = None) -> dict[int, Observation]:
         """Start an episode: the house, goals and start poses all follow from
         seed (and the house size); sim_server.episodes says how. rgb=False
         renders no colour image (observations' rgb is None), which halves
-        the rendering; None keeps the last episode's choice."""
+        the rendering; None keeps the last episode's choice. `starts`, one
+        (x, y, yaw) per robot, puts the robots elsewhere than the seed's
+        start (a scenario: two robots either side of a door); each must be
+        free floor, clear of the others, or InvalidAction."""
         if rgb is not None:
             self.rgb = rgb
         cfg = self.config
@@ -199,11 +203,13 @@ class World:
         if rebuild:
             self._build()
         self.found = {}
-        starts = [Pose(x, y, _norm_angle(k * TURN_ANGLE)) for x, y, k in self.plan.starts]
-        self.robots = {i: RobotState(i, p, p) for i, p in enumerate(starts)}
+        poses = [Pose(x, y, _norm_angle(k * TURN_ANGLE)) for x, y, k in self.plan.starts]
+        if starts is not None:
+            poses = self._check_starts(starts, cfg.num_robots)
+        self.robots = {i: RobotState(i, p, p) for i, p in enumerate(poses)}
         for r in self.robots.values():
             self._place(r)
-        self.oracle = Oracle(built, [(p.x, p.y) for p in starts], self.goals)
+        self.oracle = Oracle(built, [(p.x, p.y) for p in poses], self.goals)
         self.scorer = EpisodeScorer(self.goals, self.oracle, cfg.num_robots)
         self._obs = {}
         return {rid: self._observe(rid) for rid in self.robots}
@@ -219,6 +225,17 @@ class World:
         assert self._model.ngeom == len(labels)
         cam = self.config.camera
         self._renderer = CameraRenderer(self._model, cam.width, cam.height, cats, insts)
+
+    def _check_starts(self, starts: Sequence[tuple[float, float, float]], n: int) -> list[Pose]:
+        if len(starts) != n:
+            raise InvalidAction(f"{len(starts)} start poses for {n} robots")
+        poses = [Pose(float(x), float(y), _norm_angle(float(yaw))) for x, y, yaw in starts]
+        for i, p in enumerate(poses):
+            if not all(math.isfinite(v) for v in (p.x, p.y, p.yaw)) or self._blocked_static(p.x, p.y):
+                raise InvalidAction(f"start pose {i} ({p.x:.2f}, {p.y:.2f}) is not free floor in this house")
+            if any(math.hypot(p.x - q.x, p.y - q.y) < 2 * ROBOT_RADIUS for q in poses[:i]):
+                raise InvalidAction(f"start poses {i} and another are closer than two robots' radius")
+        return poses
 
     @staticmethod
     def _check_goals(house: House, goals: list[str]) -> list[str]:

@@ -27,6 +27,7 @@ from camon.protocol import (
     RoomRecord,
     Status,
     TeamKeys,
+    Traffic,
     decode,
     encode,
 )
@@ -49,6 +50,7 @@ def _valid(me: int) -> dict[str, object]:
         "interrupt": Interrupt(epoch=50, by=me, robot=0, room=9, local_room=0, point=(4.0, 2.0), locks=["sofa"],
                                thoughts="Go."),
         "finding": Finding(robot=me, category="sofa", kind="sighted", round=9, position=(4.0, 2.0)),
+        "traffic": Traffic(robot=me, round=9, x=4.0, y=2.0, yaw=0.5, path=[(4.25, 2.0), (4.5, 2.0)]),
         "claim": Claim(holder=me, epoch=50 + (me - 50) % 3, chain=[0], state=state, why="grant", round=9),
         "ask": AskRequest(asker=me, epoch_seen=2, proposal=Proposal(locks=["sofa"], action=9, thoughts="Here."),
                           status=status, options=OPTIONS),
@@ -92,6 +94,9 @@ def _believable(rt, house: House) -> None:
     assert rt.found() <= set(GOALS)
     for goal, (robot, where) in rt.knowledge.sightings.items():
         assert goal in GOALS and 0 <= robot < rt.agents and house.inside(where)
+    for mate in rt.traffic_view.heard.values():
+        assert 0 <= mate.robot < rt.agents and all(house.inside(p) and all(map(math.isfinite, p))
+                                                   for p in [(mate.x, mate.y), *mate.path])
 
 
 KINDS = sorted(_valid(1))
@@ -104,6 +109,8 @@ async def _send(net: LocalBus.Net, kind: str, payload: bytes, sender: int = 1) -
         stray.put(TeamKeys.interrupt(0, sender), payload, "interrupt")
     elif kind == "finding":
         stray.put(TeamKeys.finding(sender), payload, "finding")
+    elif kind == "traffic":
+        stray.put(TeamKeys.traffic(sender), payload, "traffic")
     elif kind == "claim":
         stray.put(TeamKeys.claim(sender), payload, "claim")
     else:
@@ -149,6 +156,9 @@ ATTACKS = [  # the ones seen to kill robots or poison S_g, by field path
     ("interrupt", ("locks",), ["not-a-goal"]),
     ("finding", ("position", 0), 500.0),
     ("finding", ("category",), "x" * 20_000),
+    ("traffic", ("path", 0, 0), math.nan),
+    ("traffic", ("x",), 500.0),
+    ("traffic", ("robot",), 7),
     ("claim", ("state", "rooms", 0, "centroid", 0), math.nan),
     ("claim", ("state", "robots", 0, "position", 1), -60.0),
     ("ask", ("status", "rooms", 0, "centroid", 0), math.nan),
@@ -194,7 +204,7 @@ def test_every_message_kind_has_a_size_limit_and_a_20_mb_ask_is_refused_unread()
             rt.close()
 
     asyncio.run(go())
-    for kind in (Interrupt, Finding, Claim, AskRequest):
+    for kind in (Interrupt, Finding, Claim, AskRequest, Traffic):
         assert kind.max_bytes < 2_000_000, kind
     # A real message of each kind is far under its limit: the limits are margins, not cuts.
     for kind, msg in _valid(1).items():

@@ -110,6 +110,10 @@ def test_camon_run_stops_everything_on_a_signal(tmp_path, sig):
     (["run", "--seed", "-3"], "--seed"),
     (["run", "--team", "a/b"], "team"),
     (["run", "--clock", "fast"], "clock"),
+    (["run", "--agents", "2", "--starts", "1,2,0"], "1 poses for 2 robots"),
+    (["run", "--agents", "1", "--starts", "1,nan,0"], "not finite"),
+    (["run", "--agents", "1", "--starts", "1,2"], "not x,y,yaw"),
+    (["run", "--agents", "2", "--goto", "1,2;3"], "--goto"),
     (["bench", "sim", "--robots", "x"], "integers"),
     (["bench", "sim", "--rounds", "2"], "rounds"),
     (["nothing"], "invalid choice"),
@@ -122,7 +126,7 @@ def test_bad_arguments_say_what_is_wrong(argv, msg):
 
 def test_agent_bad_arguments():
     agent = os.path.join(BIN, "camon-agent")
-    for argv in (["--id", "-1"], ["--id", "1", "--connect", "nonsense"], ["--id", "x"]):
+    for argv in (["--id", "-1"], ["--id", "1", "--connect", "nonsense"], ["--id", "x"], ["--id", "1", "--goto", "1"]):
         r = subprocess.run([agent, *argv], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (argv, r.stderr)
         assert "Traceback" not in r.stderr

@@ -49,10 +49,12 @@ class SimClient:
 
     async def reset(self, seed: int, agents: int, goals: int = 3, max_steps: int = 500, clock: str | None = None,
                     timeout: float = 120.0, house: str = "small", token: str = "",
-                    turns: bool | None = None, rgb: bool = True) -> EpisodeInfo:
+                    turns: bool | None = None, rgb: bool = True,
+                    starts: list[tuple[float, float, float]] | None = None) -> EpisodeInfo:
         # The simulator checks the clock and the house against their choices; a bad one is its error reply.
         req = EpisodeRequest(op="reset", seed=seed, agents=agents, goals=goals, max_steps=max_steps,
-                             clock=clock, house=house, token=token, turns=turns, rgb=rgb)  # type: ignore[arg-type]
+                             clock=clock, house=house, token=token, turns=turns, rgb=rgb,  # type: ignore[arg-type]
+                             starts=starts)
         return await self._request(req, EpisodeInfo, timeout, TeamKeys.RESET)
 
     async def info(self, timeout: float = 5.0) -> EpisodeInfo:

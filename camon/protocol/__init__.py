@@ -47,6 +47,7 @@ from camon.protocol.team import (
     Interrupt,
     Status,
     Telemetry,
+    Traffic,
     epoch_for,
     lock_violations,
 )
@@ -58,6 +59,6 @@ __all__ = [
     "AskRequest", "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest",
     "ErrorReply", "Finding", "Frame", "GlobalState", "HouseSize", "Interrupt", "Keys", "LlmCounts", "MalformedMessage",
     "Message", "Observation", "Option", "Organization", "PlannerName", "Proposal", "Record", "Response", "RobotRecord",
-    "RobotScore", "RoomInfo", "RoomRecord", "Score", "Status", "TeamKeys", "Telemetry", "decode", "encode",
+    "RobotScore", "RoomInfo", "RoomRecord", "Score", "Status", "TeamKeys", "Telemetry", "Traffic", "decode", "encode",
     "epoch_for", "lock_violations", "robot_seed", "wire_kind",
 ]

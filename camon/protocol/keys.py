@@ -79,6 +79,7 @@ class TeamKeys:
     CLAIMS = "leader/claim/*"
     LEADER_ASKS = "leader/ask/*"
     FINDINGS = "team/finding/*"
+    TRAFFIC = "team/traffic/*"
 
     @staticmethod
     def alive_agent(robot: int | str) -> str:
@@ -118,6 +119,10 @@ class TeamKeys:
         return f"team/finding/{robot}"
 
     @staticmethod
+    def traffic(robot: int | str) -> str:
+        return f"team/traffic/{robot}"
+
+    @staticmethod
     def telemetry(robot: int | str) -> str:
         return f"telemetry/{robot}"
 
@@ -138,5 +143,5 @@ def wire_kind(key: str) -> str:
     if parts[0] == "leader":
         return "claim" if len(parts) >= 2 and parts[1] == "claim" else "leader"
     if parts[0] in ("sim", "team") and len(parts) >= 2:
-        return parts[1]  # score, frame, finding
+        return parts[1]  # score, frame, finding, traffic
     return parts[0]  # telemetry, alive

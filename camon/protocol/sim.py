@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal, get_args
+from typing import Annotated, Any, Literal, get_args
 
+import msgspec
 import numpy as np
 import zstandard
 
+from camon.protocol.bounds import Coord
 from camon.protocol.codec import MalformedMessage, Message
 from camon.protocol.settings import Camera
 
@@ -48,6 +50,9 @@ class EpisodeRequest(Message):
     # simulator renders only its label pass. A team that describes rooms from
     # labels uses no colour; a vision model or an environment's user does.
     rgb: bool = True
+    # A reset's start poses (x, y, yaw), one per robot, in place of the
+    # seed's: a scenario (two robots either side of a door). The operator's.
+    starts: Annotated[list[tuple[Coord, Coord, Coord]], msgspec.Meta(max_length=64)] | None = None
 
 
 class RoomInfo(Message):

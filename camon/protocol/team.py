@@ -156,6 +156,24 @@ class Finding(Message):
     position: Point | None = None  # where it saw it
 
 
+class Traffic(Message):
+    """A robot's pose and where it stands next, on team/traffic/<robot>
+    every step, before its action: teammates are moving obstacles to plan
+    around (camon.team.traffic). Not coordination: counted as its own kind,
+    apart from the messages that compare organizations."""
+
+    max_bytes: ClassVar[int] = 4 * KB  # a pose and a few points: under 150 bytes
+
+    robot: Id
+    round: Step
+    x: Coord
+    y: Coord
+    yaw: Annotated[float, msgspec.Meta(ge=-7.0, le=7.0)]
+    # The points it will stand on in its next steps, the next one first (at most 1 m of path).
+    path: Annotated[list[Point], msgspec.Meta(max_length=8)] = []
+    yielding: bool = False  # it waits or steps aside for a teammate: the one with the way waits for it
+
+
 class Telemetry(Message):
     """A robot's report on telemetry/<id>, for the dashboard and the launcher."""
 

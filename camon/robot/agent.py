@@ -40,6 +40,7 @@ from camon.robot.perception.topology import Topology
 from camon.robot.rooms import RoomSearch
 from camon.robot.state import AgentParts
 from camon.robot.team_link import IndependentTeam, Team, TeamLink
+from camon.robot.traffic import Avoidance, path_ahead
 from camon.robot.tuning import (
     PANORAMA_TURNS,
     ROOMS_EVERY,
@@ -92,7 +93,7 @@ def _teammate_ahead(obs: AgentObservation, within_m: float = 0.8) -> bool:
 # rest are a path's forward steps and turns. The simulator decides collisions.
 _MODE_CAUSES: dict[str, StepCause] = {
     "panorama": "look", "goto_object": "approach", "face_object": "approach", "found": "approach",
-    "yield": "yield", "recover": "recover", "back_off": "recover", "hold": "hold", "idle": "idle",
+    "yield": "yield", "give_way": "yield", "recover": "recover", "back_off": "recover", "hold": "hold", "idle": "idle",
 }
 
 
@@ -126,6 +127,8 @@ class AgentStats:
     unusable_assignments: int = 0  # a team answer naming a room this robot had not offered
     ignored_interrupts: int = 0  # an interrupt sending it to a room it has searched
     yields: int = 0  # steps waited for a teammate just ahead to move on
+    traffic_waits: int = 0  # steps waited for a teammate the traffic puts in the way
+    gave_way: int = 0  # times it stepped aside for a teammate (camon.robot.traffic)
     motion_ms: list[float] = field(default_factory=list)
 
 
@@ -200,6 +203,10 @@ class Agent(AgentParts):
         self.room_search = RoomSearch(self)
         self.goal_approach = GoalApproach(self)
         self.team_link = TeamLink(self)
+        # A point to walk to and hold at, in place of the search (a scenario:
+        # two robots crossing a doorway); None: search.
+        self.destination: tuple[float, float] | None = None
+        self.avoidance = Avoidance(self)
 
     # What the team and the tools ask of a robot, answered by its parts.
 
@@ -240,7 +247,8 @@ class Agent(AgentParts):
             self.room_search._update_rooms()
         # Turning in place counts as trying to move, except when looking
         # around or claiming a goal on purpose.
-        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start", "hold", "yield")
+        trying = self.mode not in ("panorama", "found", "face_object", "back_off", "start", "hold", "yield",
+                                   "give_way")
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
@@ -257,11 +265,17 @@ class Agent(AgentParts):
                     self._give_up(self._target_key(self.mode))
                     self._recent.clear()
         action, mode = await self._decide_action(obs)
-        if action == "forward" and self.explorer == "camon" and self._yield_to_teammate(obs):
-            action, mode = "noop", "yield"
+        if self.explorer == "camon":
+            action, mode = self.avoidance.filter(action, mode)
+            if action == "forward" and self._yield_to_teammate(obs):
+                action, mode = "noop", "yield"
         self.mode = mode
         self.last_action = action
         self.trajectory.append(TrajectoryStep(obs.step, obs.x, obs.y, obs.yaw, action, mode, obs.collided))
+        cause = step_cause(action, mode)
+        self.team.tell_traffic(self.step, obs.x, obs.y, obs.yaw,
+                               path_ahead(obs.x, obs.y, obs.yaw, action, cause == "path"),
+                               yielding=cause == "yield")
         return action
 
     def _yield_to_teammate(self, obs: AgentObservation) -> bool:
@@ -293,7 +307,8 @@ class Agent(AgentParts):
             return self.queue.pop(0)
         if self.mode == "panorama" and self.describer is not None:
             await self.room_search._describe_here(obs)
-        if self.step == 0 or (self.explorer == "camon" and self.room_search._new_room_here()):
+        if self.step == 0 or (self.explorer == "camon" and self.destination is None
+                              and self.room_search._new_room_here()):
             # The first look is all round; later ones turn only as far as
             # there is unknown floor to see (none: no panorama at all).
             turns = ["left"] * PANORAMA_TURNS if self.step == 0 else self.room_search._panorama_turns()
@@ -339,6 +354,8 @@ class Agent(AgentParts):
             self._frontier = None
 
     async def _plan_action(self, obs: AgentObservation) -> tuple[str, str]:
+        if self.destination is not None:
+            return self.exploration._destination_action(self.destination)
         act = self.goal_approach._goal_action(obs)
         if act is not None:
             return act

@@ -63,12 +63,22 @@ class Exploration:
         """Nothing left to search that this robot knows of: it holds still,
         since walking about only lengthens the team's path. Now and then it
         forgives the targets it gave up on and looks again."""
+        aside = self.agent.avoidance.give_way()
+        if aside is not None:
+            return aside
         if self.agent.mode != "hold":
             self.agent._hold_since = self.agent.step
         elif self.agent.step - self.agent._hold_since >= HOLD_RECHECK_STEPS:
             self.agent._hold_since = self.agent.step
             self._forgive()
         return "noop", "hold"
+
+    def _destination_action(self, point: tuple[float, float]) -> tuple[str, str]:
+        """Walk to a given point and hold there (`Agent.destination`)."""
+        step = self._go(self._grid(), point)
+        if step.reached or not step.reachable:
+            return self._hold_action()
+        return step.action, "goto_point"
 
     def _forgive(self) -> None:
         self.agent._bad_frontiers.clear()

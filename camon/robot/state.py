@@ -23,6 +23,7 @@ if TYPE_CHECKING:
     from camon.robot.perception.topology import Topology
     from camon.robot.rooms import RoomSearch
     from camon.robot.team_link import Team, TeamLink
+    from camon.robot.traffic import Avoidance
 
 
 class AgentParts:
@@ -85,9 +86,11 @@ class AgentParts:
     _no_decision_until: int
     _last_obs: AgentObservation | None
     teammates_seen: list[tuple[int, float, float]]
+    destination: tuple[float, float] | None
 
     # The parts, each over this state.
     exploration: Exploration
     room_search: RoomSearch
     goal_approach: GoalApproach
     team_link: TeamLink
+    avoidance: Avoidance

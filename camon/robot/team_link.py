@@ -19,6 +19,7 @@ from camon.robot.tuning import POINT_STEPS
 
 if TYPE_CHECKING:
     from camon.robot.agent import Agent
+    from camon.robot.traffic import Teammate
 
 log = logging.getLogger("camon.agent")
 
@@ -62,6 +63,13 @@ class Team(Protocol):
     def sightings(self) -> dict[str, int]:
         """Goals teammates saw and go for: goal -> robot."""
 
+    def traffic(self) -> list[Teammate]:
+        """Live teammates' latest poses and next steps, as their traffic said."""
+
+    def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
+                     yielding: bool = False) -> None:
+        """Say where this robot is and stands next (before its action goes), and whether it makes way."""
+
 
 class IndependentTeam:
     """No communication: a robot decides alone with its planner."""
@@ -94,6 +102,13 @@ class IndependentTeam:
 
     def sightings(self) -> dict[str, int]:
         return {}
+
+    def traffic(self) -> list[Teammate]:
+        return []  # no messages: teammates are only what the robot sees
+
+    def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
+                     yielding: bool = False) -> None:
+        pass
 
 
 class TeamLink:

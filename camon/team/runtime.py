@@ -7,10 +7,10 @@ the simulator.
 
 Everything runs on the process's one asyncio loop: the robot's loop awaits
 `decide`; the bus runs the handlers of `leader/ask/*` and `agent/<id>/ask/*`
-as tasks; claims, interrupts and teammates' liveliness
-are handled as they arrive, in their order of arrival. The leadership state
-machine is only ever called between awaits, so it needs no lock. Time comes
-from `clock` and every timing rule is the state machine's (`Timing`,
+as tasks; claims, interrupts, traffic and teammates' liveliness are handled
+as they arrive, in their order of arrival. The leadership state machine is
+only ever called between awaits, so it needs no lock. Time comes from
+`clock` and every timing rule is the state machine's (`Timing`,
 `Consultation`): this module only moves messages.
 
 Lockstep (the simulator's turns): `clock` counts rounds and the timing is
@@ -53,12 +53,14 @@ from camon.protocol import (
 )
 from camon.robot.agent import Agent
 from camon.robot.team_link import Assignment
+from camon.robot.traffic import Teammate
 from camon.team.checks import House, ask_problem, state_problem
 from camon.team.knowledge import TeamKnowledge
 from camon.team.leadership import Leadership, Timing
 from camon.team.merge import rooms_known_to, teammates
 from camon.team.organization import organization_for
 from camon.team.telemetry import TelemetryReporter
+from camon.team.traffic import TrafficView
 
 log = logging.getLogger("camon.runtime")
 T = TypeVar("T")
@@ -102,13 +104,13 @@ class TeamRuntime:
         self.stats = RuntimeStats()
         self._asks_served: dict[int, deque[float]] = {}  # asker -> when its last asks were taken in
         self.agent: Agent | None = None
-        # Finds and sightings, each on the word that proves it.
-        self.knowledge = TeamKnowledge(robot, goals, episode)
+        self.knowledge = TeamKnowledge(robot, goals, episode)  # finds and sightings, each on the word that proves it
         self._found = self.knowledge.found
         self.closed = False
         self._pending_interrupt: Interrupt | None = None
         self._watched: set[int] = set()
         self._subs: list[Subscription[Any]] = []
+        self.traffic_view = TrafficView(bus, robot, lambda: self.lead.house, clock, 2.0 if lockstep else 1.0, self.drop)
         self._handles: list[Handle] = []
         # How this team decides: chosen here, once.
         self.organization = organization_for(organization, self)
@@ -134,6 +136,7 @@ class TeamRuntime:
         bus = self.bus
         self.listen(bus.watch("alive/agent/*"), self._on_alive)
         self.listen(bus.subscribe(TeamKeys.SCORE, "score"), self._on_score)
+        self.listen(bus.subscribe(TeamKeys.TRAFFIC, "traffic"), self.traffic_view.on_traffic)
         self._handles.append(bus.serve(TeamKeys.ask(self.me, "*"), self._serve_direct, "direct_ask"))
         self.organization.start()
 
@@ -282,6 +285,14 @@ class TeamRuntime:
                     self.bus.put(TeamKeys.claim(self.me), encode(claim), "claim")
         else:
             self._watched.discard(rid)
+
+    def traffic(self) -> list[Teammate]:
+        return self.traffic_view.teammates(self.alive())
+
+    def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
+                     yielding: bool = False) -> None:
+        if self.organization.on_the_bus and not self.closed:  # independent robots talk to nobody
+            self.traffic_view.tell(step, x, y, yaw, path, yielding)
 
     def alive(self) -> set[int]:
         """Live robots, as the liveliness watch knows them (no Zenoh call)."""

@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
                           "Zenoh: the same episode and result, on one core (no --chaos, no --dashboard)")
     run.add_argument("--record", metavar="FILE.mcap",
                      help="record every message of the episode to an MCAP file (`camon replay`, Foxglove)")
+    run.add_argument("--starts", metavar="X,Y,YAW;...",
+                     help="start poses, one per robot (metres, radians), in place of the seed's: a scenario, "
+                          "e.g. two robots either side of a door")
+    run.add_argument("--goto", metavar="X,Y;...",
+                     help="a scenario: each robot walks to its point (metres) and holds there, in place of the "
+                          "search (with --starts: robots crossing a doorway)")
     run.add_argument("--endpoint", metavar="ENDPOINT",
                      help="where the simulator listens, so other tools can connect (default: a free port on "
                           "127.0.0.1), e.g. tcp/127.0.0.1:7447")
@@ -336,7 +342,8 @@ def _run(args) -> int:
                     clock=args.clock, team=args.team, policy=args.policy, organization=args.organization,
                     planner=args.planner, describer=args.describer, chaos=args.chaos, lease_ms=args.lease_ms,
                     llm_base_url=args.llm_base_url, llm_model=args.llm_model, context_tokens=args.context_tokens,
-                    log_dir=args.log_dir, record=args.record, endpoint=args.endpoint,
+                    log_dir=args.log_dir, record=args.record, endpoint=args.endpoint, starts=args.starts,
+                    goto=args.goto,
                     timeout_s=args.timeout, dashboard_port=args.dashboard, dashboard_linger_s=args.dashboard_linger)
     try:
         cfg.validate()

@@ -101,9 +101,11 @@ def compare(new: dict[str, dict], old: dict[str, dict],
                 diff[n] = d
             continue
         a, b = episode_of(new[n]), episode_of(old[n])
-        # A count one of the files predates (foregone decisions, say) is not a difference.
-        both = set(a["comm"]) & set(b["comm"])
-        a["comm"], b["comm"] = ({k: v for k, v in x["comm"].items() if k in both} for x in (a, b))
+        # A count or a metric one of the files predates (foregone decisions,
+        # teammate collisions) is not a difference.
+        for part in ("comm", "metrics"):
+            both = set(a[part] or {}) & set(b[part] or {})
+            a[part], b[part] = ({k: v for k, v in (x[part] or {}).items() if k in both} for x in (a, b))
         if d := differences(a, b):
             diff[n] = d
     return common, diff

@@ -6,10 +6,12 @@ configuration (`SimConfig`, `RobotConfig`), and those into their flags."""
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 from dataclasses import dataclass, field
 
-from agent_process.config import RobotConfig
+from agent_process.config import RobotConfig, point
 from camon.bus.zconf import check_endpoint
 from camon.protocol import Organization, check_episode
 from camon.tools.chaos import Chaos
@@ -47,6 +49,31 @@ class RunConfig:
     dashboard_linger_s: float = 0.0
     record: str | None = None  # an MCAP file: `camon record` follows the episode into it
     endpoint: str | None = None  # where the simulator listens (default: a free 127.0.0.1 port)
+    starts: str | None = None  # "x,y,yaw;x,y,yaw": start poses in place of the seed's (a scenario)
+    goto: str | None = None  # "x,y;x,y": each robot walks there and holds, in place of the search (a scenario)
+
+    def start_poses(self) -> list[tuple[float, float, float]] | None:
+        """--starts as poses (ValueError for one that is not x,y,yaw of finite numbers)."""
+        if self.starts is None:
+            return None
+        poses = []
+        for part in self.starts.split(";"):
+            try:
+                x, y, yaw = (float(v) for v in part.split(","))
+            except ValueError:
+                raise ValueError(f"--starts: {part!r} is not x,y,yaw") from None
+            if not all(math.isfinite(v) for v in (x, y, yaw)):
+                raise ValueError(f"--starts: {part!r} is not finite")
+            poses.append((x, y, yaw))
+        return poses
+
+    def destinations(self) -> list[tuple[float, float]]:
+        """--goto as points (ValueError for one that is not x,y of finite numbers)."""
+
+        try:
+            return [point(p) for p in (self.goto or "").split(";") if self.goto]
+        except argparse.ArgumentTypeError as e:
+            raise ValueError(f"--goto: {e}") from None
 
     def validate(self) -> None:
         check_episode(agents=self.agents, seed=self.seed, goals=self.goals, max_steps=self.max_steps,
@@ -62,6 +89,10 @@ class RunConfig:
             ch = Chaos.parse(c)
             if ch.robot is not None and ch.robot >= self.agents:
                 raise ValueError(f"--chaos {c!r}: there is no robot {ch.robot}")
+        if self.starts is not None and len(self.start_poses()) != self.agents:
+            raise ValueError(f"--starts: {len(self.start_poses())} poses for {self.agents} robots")
+        if self.goto is not None and len(self.destinations()) != self.agents:
+            raise ValueError(f"--goto: {len(self.destinations())} points for {self.agents} robots")
         if self.dashboard_port is not None and not 1 <= self.dashboard_port <= 65535:
             raise ValueError(f"--dashboard port must be 1..65535, got {self.dashboard_port}")
         if self.dashboard_linger_s < 0:
@@ -86,7 +117,8 @@ class RunConfig:
                            llm_base_url=self.llm_base_url if llm else None, llm_model=self.llm_model if llm else None,
                            context_tokens=self.context_tokens,
                            conversation=os.path.join(log_dir, f"conversation-{rid}.jsonl") if log_dir else None,
-                           seed=None if stay else self.seed, stay=stay)
+                           seed=None if stay else self.seed, stay=stay,
+                           goto=self.destinations()[rid] if self.goto else None)
 
 
 @dataclass

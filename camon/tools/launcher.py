@@ -286,7 +286,7 @@ async def drive(cfg: RunConfig, group: Processes, bus: Bus, log_dir: str, t0: fl
         # Colour only for a vision model: labels and depth are all the rest of
         # the robot uses, and the lit pass is half of the simulator's time.
         info = await sim.reset(cfg.seed, cfg.agents, cfg.goals, cfg.max_steps, cfg.clock, house=cfg.house,
-                               token=token, rgb=cfg.describer == "openai")
+                               token=token, rgb=cfg.describer == "openai", starts=cfg.start_poses())
     except SimError as e:
         raise RunError(str(e)) from e
     watch.goals = list(info.goals)

@@ -146,6 +146,7 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             refutations=sum(t.refutations for t in tel.values()),
             grants_taken_back=sum(t.grants_taken_back for t in tel.values()),
             foregone=sum(t.foregone for t in tel.values()),
+            traffic=sent.get("traffic", 0),
             dropped_by_robots=team_dropped,
             ask_latency_ms=_percentiles([a[1] for a in all_asks]),
             by_kind=sent, wire={"messages": wire_msgs, "bytes": wire_bytes},
@@ -163,7 +164,7 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
                             alive=bool(group.returncode(f"agent{r.id}") == 0
                                        or (group.alive(f"agent{r.id}") and r.alive)),
                             steps_by_cause=ordered_causes(r.steps_by_cause),
-                            teammate_collisions=r.teammate_collisions)
+                            teammate_collisions=r.teammate_collisions, position=(round(r.x, 3), round(r.y, 3)))
                 for r in last.robots],
         steps_by_cause=team_causes([r.steps_by_cause for r in last.robots]),
         chaos=chaos,
@@ -238,7 +239,8 @@ def format_table(result: dict) -> str:
                   f"{'messages':<14}{comm['messages']:>10d}", f"{'consultations':<14}{comm['consultations']:>10d}",
                   f"{'  of them remote':<14}{comm.get('remote_consultations', 0):>8d}",
                   f"{'handoffs':<14}{comm['handoffs']:>10d}", f"{'interrupts':<14}{comm['interrupts']:>10d}",
-                  f"{'recoveries':<14}{comm['recoveries']:>10d}"]
+                  f"{'recoveries':<14}{comm['recoveries']:>10d}",
+                  f"{'traffic':<14}{comm.get('traffic', 0):>10d}  (poses and next steps, not in messages)"]
         if lat["count"]:
             lines.append(f"ask latency ms p50 {lat['p50']}  p95 {lat['p95']}  p99 {lat['p99']}")
         inv = result["invariants"]

@@ -44,6 +44,9 @@ class Comm(msgspec.Struct, kw_only=True):
     refutations: int = 0
     grants_taken_back: int = 0
     foregone: int = 0  # decisions the leader could not have changed: not asked
+    # The robots' traffic (poses and next steps, camon.team.traffic): not
+    # coordination, so not in `messages`; shown beside it.
+    traffic: int = 0
     dropped_by_robots: dict[str, int] = {}  # team messages the robots refused, by reason
     ask_latency_ms: dict[str, Any] = {}  # p50, p95, p99 and count
     by_kind: dict[str, int] = {}  # messages sent, by kind
@@ -75,6 +78,7 @@ class AgentResult(msgspec.Struct):
     # order, those it never took left out); they add up to `steps`.
     steps_by_cause: dict[str, int] = {}
     teammate_collisions: int = 0  # of `collisions`, forward steps another robot blocked
+    position: tuple[float, float] | None = None  # where it stood at the end (metres)
 
 
 class Invariants(msgspec.Struct, omit_defaults=True):
