@@ -34,6 +34,7 @@ def test_four_robots_never_stall(tmp_path, seed):
     assert comm["fallbacks"].get("timeout", 0) == 0, comm["fallbacks"]
     assert res["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}
     assert all(a["alive"] for a in res["agents"]), res["agents"]
+    assert res["metrics"]["teammate_collisions"] == 0, res["steps_by_cause"]  # teammates are moving obstacles
     if res["metrics"]["success"] < 1.0:
         assert all(a["steps"] == STEPS for a in res["agents"]), res["agents"]
     assert comm["consultations"] > 0

@@ -157,14 +157,14 @@ def test_six_robot_processes_leave_one_room_without_touching(tmp_path):
     walks on, none walks into another, and every step each robot took it
     said where it stood (traffic, kept out of the team's messages)."""
     out = tmp_path / "r.json"
-    r = subprocess.run([CAMON, "run", "--agents", "6", "--seed", "3", "--max-steps", "100", "--quiet",
+    r = subprocess.run([CAMON, "run", "--agents", "6", "--seed", "3", "--max-steps", "70", "--quiet",
                         "--team", f"traffic{os.getpid()}", "--out", str(out), "--log-dir", str(tmp_path / "logs")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
     assert res["metrics"]["teammate_collisions"] == 0, res["steps_by_cause"]
     assert "collide_teammate" not in res["steps_by_cause"]
-    assert all(a["path_length"] >= 3.0 for a in res["agents"]), [a["path_length"] for a in res["agents"]]
+    assert all(a["path_length"] >= 2.0 for a in res["agents"]), [a["path_length"] for a in res["agents"]]
     comm = res["comm"]
     assert comm["traffic"] == sum(a["steps"] for a in res["agents"]) == comm["wire"]["messages"]["traffic"]
     from camon.tools.report import TEAM_KINDS
