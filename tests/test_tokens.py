@@ -272,7 +272,7 @@ def test_a_budget_on_a_real_episode_shortens_prompts_and_changes_nothing_the_rob
         return json.loads(out.read_text()), r.stdout
 
     free, _ = run()
-    budget = 300  # below every member prompt of this episode
+    budget = 250  # below every member prompt of this episode (258 and 266 tokens since the traffic)
     tight, table = run("--context-tokens", str(budget))
     assert compare({"e": tight}, {"e": free}) == (["e"], {})
     assert tight["config"]["context_tokens"] == budget
