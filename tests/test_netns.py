@@ -229,7 +229,7 @@ def test_partitions_of_the_leader_and_a_member_heal(hosts, procs, clock):
         rejoined = time.time() - t_heal
         if not back["done"]:
             h.until(lambda s, r=back["round"]: s["round"] >= r + 20 or s["done"], 90, "twenty rounds after the heal")
-        figures.append(dict(clock=clock, cut=role, robot=victim, t_cut=t_cut, t_heal=t_heal,
+        figures.append(dict(clock=clock, cut=role, robot=victim, t_cut=t_cut, t_heal=t_heal, t_back=t_heal + rejoined,
                             noticed_s=round(noticed, 1), rejoined_s=round(rejoined, 1)))
         if h.scores[-1]["done"]:
             break
@@ -239,9 +239,11 @@ def test_partitions_of_the_leader_and_a_member_heal(hosts, procs, clock):
         assert procs.wait(f"agent{i}", 60) == 0, f"agent{i} did not end cleanly"
     h.drain(2.0)
     for f, nxt in zip(figures, [*figures[1:], None], strict=True):
-        t_cut, t_heal = f.pop("t_cut"), f.pop("t_heal")
+        t_cut, t_heal, t_back = f.pop("t_cut"), f.pop("t_heal"), f.pop("t_back")
         f["served_while_cut"], f["fallbacks_while_cut"] = h.decisions(t_cut, t_heal)
-        f["served_after_heal"], f["fallbacks_after_heal"] = h.decisions(t_heal, nxt["t_cut"] if nxt else None)
+        # From when the robot cut off is back and stepping: until then it may
+        # still decide alone, not having heard its teammates come back.
+        f["served_after_heal"], f["fallbacks_after_heal"] = h.decisions(t_back, nxt["t_cut"] if nxt else None)
         f["converge_s"] = round(h.stale_after(t_heal), 1)
         f["progress"] = final["progress"]
         assert f["converge_s"] <= HEAL_BOUND_S, (f, h.reports[-20:])

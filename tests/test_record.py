@@ -204,7 +204,9 @@ def test_a_team_killed_mid_episode_leaves_a_complete_recording(procs, endpoint, 
     rec = read(str(path))
     assert rec.complete
     rounds = [decode(e.payload, Score).round for e in rec.events if e.kind == "score"]
-    assert max(rounds) >= seen  # everything up to the kill
+    # Everything up to the kill, but for the last round's score, which the
+    # dying router may have sent to the test's subscriber and not yet to it.
+    assert max(rounds) >= seen - 1
 
 
 @pytest.mark.slow
