@@ -20,6 +20,7 @@ from typing import Any, Protocol
 from camon.bus import Bus, Subscription
 from camon.bus.simclient import SimClient, SimError
 from camon.protocol import (
+    ACTION_CAUSES,
     Action,
     EpisodeInfo,
     MalformedMessage,
@@ -259,9 +260,6 @@ class RobotLoop:
             self.bus.put(TeamKeys.act(self.id), last_act, "act")
 
 
-_ACTION_CAUSES: dict[str, StepCause] = {"forward": "path", "left": "turn", "right": "turn", "found": "approach"}
-
-
 class MaplessPolicy:
     """random-walk or scripted: the current frame only, no team."""
 
@@ -286,7 +284,7 @@ class MaplessPolicy:
 
     def cause(self) -> StepCause:
         # A map-less robot has no modes: its steps count by what they are.
-        return _ACTION_CAUSES.get(self._last, "idle")
+        return ACTION_CAUSES.get(self._last, "idle")
 
     def on_score(self, score: Score) -> None:
         if hasattr(self.inner, "found"):

@@ -20,6 +20,7 @@ from camon.protocol.settings import (
     robot_seed,
 )
 from camon.protocol.sim import (
+    ACTION_CAUSES,
     HOUSE_SIZES,
     STEP_CAUSES,
     Action,
@@ -55,7 +56,8 @@ from camon.protocol.team import (
 __all__ = [
     "COORD_MAX", "EPOCH_MAX", "HOUSE_SIZES", "TEXT_MAX", "OversizeMessage", "clamp_text", "MAX_GOALS",
     "MAX_ROBOTS", "check_episode",
-    "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "STEP_CAUSES", "StepCause", "AskReply",
+    "ROBOT_RADIUS", "SCHEMA_VERSION", "SEARCHED", "Action", "ActionName", "ACTION_CAUSES", "STEP_CAUSES", "StepCause",
+    "AskReply",
     "AskRequest", "Camera", "Claim", "ClaimWhy", "Clock", "DescriberName", "EpisodeInfo", "EpisodeRequest",
     "ErrorReply", "Finding", "Frame", "GlobalState", "HouseSize", "Interrupt", "Keys", "LlmCounts", "MalformedMessage",
     "Message", "Observation", "Option", "Organization", "PlannerName", "Proposal", "Record", "Response", "RobotRecord",

@@ -23,6 +23,9 @@ ActionName = Literal["forward", "left", "right", "found", "noop"]
 # the robot said; a step with no cause (an environment's client) is `other`.
 StepCause = Literal["path", "turn", "look", "approach", "yield", "recover", "hold", "idle", "other"]
 STEP_CAUSES: tuple[str, ...] = (*get_args(StepCause), "collide_wall", "collide_teammate")
+# A step's cause by its action alone, for a robot with no mode that says more.
+ACTION_CAUSES: dict[str, StepCause] = {"forward": "path", "left": "turn", "right": "turn", "found": "approach",
+                                       "noop": "idle"}
 Clock = Literal["lockstep", "realtime"]
 
 HouseSize = Literal["small", "medium", "large"]

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from camon.planning import Planner, RobotRecord, RoomRecord
-from camon.protocol import Camera, StepCause
+from camon.protocol import ACTION_CAUSES, Camera, StepCause
 from camon.protocol.categories import ROBOT
 from camon.robot.describe import Describer, RoomDescription
 from camon.robot.explore import Exploration
@@ -101,7 +101,7 @@ def step_cause(action: str, mode: str) -> StepCause:
     """The cause of a step taken with `action` in `mode`."""
     if mode in _MODE_CAUSES:
         return _MODE_CAUSES[mode]
-    return {"forward": "path", "left": "turn", "right": "turn", "found": "approach"}.get(action, "idle")  # type: ignore[return-value]
+    return ACTION_CAUSES.get(action, "idle")
 
 
 @dataclass
