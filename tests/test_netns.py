@@ -31,7 +31,7 @@ import time
 import pytest
 
 from camon.tools.procgroup import python_cmd
-from camon.tools.report import two_leaders
+from camon.tools.report import SERVED_OUTCOMES, two_leaders
 from tests.helpers.team import prefix, start_agent, start_router
 
 SUBNET = "10.88.0"
@@ -169,13 +169,21 @@ class History:
                 top[r["tel"]] = max(r["epoch"], top.get(r["tel"], 0))
         return last - t
 
+    def outcomes(self, since: float, until: float | None = None) -> list[tuple[int, str]]:
+        """(robot, outcome) of each decision made in the window, in order: the
+        figures say which decisions they count."""
+        asks = sorted((a[0], r["tel"], a[2]) for r in self.reports for a in r["asks"]
+                      if a[0] >= since and (until is None or a[0] < until))
+        return [(rid, o) for _, rid, o in asks]
+
     def decisions(self, since: float, until: float | None = None) -> tuple[int, int]:
-        """(served by a leader, this robot's own or another's; fell back) among
-        the decisions made in the window."""
+        """(served: by a leader, this robot's own or another's, or by the
+        teammate a recovery asked; fell back) among the decisions made in the
+        window, as the dashboard's report counts them."""
         outcomes = [a[2] for r in self.reports for a in r["asks"]
                     if a[0] >= since and (until is None or a[0] < until)]
-        return (sum(1 for o in outcomes if o in ("leader", "self")),
-                sum(1 for o in outcomes if o not in ("leader", "self")))
+        return (sum(1 for o in outcomes if o in SERVED_OUTCOMES),
+                sum(1 for o in outcomes if o not in SERVED_OUTCOMES))
 
 
 def _netem_missing(hosts: Hosts, name: str) -> bool:
@@ -189,11 +197,7 @@ def _netem_missing(hosts: Hosts, name: str) -> bool:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("clock", [
-    # Since the traffic (0ce6875) the member's first decision after its heal
-    # falls back in 2 of 3 fresh-clone runs; open in issue 36's note, not hidden.
-    pytest.param("lockstep", marks=pytest.mark.xfail(reason="a fallback after the member's heal since the traffic",
-                                                     strict=False)),
-    "realtime"])
+    "lockstep", "realtime"])
 def test_partitions_of_the_leader_and_a_member_heal(hosts, procs, clock):
     team = "default"  # the robots are started with only --id and --connect
     n = 4
@@ -249,6 +253,7 @@ def test_partitions_of_the_leader_and_a_member_heal(hosts, procs, clock):
         # From when the robot cut off is back and stepping: until then it may
         # still decide alone, not having heard its teammates come back.
         f["served_after_heal"], f["fallbacks_after_heal"] = h.decisions(t_back, nxt["t_cut"] if nxt else None)
+        f["after_heal"] = h.outcomes(t_back, nxt["t_cut"] if nxt else None)
         f["converge_s"] = round(h.stale_after(t_heal), 1)
         f["progress"] = final["progress"]
         assert f["converge_s"] <= HEAL_BOUND_S, (f, h.reports[-20:])
