@@ -172,6 +172,9 @@ class Traffic(Message):
     # The points it will stand on in its next steps, the next one first (at most 1 m of path).
     path: Annotated[list[Point], msgspec.Meta(max_length=8)] = []
     yielding: bool = False  # it waits or steps aside for a teammate: the one with the way waits for it
+    # Where it is heading (a frontier, a room's way in): teammates leave what
+    # lies around it to it, so the team fans out (Burgard et al. 2005).
+    goal: Point | None = None
 
 
 class Telemetry(Message):

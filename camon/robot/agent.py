@@ -97,6 +97,10 @@ _MODE_CAUSES: dict[str, StepCause] = {
 }
 
 
+# Modes in which a robot is heading nowhere its teammates should leave to it.
+_NOT_HEADING = frozenset({"hold", "idle", "wander", "goto_point"})
+
+
 def step_cause(action: str, mode: str) -> StepCause:
     """The cause of a step taken with `action` in `mode`."""
     if mode in _MODE_CAUSES:
@@ -206,6 +210,9 @@ class Agent(AgentParts):
         # A point to walk to and hold at, in place of the search (a scenario:
         # two robots crossing a doorway); None: search.
         self.destination: tuple[float, float] | None = None
+        # Where it walks to (a frontier, a room's way in), as its traffic
+        # tells the team, which leaves what lies around it to this robot.
+        self.heading: tuple[float, float] | None = None
         self.avoidance = Avoidance(self)
 
     # What the team and the tools ask of a robot, answered by its parts.
@@ -275,7 +282,7 @@ class Agent(AgentParts):
         cause = step_cause(action, mode)
         self.team.tell_traffic(self.step, obs.x, obs.y, obs.yaw,
                                path_ahead(obs.x, obs.y, obs.yaw, action, cause == "path"),
-                               yielding=cause == "yield")
+                               yielding=cause == "yield", goal=self.heading if mode not in _NOT_HEADING else None)
         return action
 
     def _yield_to_teammate(self, obs: AgentObservation) -> bool:

@@ -5,8 +5,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
+from camon.robot.fanout import PATH_NEARER_COST_M, heading_cost, nearer_by_path, taken_by_lower_id, teammate_fields
 from camon.robot.motion import (
     POOL,
     PlanGrid,
@@ -19,6 +21,7 @@ from camon.robot.motion import (
     next_action,
 )
 from camon.robot.state import AgentParts
+from camon.robot.traffic import Teammate
 from camon.robot.tuning import (
     FINE_STEPS,
     HOLD_RECHECK_STEPS,
@@ -86,9 +89,10 @@ class Exploration:
         self.agent.done_rooms = {r.id for r in self.agent.rooms.rooms.values() if r.explored >= ROOM_DONE}
 
     def _frontier_action(self, within: int | None = None) -> tuple[str, str]:
-        x, y, yaw = self.agent.pose
         grid = self._grid()
-        if self.agent._frontier is not None and within is None and self.agent.step - self.agent._frontier_since < 40:
+        heard = self.agent.team.traffic() if self.agent.explorer == "camon" else []
+        if self.agent._frontier is not None and within is None and self.agent.step - self.agent._frontier_since < 40 \
+                and not taken_by_lower_id(self.agent._frontier, self.agent.id, heard):
             step = self._go(grid, self.agent._frontier)
             if step.reachable and not step.reached:
                 return step.action, "frontier"
@@ -98,16 +102,14 @@ class Exploration:
         if not targets:
             return "noop", "idle"
         dist = distance_field(grid.traversable, self._here(grid), grid.res)
-        covered = self._covered_by_team()
-        best, best_cost = None, math.inf
-        for tx, ty, size in targets:
-            tr, tc = grid.cell(tx, ty)
-            d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
-            if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self.agent._bad_frontiers):
-                continue
-            cost = d - 0.02 * min(size, 100) + self._teammate_cost(tx, ty, covered)
-            if cost < best_cost:
-                best, best_cost = (tx, ty), cost
+        best = self._pick_frontier(grid, targets, dist, heard)
+        if best is None:
+            # Frontiers whose own cells the grid cannot stand on (a start
+            # between chairs and a wall: seed 200, one robot of three held
+            # still all episode): measured from the traversable cells within
+            # 0.3 m of them, which is where `_go` walks to.
+            best = self._pick_frontier(grid, targets, cv2.erode(dist.astype(np.float32), np.ones((7, 7), np.uint8)),
+                                       heard)
         if best is None:
             return self._frontier_action(within) if self._coarse_failed() else ("noop", "idle")
         self.agent._frontier, self.agent._frontier_since = best, self.agent.step
@@ -116,6 +118,27 @@ class Exploration:
             self.agent._frontier = None
             return ("left", "frontier") if not step.reached else ("noop", "idle")
         return step.action, "frontier"
+
+    def _pick_frontier(self, grid: PlanGrid, targets: Sequence[tuple[float, float, int]], dist: np.ndarray,
+                       heard: Sequence[Teammate]) -> tuple[float, float] | None:
+        """The frontier of least cost: the way there, less a little for its
+        size, plus what the team's whereabouts add (camon.robot.fanout)."""
+        covered = self._covered_by_team()
+        headings = [t.goal for t in heard if t.goal is not None]
+        fields = teammate_fields(grid, heard)
+        best, best_cost = None, math.inf
+        for tx, ty, size in targets:
+            tr, tc = grid.cell(tx, ty)
+            d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
+            if not math.isfinite(d) or d < 0.5 or any(math.dist((tx, ty), b) < 0.5 for b in self.agent._bad_frontiers):
+                continue
+            cost = d - 0.02 * min(size, 100) + max(heading_cost((tx, ty), headings),
+                                                    self._teammate_cost(tx, ty, covered))
+            if nearer_by_path((tr, tc), d, fields):
+                cost += PATH_NEARER_COST_M
+            if cost < best_cost:
+                best, best_cost = (tx, ty), cost
+        return best
 
     def _covered_by_team(self) -> list[tuple[float, float]]:
         """Centroids of the rooms only teammates have mapped, mostly seen by them."""
@@ -151,6 +174,7 @@ class Exploration:
                 break
         if not goal.any():
             return Step("noop", reachable=False)
+        self.agent.heading = (round(point[0], 2), round(point[1], 2))
         x, y, _ = self.agent.pose
         return self._follow(next_action(grid, cost_field(grid, goal, (x, y)), *self.agent.pose, tolerance_m=0.3), None)
 

@@ -87,6 +87,7 @@ class AgentParts:
     _last_obs: AgentObservation | None
     teammates_seen: list[tuple[int, float, float]]
     destination: tuple[float, float] | None
+    heading: tuple[float, float] | None
 
     # The parts, each over this state.
     exploration: Exploration

@@ -67,8 +67,9 @@ class Team(Protocol):
         """Live teammates' latest poses and next steps, as their traffic said."""
 
     def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
-                     yielding: bool = False) -> None:
-        """Say where this robot is and stands next (before its action goes), and whether it makes way."""
+                     yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
+        """Say where this robot is and stands next (before its action goes), whether it makes way, and
+        where it is heading."""
 
 
 class IndependentTeam:
@@ -107,7 +108,7 @@ class IndependentTeam:
         return []  # no messages: teammates are only what the robot sees
 
     def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
-                     yielding: bool = False) -> None:
+                     yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
         pass
 
 

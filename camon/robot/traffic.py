@@ -47,6 +47,7 @@ class Teammate:
     path: tuple[tuple[float, float], ...]
     heard_at: float
     yielding: bool = False  # it waits or steps aside for a teammate
+    goal: tuple[float, float] | None = None  # where it is heading
 
     def places(self) -> list[tuple[float, float]]:
         """Where it is and where its next step puts it."""

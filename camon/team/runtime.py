@@ -290,9 +290,9 @@ class TeamRuntime:
         return self.traffic_view.teammates(self.alive())
 
     def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
-                     yielding: bool = False) -> None:
+                     yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
         if self.organization.on_the_bus and not self.closed:  # independent robots talk to nobody
-            self.traffic_view.tell(step, x, y, yaw, path, yielding)
+            self.traffic_view.tell(step, x, y, yaw, path, yielding, goal)
 
     def alive(self) -> set[int]:
         """Live robots, as the liveliness watch knows them (no Zenoh call)."""

@@ -34,8 +34,9 @@ class TrafficView:
         self._mine: bytes | None = None
 
     def tell(self, round_: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
-             yielding: bool = False) -> None:
-        self._mine = encode(Traffic(robot=self.me, round=round_, x=x, y=y, yaw=yaw, path=path, yielding=yielding))
+             yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
+        self._mine = encode(Traffic(robot=self.me, round=round_, x=x, y=y, yaw=yaw, path=path, yielding=yielding,
+                                    goal=goal))
         self.bus.put(TeamKeys.traffic(self.me), self._mine, "traffic")
         self.sent += 1
 
@@ -54,10 +55,13 @@ class TrafficView:
                 self._drop("traffic_forged", "traffic in this robot's name it never put")
             return
         house = self.house()
-        if not house.robot(t.robot) or not all(house.inside(p) for p in [(t.x, t.y), *t.path]):
+        points = [(t.x, t.y), *t.path, *([t.goal] if t.goal is not None else [])]
+        if not house.robot(t.robot) or not all(house.inside(p) for p in points):
             self._drop("traffic_out_of_house", "traffic of robot %s at (%.1f, %.1f)", t.robot, t.x, t.y)
             return
-        self.heard[t.robot] = Teammate(t.robot, t.x, t.y, tuple(t.path), self.clock(), t.yielding)
+        # (camon.robot is checked without strict None, so its Optional reads as not: hence the ignore.)
+        self.heard[t.robot] = Teammate(t.robot, t.x, t.y, tuple(t.path), self.clock(), t.yielding,
+                                       t.goal)  # type: ignore[arg-type]
 
     def teammates(self, alive: set[int]) -> list[Teammate]:
         """The live teammates heard lately."""

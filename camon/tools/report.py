@@ -4,6 +4,7 @@ the leader timeline, chaos, invariants) and the table it prints."""
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import asdict
 
@@ -276,6 +277,9 @@ def format_table(result: dict) -> str:
 
 
 def write_json(result: dict, path: str) -> None:
+    """The result JSON at `path`, its folder made if missing (an episode's
+    result is never lost to a folder not there yet)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as f:
         json.dump(result, f, indent=2)
         f.write("\n")
