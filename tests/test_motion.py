@@ -453,6 +453,14 @@ def _room_with_a_gap(offset_cells: int, gap_cells: int) -> Agent:
     return a
 
 
+def _beside_the_gap(a: Agent) -> None:
+    """The robot stands where its walk to the frontier beyond the gap ends."""
+    from camon.robot.motion import frontier_targets
+
+    (tx, ty, _), = frontier_targets(a.map)
+    a.pose, a._frontier = (tx - 0.35, ty, 0.0), None
+
+
 def test_a_gap_the_coarse_grid_closes_is_found_on_the_fine_one():
     from camon.robot.motion import build_grid, frontier_targets
 
@@ -472,8 +480,12 @@ def test_a_gap_the_coarse_grid_closes_is_found_on_the_fine_one():
     assert a.exploration._grid().res == pytest.approx(a.map.res)  # planning on the fine grid for a while
     a.step += 100
     assert a.exploration._grid().res == pytest.approx(2 * a.map.res)  # then coarse again
-    # A gap too narrow for the robot on any grid: nothing to go to, tried once.
+    # A gap too narrow for the robot on any grid: the fine grid tried once,
+    # the robot walks up to the free cells beside the frontier (camon.robot.
+    # explore: a start between chairs and a wall), and there finds nothing.
     b = _room_with_a_gap(-3, 6)
+    assert b.exploration._frontier_action() == ("forward", "frontier") and b.stats.fine_plans == 1
+    _beside_the_gap(b)
     assert b.exploration._frontier_action() == ("noop", "idle") and b.stats.fine_plans == 1
 
 
@@ -489,6 +501,8 @@ def test_collision_marks_that_shut_the_robot_in_are_forgotten():
     # Shut in by the walls themselves: the marks are dropped once, then nothing.
     b = _room_with_a_gap(-3, 6)
     b.exploration._mark_collision(0.0, 0.0, math.pi)
+    assert b.exploration._frontier_action() == ("forward", "frontier") and b.stats.marks_cleared == 1
+    _beside_the_gap(b)
     assert b.exploration._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
     assert b.exploration._frontier_action() == ("noop", "idle") and b.stats.marks_cleared == 1
 

@@ -32,6 +32,8 @@ from camon.robot.tuning import (
     TEAMMATE_PENALTY_M,
 )
 
+_BESIDE_M = 0.3  # a frontier off the grid is measured from the free cells this near it
+
 
 class Exploration:
     """Exploring: frontiers, wandering, collisions. A part of `Agent`, over the state it declares
@@ -103,15 +105,19 @@ class Exploration:
             return "noop", "idle"
         dist = distance_field(grid.traversable, self._here(grid), grid.res)
         best = self._pick_frontier(grid, targets, dist, heard)
+        if best is None and self._coarse_failed():
+            return self._frontier_action(within)
         if best is None:
-            # Frontiers whose own cells the grid cannot stand on (a start
-            # between chairs and a wall: seed 200, one robot of three held
+            # Neither grid finds a way, with no marks left to forget, to
+            # frontiers whose own cells the grid cannot stand on (a start
+            # between chairs and a wall: in seed 200 one robot of three held
             # still all episode): measured from the traversable cells within
             # 0.3 m of them, which is where `_go` walks to.
-            best = self._pick_frontier(grid, targets, cv2.erode(dist.astype(np.float32), np.ones((7, 7), np.uint8)),
+            k = 2 * round(_BESIDE_M / grid.res) + 1
+            best = self._pick_frontier(grid, targets, cv2.erode(dist.astype(np.float32), np.ones((k, k), np.uint8)),
                                        heard)
         if best is None:
-            return self._frontier_action(within) if self._coarse_failed() else ("noop", "idle")
+            return "noop", "idle"
         self.agent._frontier, self.agent._frontier_since = best, self.agent.step
         step = self._go(grid, best)
         if not step.reachable or step.reached:
