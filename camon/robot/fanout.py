@@ -48,21 +48,19 @@ def taken_by_lower_id(point: tuple[float, float], me: int, teammates: Sequence[T
 
 
 def teammate_fields(grid: PlanGrid, teammates: Sequence[Teammate]) -> list[np.ndarray]:
-    """Each teammate's distance, by the way there on this robot's grid, to
-    every cell (from the free cells within _FROM_CELLS of where it stands);
-    none for a teammate off the grid or with no free cell near it."""
-    fields = []
+    """The distance, by the way there on this robot's grid, from the nearest
+    teammate to every cell (one march from the free cells within
+    _FROM_CELLS of where each stands, which is the least of each one's own:
+    one field for the team, not one a teammate); none when no teammate is on
+    the grid with a free cell near it."""
+    near = np.zeros(grid.traversable.shape, bool)
     k = _FROM_CELLS
     for t in teammates:
         r, c = grid.cell(t.x, t.y)
-        if not grid.inside(r, c):
-            continue
-        near = np.zeros(grid.traversable.shape, bool)
-        near[max(0, r - k):r + k + 1, max(0, c - k):c + k + 1] = True
-        near &= grid.traversable
-        if near.any():
-            fields.append(distance_field(grid.traversable, near, grid.res))
-    return fields
+        if grid.inside(r, c):
+            near[max(0, r - k):r + k + 1, max(0, c - k):c + k + 1] = True
+    near &= grid.traversable
+    return [distance_field(grid.traversable, near, grid.res)] if near.any() else []
 
 
 def nearer_by_path(cell: tuple[int, int], mine: float, fields: Sequence[np.ndarray]) -> bool:
