@@ -92,6 +92,24 @@ def test_a_teammates_heading_turns_the_choice_the_other_way():
     assert PATH_NEARER_COST_M > 0
 
 
+def test_a_heading_from_numpy_goes_on_the_wire():
+    """A point from the grid is numpy's; the heading the traffic carries is
+    plain floats (seed 417 alone: the encoder refused a numpy.float64 and the
+    robot's episode ended)."""
+    from camon.robot.agent import Agent
+
+    a = Agent(0, ["bed"])
+    grid = _grid()
+    a.pose = (1.0, 1.0, 0.0)
+    a.exploration._go(grid, (np.float64(4.123), np.float64(2.0)))
+    assert a.heading == (4.12, 2.0) and all(type(v) is float for v in a.heading)
+    put = []
+    view = TrafficView(SimpleNamespace(put=lambda *args: put.append(args)), 0,
+                       lambda: House(("bed",), 3, (0.0, 0.0, 10.0, 8.0)), lambda: 5.0, 2.0, lambda *a: None)
+    view.tell(5, 1.0, 1.0, 0.0, [], goal=a.heading)
+    assert len(put) == 1
+
+
 def test_what_a_robot_believes_of_a_teammates_heading():
     drops = []
     house = House(("bed",), 3, (0.0, 0.0, 10.0, 8.0))

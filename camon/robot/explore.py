@@ -180,7 +180,8 @@ class Exploration:
                 break
         if not goal.any():
             return Step("noop", reachable=False)
-        self.agent.heading = (round(point[0], 2), round(point[1], 2))
+        # Plain floats: a point from the grid or a room's centroid is numpy's, which the wire does not take.
+        self.agent.heading = (round(float(point[0]), 2), round(float(point[1]), 2))
         x, y, _ = self.agent.pose
         return self._follow(next_action(grid, cost_field(grid, goal, (x, y)), *self.agent.pose, tolerance_m=0.3), None)
 
