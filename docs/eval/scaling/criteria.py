@@ -5,37 +5,15 @@ needs docs/eval/episodes.tar.xz and `after.tar.xz`."""
 
 from __future__ import annotations
 
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from camon.tools.compare import load
-from camon.tools.paired import paired
+from camon.tools.archive import episodes, interval, series
 from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
-
-
-def episodes(archive: Path) -> dict[tuple[str, int, int], dict]:
-    out = {}
-    for name, r in load(archive).items():
-        m = re.match(r"(.+)-(\d+)r-seed(\d+)\.json", name)
-        if m:
-            out[(m[1], int(m[2]), int(m[3]))] = r
-    return out
-
-
-def series(eps: dict, org: str, n: int, key: str) -> dict[int, float]:
-    return {s: r["metrics"][key] for (o, k, s), r in eps.items() if o == org and k == n and key in r["metrics"]}
-
-
-def interval(a: dict[int, float], b: dict[int, float], f: float = 1.0) -> str:
-    """a - f * b, paired by seed."""
-    common = sorted(set(a) & set(b))
-    c = paired([a[s] for s in common], [f * b[s] for s in common])
-    return f"{c.delta:+.4f} [{c.lo:+.4f}, {c.hi:+.4f}] (n {c.n})"
 
 
 def main() -> int:
