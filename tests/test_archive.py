@@ -1,0 +1,34 @@
+"""camon.tools.archive on a hand-made archive: the keys, a failed episode
+left out, the pairing by seed and a paired difference computed by hand."""
+
+import json
+import tarfile
+
+from camon.tools.archive import episodes, interval, series
+
+
+def _episode(d, org, n, seed, makespan):
+    (d / f"{org}-{n}r-seed{seed}.json").write_text(json.dumps({"metrics": {"makespan": makespan}}))
+
+
+def test_an_archive_read_and_paired(tmp_path):
+    src = tmp_path / "episodes"
+    src.mkdir()
+    for seed, a, b in ((1, 100.0, 200.0), (2, 150.0, 250.0), (3, 120.0, 220.0)):
+        _episode(src, "camon", 3, seed, a)
+        _episode(src, "camon", 1, seed, b)
+    _episode(src, "camon", 6, 9, 80.0)
+    (src / "camon-1r-seed4.json").write_text(json.dumps({"error": "crashed", "seed": 4}))  # a failed episode
+    arch = tmp_path / "medium.tar.xz"
+    with tarfile.open(arch, "w:xz") as t:
+        t.add(src, arcname="episodes")
+    eps = episodes(arch)
+    assert sorted(eps) == [("camon", 1, 1), ("camon", 1, 2), ("camon", 1, 3), ("camon", 3, 1), ("camon", 3, 2),
+                           ("camon", 3, 3), ("camon", 6, 9)]
+    m3, m1 = series(eps, "camon", 3, "makespan"), series(eps, "camon", 1, "makespan")
+    assert m1 == {1: 200.0, 2: 250.0, 3: 220.0}
+    # 3 robots minus half of one robot, seed by seed: -0, +25, +10 -> mean +11.6667.
+    assert interval(m3, m1, 0.5).startswith("+11.6667 [")
+    assert interval(m3, m1, 0.5).endswith("(n 3)")
+    assert interval(m3, series(eps, "camon", 6, "makespan")) == "no pairs"  # no seed in common
+    assert episodes(tmp_path / "not-run.tar.xz") == {}
