@@ -34,4 +34,6 @@ def test_messages_per_consultation_by_team_size():
     rtt = {x["params"]["stat"]: x for x in rows if x["figure"] == "ask_rtt_ms"}
     assert set(rtt) == {"p50", "p99"}
     for x in rtt.values():
-        assert x["value"] > 0 and x["limit"] > 0 and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01)
+        # (the ratio is rounded to 3 places, so a small one is off by more than 1%)
+        assert x["value"] > 0 and x["limit"] > 0 \
+            and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01, abs=1e-3)

@@ -22,7 +22,9 @@ def test_twenty_kills_each_followed_by_a_served_decision():
     for x in rows:
         # No kill left the team without a served decision (or without a delete) for 10 s.
         assert x["params"]["skipped"] == [] and x["params"]["kills"] == 20, x["params"]
-        assert x["limit"] > 0 and x["value"] > 0 and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=1e-2)
+        # (the ratio is rounded to 3 places, so a small one is off by more than 1%)
+        assert x["limit"] > 0 and x["value"] > 0 \
+            and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=1e-2, abs=1e-3)
     assert r.stderr.count("next decision served after") == 20
 
 

@@ -300,7 +300,9 @@ def test_bench_perception_json():
     assert figures == {(f, s) for f in ("map_update_ms", "topology_update_ms", "room_segmentation_ms")
                        for s in ("p50", "p95")}
     for x in rows:
-        assert x["value"] > 0 and x["limit"] > 0 and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01)
+        # (the ratio is rounded to 3 places, so a small one is off by more than 1%)
+        assert x["value"] > 0 and x["limit"] > 0 \
+            and x["ratio"] == pytest.approx(x["value"] / x["limit"], rel=0.01, abs=1e-3)
 
 
 def test_cells_by_label_is_argwhere_of_each_label_in_one_pass():
