@@ -125,5 +125,6 @@ def test_a_kept_team_gives_the_episodes_of_fresh_processes(tmp_path):
         return c
 
     assert first["config"]["seed"] == 1 and first["goals"] != fresh["goals"]
-    assert episode(second)["comm"]["by_kind"]["act"] == 4 * STEPS  # this episode's own traffic, not the team's
+    # This episode's own traffic, not the team's: an act for each step its robots took (it may end before STEPS).
+    assert episode(second)["comm"]["by_kind"]["act"] == sum(a["steps"] for a in second["agents"]) > 0
     assert differences(episode(fresh), episode(second)) == []

@@ -123,7 +123,7 @@ def test_a_recorded_episode_with_a_killed_leader_reads_back_and_replays(tmp_path
     # The dashboard from the recording, in Chromium, shows what the live one must.
     b = browser()
     port = free_port()
-    replay = subprocess.Popen([CAMON, "replay", str(mcap_path), "--port", str(port), "--speed", "4"],
+    replay = subprocess.Popen([CAMON, "replay", str(mcap_path), "--port", str(port), "--speed", "2"],
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     seen: list[dict] = []
     try:

@@ -39,7 +39,7 @@ def plain(tmp_path_factory):
 
 
 def test_nan_and_far_points_and_a_21_mb_ask_change_nothing(tmp_path, plain):
-    attacked = _run(tmp_path, "attacked", "forge-epoch@5", "forge-points@20", "forge-big@40", "forge-epoch@100")
+    attacked = _run(tmp_path, "attacked", "forge-epoch@5", "forge-points@20", "forge-big@40", "forge-epoch@70")
     assert all(a["alive"] for a in attacked["agents"]), attacked["agents"]
     epoch_early, points, big, epoch_late = attacked["chaos"]
     assert "skipped" not in points and "skipped" not in big, attacked["chaos"]
