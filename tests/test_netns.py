@@ -180,8 +180,7 @@ class History:
         """(served: by a leader, this robot's own or another's, or by the
         teammate a recovery asked; fell back) among the decisions made in the
         window, as the dashboard's report counts them."""
-        outcomes = [a[2] for r in self.reports for a in r["asks"]
-                    if a[0] >= since and (until is None or a[0] < until)]
+        outcomes = [o for _, o in self.outcomes(since, until)]
         return (sum(1 for o in outcomes if o in SERVED_OUTCOMES),
                 sum(1 for o in outcomes if o not in SERVED_OUTCOMES))
 
