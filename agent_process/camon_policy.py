@@ -87,7 +87,7 @@ class CamonPolicy:
             await team.maybe_bootstrap()
         action = await agent.act(AgentObservation.from_wire(obs))
         if obs.step % TELEMETRY_EVERY == 0:
-            self.bus.put(TeamKeys.telemetry(self.id), encode(team.telemetry(agent)), "telemetry")
+            self.bus.put(TeamKeys.telemetry(self.id), encode(team.telemetry(agent)), "telemetry", lossy=True)
         return action
 
     def cause(self) -> StepCause:
@@ -108,7 +108,7 @@ class CamonPolicy:
     def end_episode(self) -> None:
         if self.team is not None and self.agent is not None:
             self.report = self.team.telemetry(self.agent, done=True)  # the episode's last word, kept
-            self.bus.put(TeamKeys.telemetry(self.id), encode(self.report), "telemetry")
+            self.bus.put(TeamKeys.telemetry(self.id), encode(self.report), "telemetry", lossy=True)
             log.info("found %s", sorted(self.agent.my_found))
             self._wire_mark = self.bus.stats.mark()
         # Nothing of a finished episode may answer the next one's messages.

@@ -437,7 +437,9 @@ class SimServer:
         if done and self._final_sent and not force:
             return
         score = score_message(w, self.episode, self.round, done, self.dropped)
-        self.bus.put(TeamKeys.SCORE, encode(score), "score")
+        # Lossy in realtime only: in lockstep the robots' knowledge of finds
+        # comes from it, in order with the observations.
+        self.bus.put(TeamKeys.SCORE, encode(score), "score", lossy=self.clock == "realtime")
         if done and not self._final_sent:
             self._final_sent = True
             log.info("episode %d done after %d rounds: %s", self.episode, self.round, score.metrics)
@@ -447,4 +449,4 @@ class SimServer:
             return
         frame = frame_message(self._plan, self.world, self.episode, self.round)
         if frame is not None:
-            self.bus.put(TeamKeys.FRAME, encode(frame), "frame")
+            self.bus.put(TeamKeys.FRAME, encode(frame), "frame", lossy=True)

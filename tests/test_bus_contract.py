@@ -66,6 +66,21 @@ def contract(test):
 
 
 @contract
+async def test_lossy_puts_arrive_in_order_where_nothing_is_congested(a: Bus, b: Bus, settle):
+    """`lossy` lets a bus drop a superseded message for a peer that does not
+    read (tests/test_netns.py cuts one); one that reads gets every one, in
+    order, as with a held put, counted under the same kind."""
+    sub = b.subscribe("state/*", "state")
+    await settle()
+    for i in range(50):
+        a.put(f"state/{i % 2}", bytes([i]), "state", lossy=True)
+    got = [await sub.get(timeout=5.0) for _ in range(50)]
+    assert [s.payload[0] for s in got] == list(range(50))
+    assert a.stats.sent["state"] == 50 and b.stats.received["state"] == 50
+    sub.close()
+
+
+@contract
 async def test_puts_arrive_in_order_and_are_counted(a: Bus, b: Bus, settle):
     sub = b.subscribe("news/*", "news")
     await settle()

@@ -104,7 +104,7 @@ def test_a_heading_from_numpy_goes_on_the_wire():
     a.exploration._go(grid, (np.float64(4.123), np.float64(2.0)))
     assert a.heading == (4.12, 2.0) and all(type(v) is float for v in a.heading)
     put = []
-    view = TrafficView(SimpleNamespace(put=lambda *args: put.append(args)), 0,
+    view = TrafficView(SimpleNamespace(put=lambda *args, **kw: put.append(args)), 0,
                        lambda: House(("bed",), 3, (0.0, 0.0, 10.0, 8.0)), lambda: 5.0, 2.0, lambda *a: None)
     view.tell(5, 1.0, 1.0, 0.0, [], goal=a.heading)
     assert len(put) == 1
@@ -113,7 +113,7 @@ def test_a_heading_from_numpy_goes_on_the_wire():
 def test_what_a_robot_believes_of_a_teammates_heading():
     drops = []
     house = House(("bed",), 3, (0.0, 0.0, 10.0, 8.0))
-    view = TrafficView(SimpleNamespace(put=lambda *a: None), 0, lambda: house, lambda: 5.0, 2.0,
+    view = TrafficView(SimpleNamespace(put=lambda *a, **kw: None), 0, lambda: house, lambda: 5.0, 2.0,
                        lambda reason, *a: drops.append(reason))
 
     def said(**kw):

@@ -263,3 +263,52 @@ def test_partitions_of_the_leader_and_a_member_heal(hosts, procs, clock):
         print("partition", json.dumps(f))
     last = figures[-1]
     assert last["fallbacks_after_heal"] <= last["served_after_heal"], figures  # the team decides together again
+
+
+FLOW_CUT_S = 7.0  # longer than the 5 s Zenoh holds a blocking message for a full queue
+FLOW_GAP_S = 2.5  # the longest the other receiver may go without hearing the senders while one is cut
+FLOW_SENDERS = 4  # several, as a team has (before the fix: 5.0 s without a message, every run)
+
+
+@pytest.mark.slow
+def test_a_cut_peer_does_not_hold_up_the_others(hosts, procs):
+    """A router holds a blocking message for a peer whose queue is full, and
+    meanwhile forwards nothing for anyone (for up to 5 s, until it closes that
+    peer). The frequent messages are lossy, in a queue of their own, so a cut
+    receiver's queue fills with those and the held ones still find room: the
+    other receiver hears the sender all through the cut."""
+    for name, octet in (("r", 1), ("s", 2), ("b", 3), ("c", 4)):
+        hosts.add(name, octet)
+    router = f"tcp/{hosts.addr['r']}:7447"
+    start_router(procs, router, ns=hosts.ns["r"])
+    lines = {}
+    for name in ("b", "c"):
+        proc = procs.spawn(f"recv_{name}", prefix(hosts.ns[name]) + python_cmd(
+            "tests.helpers.flow", "--connect", router, "--role", "recv"), capture=True)
+        lines[name] = _lines(proc)
+        assert lines[name].get(timeout=60).get("ready"), name
+    for i in range(FLOW_SENDERS):
+        procs.spawn(f"send{i}", prefix(hosts.ns["s"]) + python_cmd("tests.helpers.flow", "--connect", router,
+                                                                    "--role", "send"))
+    heard: list[float] = []
+
+    def take(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                heard.append(lines["c"].get(timeout=0.2)["t"])
+            except queue.Empty:
+                continue
+
+    take(3.0)
+    assert heard, "the receiver that stays connected heard nothing before the cut"
+    t_cut = time.time()
+    hosts.link("b", up=False)
+    take(FLOW_CUT_S)
+    hosts.link("b", up=True)
+    take(1.0)
+    during = [t_cut, *(t for t in heard if t_cut < t < t_cut + FLOW_CUT_S), t_cut + FLOW_CUT_S]
+    gap = max(b - a for a, b in zip(during, during[1:], strict=False))
+    print(f"\nwhile one receiver was cut for {FLOW_CUT_S:.0f} s the other heard {len(during) - 2} messages, "
+          f"the longest gap {gap:.2f} s (bound {FLOW_GAP_S} s)")
+    assert gap < FLOW_GAP_S

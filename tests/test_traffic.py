@@ -114,7 +114,7 @@ def test_no_aside_where_walls_and_teammates_leave_none():
 def _view(me=0, clock=lambda: 5.0):
     drops = []
     house = House(("bed",), 3, (0.0, 0.0, 10.0, 8.0))
-    view = TrafficView(SimpleNamespace(put=lambda *a: None), me, lambda: house, clock, 2.0,
+    view = TrafficView(SimpleNamespace(put=lambda *a, **kw: None), me, lambda: house, clock, 2.0,
                        lambda reason, *a: drops.append(reason))
     return view, drops
 
@@ -190,3 +190,20 @@ def test_two_robot_processes_cross_a_doorway_head_on(tmp_path):
     for a, goal in zip(res["agents"], [(20.38, 5.0), (20.38, 2.6)], strict=True):
         assert math.dist(a["position"], goal) < 0.6, (a["id"], a["position"])
         assert a["steps_by_cause"].get("hold", 0) > 0  # arrived, then held
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_traffic_is_held_in_turns_and_lossy_in_realtime(lockstep):
+    """In the simulator's turns a teammate's latest must come before the next
+    observation (one queue, in order); in realtime it is dropped for a peer
+    that does not read, so a cut teammate cannot hold up the router."""
+    from camon.bus import LocalBus
+    from camon.planning import Planner
+    from camon.team import TeamRuntime
+
+    puts = []
+    bus = LocalBus(LocalBus.Net())
+    bus.put = lambda key, payload, kind, lossy=False: puts.append((kind, lossy))  # type: ignore[method-assign]
+    rt = TeamRuntime(bus, 0, ["bed"], 2, "camon", Planner(robot=0), lockstep=lockstep)
+    rt.traffic_view.tell(3, 1.0, 1.0, 0.0, [])
+    assert puts == [("traffic", not lockstep)]

@@ -187,7 +187,13 @@ class Bus(Protocol):
     stats: BusStats
     root: str  # camon/<team>: what every key is relative to
 
-    def put(self, key: str, payload: bytes, kind: str) -> None: ...
+    def put(self, key: str, payload: bytes, kind: str, *, lossy: bool = False) -> None:
+        """Publish. `lossy`: a later message on the key supersedes this one
+        (telemetry, frames; in realtime traffic and the score too), so for a
+        peer that does not read (cut off and not yet noticed) it may be
+        dropped rather than held, and it is not ordered with held messages.
+        Held messages keep their order and must stay few."""
+        ...
 
     def subscribe(self, key: str, kind: str) -> Subscription[Sample]: ...
 

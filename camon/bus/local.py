@@ -56,7 +56,8 @@ class LocalBus:
                 return rest == ["**"]
         return len(pa) == len(pb)
 
-    def put(self, key: str, payload: bytes, kind: str) -> None:
+    def put(self, key: str, payload: bytes, kind: str, *, lossy: bool = False) -> None:
+        # One process, no queue to a peer that could fill: nothing is dropped.
         self.stats.out(kind, len(payload))
         for pattern, sub, k, st in list(self.net.subs):
             if self._intersects(pattern, key):

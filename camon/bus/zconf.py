@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import socket
 import threading
@@ -65,6 +66,10 @@ def make_config(
 def open_session(conf: zenoh.Config, wait_s: float = 0.0, stop: threading.Event | None = None) -> zenoh.Session:
     """Open a session; a client whose router is not up yet retries for up to
     wait_s (in short attempts, so that a signal can still stop the process)."""
+    if os.environ.get("RUST_LOG"):
+        # Zenoh's own log (why a link closed, say) only when asked for: it
+        # goes to stderr, into the process's log.
+        zenoh.try_init_log_from_env()  # type: ignore[no-untyped-call]
     deadline = time.monotonic() + wait_s
     while True:
         try:

@@ -70,7 +70,7 @@ class ZenohBus:
         self.stats = BusStats()
         self._loop = asyncio.get_running_loop()
         self.bridge = _Bridge(self._loop)
-        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._pubs: dict[tuple[str, bool], zenoh.Publisher] = {}
         self._open: list[Subscription[Any] | Handle] = []
         self._tasks: set[asyncio.Task[None]] = set()
 
@@ -83,11 +83,18 @@ class ZenohBus:
     def _cb(self, fn: Callable[[Any], None], drop: Callable[[], None] | None = None) -> Any:
         return self._z.handlers.Callback(fn, drop, indirect=False)
 
-    def put(self, key: str, payload: bytes, kind: str) -> None:
-        pub = self._pubs.get(key)
+    def put(self, key: str, payload: bytes, kind: str, *, lossy: bool = False) -> None:
+        pub = self._pubs.get((key, lossy))
         if pub is None:
-            pub = self._pubs[key] = self.session.declare_publisher(
-                self._k(key), congestion_control=self._z.CongestionControl.BLOCK)
+            z = self._z
+            # A router holds a blocking message for a peer whose queue is
+            # full (a cut link, before its lease ends) and meanwhile forwards
+            # nothing for anyone, for up to 5 s: the frequent, superseded
+            # messages are dropped for such a peer instead, and go in a
+            # queue of their own, so the few held ones always find room.
+            pub = self._pubs[(key, lossy)] = self.session.declare_publisher(
+                self._k(key), congestion_control=z.CongestionControl.DROP if lossy else z.CongestionControl.BLOCK,
+                priority=z.Priority.DATA_LOW if lossy else z.Priority.DATA)
         pub.put(payload)
         self.stats.out(kind, len(payload))
 

@@ -110,7 +110,8 @@ class TeamRuntime:
         self._pending_interrupt: Interrupt | None = None
         self._watched: set[int] = set()
         self._subs: list[Subscription[Any]] = []
-        self.traffic_view = TrafficView(bus, robot, lambda: self.lead.house, clock, 2.0 if lockstep else 1.0, self.drop)
+        self.traffic_view = TrafficView(bus, robot, lambda: self.lead.house, clock, 2.0 if lockstep else 1.0, self.drop,
+                                        lossy=not lockstep)
         self._handles: list[Handle] = []
         # How this team decides: chosen here, once.
         self.organization = organization_for(organization, self)

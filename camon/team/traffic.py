@@ -22,8 +22,12 @@ class TrafficView:
     """What one robot hears of its teammates' traffic, and what it says."""
 
     def __init__(self, bus: Bus, me: int, house: Callable[[], House], clock: Callable[[], float], max_age: float,
-                 drop: Callable[..., None]):
+                 drop: Callable[..., None], lossy: bool = False):
         self.bus = bus
+        # Lossy in realtime: a cut teammate's queue then cannot hold up the
+        # router. Held in the simulator's turns, where a teammate's latest
+        # must arrive before the next observation (one queue, in order).
+        self.lossy = lossy
         self.me = me
         self.house = house  # the episode as the runtime checks messages against it, now
         self.clock = clock
@@ -37,7 +41,7 @@ class TrafficView:
              yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
         self._mine = encode(Traffic(robot=self.me, round=round_, x=x, y=y, yaw=yaw, path=path, yielding=yielding,
                                     goal=goal))
-        self.bus.put(TeamKeys.traffic(self.me), self._mine, "traffic")
+        self.bus.put(TeamKeys.traffic(self.me), self._mine, "traffic", lossy=self.lossy)
         self.sent += 1
 
     def on_traffic(self, s: Sample) -> None:
