@@ -1,9 +1,8 @@
 """The simulator as a Zenoh service.
 
-One asyncio loop owns the World; everything comes and goes over the bus
-(camon.bus): actions and liveliness as subscriptions, resets, infos and
-observe queries as served requests, observations, scores and frames as puts.
-The loop decodes, validates, steps, renders and publishes.
+One asyncio loop owns the World and decodes, validates, steps, renders and
+publishes; all goes over the bus: actions and liveliness as subscriptions;
+resets, infos and observe queries as requests; observations, scores, frames as puts.
 
 Clocks:
 - lockstep: a round is stepped when every live robot that still has steps has
@@ -437,8 +436,7 @@ class SimServer:
         if done and self._final_sent and not force:
             return
         score = score_message(w, self.episode, self.round, done, self.dropped)
-        # Lossy in realtime only: in lockstep the robots' knowledge of finds
-        # comes from it, in order with the observations.
+        # Held in lockstep: the robots learn finds from it, in order with observations.
         self.bus.put(TeamKeys.SCORE, encode(score), "score", lossy=self.clock == "realtime")
         if done and not self._final_sent:
             self._final_sent = True

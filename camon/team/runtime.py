@@ -1,9 +1,8 @@
 """A robot's team side over the bus: what the robot knows of its team (S_g as
 last seen, finds, sightings, who is alive), the leader role (its queryable,
 its claims and interrupts) and telemetry. How the team decides is its
-organization's (`camon.team.organization`), chosen once; the robot's loop
-(camon.robot.agent) sees only the `Team` interface; this module never touches
-the simulator.
+organization's (`camon.team.organization`), chosen once; the robot's loop sees
+only the `Team` interface; this module never touches the simulator.
 
 Everything runs on the process's one asyncio loop: the robot's loop awaits
 `decide`; the bus runs the handlers of `leader/ask/*` and `agent/<id>/ask/*`
@@ -110,8 +109,8 @@ class TeamRuntime:
         self._pending_interrupt: Interrupt | None = None
         self._watched: set[int] = set()
         self._subs: list[Subscription[Any]] = []
-        self.traffic_view = TrafficView(bus, robot, lambda: self.lead.house, clock, 2.0 if lockstep else 1.0, self.drop,
-                                        lossy=not lockstep)
+        self.traffic_view = TrafficView(bus, robot, lambda: self.lead.house, clock, 2.0 if lockstep else 1.0,
+                                        self.drop, lossy=not lockstep)
         self._handles: list[Handle] = []
         # How this team decides: chosen here, once.
         self.organization = organization_for(organization, self)
