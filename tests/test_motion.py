@@ -13,6 +13,7 @@ from camon.robot.agent import Agent, AgentObservation
 from camon.robot.motion import (
     PlanGrid,
     StuckDetector,
+    back_out,
     cost_field,
     descend,
     distance_field,
@@ -170,6 +171,26 @@ def test_stuck_detection_and_escape():
     x, y = g.world(9, 10)
     plan = escape_plan(np.random.default_rng(0), g, x, y, -math.pi / 2)  # facing the blocked side
     assert plan[-2:] == ["forward", "forward"] and len(plan) - 2 in (5, 6, 7)
+
+
+def test_a_way_out_leaves_out_the_headings_that_ran_into_something_here():
+    g = grid_of(["." * 20] * 20)  # open all round: any heading would do
+    x, y = g.world(10, 10)
+    every_but_west = [k * math.pi / 6 for k in range(12) if k != 6]
+    assert escape_plan(np.random.default_rng(0), g, x, y, 0.0, every_but_west) == ["left"] * 6 + ["forward"] * 2
+    south_west = [k * math.pi / 6 for k in range(12) if k != 8]  # 240 degrees: four rights from facing east
+    assert escape_plan(np.random.default_rng(0), g, x, y, 0.0, south_west) == ["right"] * 4 + ["forward"] * 2
+
+
+@pytest.mark.parametrize("yaw,came,plan", [
+    (0.0, 0.0, ["left"] * 6 + ["forward"]),  # came east, facing east: about turn
+    (0.0, -math.pi / 2, ["left"] * 3 + ["forward"]),  # came south: back north
+    (math.pi / 2, 0.0, ["left"] * 3 + ["forward"]),  # came east, facing north: west
+    (math.pi, math.pi / 3, ["left"] * 2 + ["forward"]),  # came at 60 degrees, facing west: 240
+    (math.pi / 2, math.pi / 2 + 0.01, ["left"] * 6 + ["forward"]),  # yaws off the lattice by a little
+])
+def test_backing_out_faces_back_along_the_last_step(yaw, came, plan):
+    assert back_out(yaw, came) == plan
 
 
 @pytest.fixture(scope="module")
@@ -685,3 +706,18 @@ def test_a_frontier_next_to_a_room_teammates_have_mostly_seen_costs_more():
     assert a.exploration._teammate_cost(0.0, 8.0, covered) == 0.0
     # An independent robot's team knows no rooms.
     assert Agent(0, ["bed"]).team.unknown_rooms() == []
+
+
+@pytest.mark.slow
+def test_a_robot_in_a_gap_open_only_east_and_west_bumps_once_and_gets_out(tmp_path):
+    """Seed 17 at 6 robots: robot 5 starts in a gap 0.48 m wide, free only
+    to the east and the west, and its frontier lies at 150 degrees, where
+    furniture too near for the camera stands. It walked into that again and
+    again (15 times in the episode, 6 in its first 40 steps) until a step
+    that ran into something from a place was no longer taken from there."""
+    from camon.tools.launcher import RunConfig
+    from camon.tools.local_team import run_team
+
+    res = run_team(RunConfig(agents=6, seed=17, goals=4, max_steps=40, house="medium", log_dir=str(tmp_path)))
+    five = next(a for a in res["agents"] if a["id"] == 5)
+    assert five["collisions"] <= 1 and five["path_length"] > 1.0, five

@@ -17,6 +17,7 @@ approach (`goal`) and the team link (`team_link`).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -24,14 +25,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from camon.planning import Planner, RobotRecord, RoomRecord
-from camon.protocol import ACTION_CAUSES, Camera, StepCause
+from camon.protocol import ACTION_CAUSES, ROBOT_RADIUS, Camera, StepCause
 from camon.protocol.categories import ROBOT
 from camon.robot.describe import Describer, RoomDescription
 from camon.robot.explore import Exploration
 from camon.robot.goal import GoalApproach
 from camon.robot.motion import (
+    FORWARD_M,
     PlanGrid,
     StuckDetector,
+    back_out,
+    build_grid,
     escape_plan,
 )
 from camon.robot.perception.mapping import SemanticMap, robots_in_view
@@ -124,6 +128,7 @@ class AgentStats:
     decisions: int = 0
     panoramas: int = 0
     escapes: int = 0
+    backed_out: int = 0  # ways out by the map that got nowhere, followed by backing out the way it came
     fine_plans: int = 0  # times the coarse planning grid found no way and the fine one was tried
     marks_cleared: int = 0  # times the collision marks shut the robot in and were forgotten
     found_calls: int = 0
@@ -183,6 +188,9 @@ class Agent(AgentParts):
         self._frontier: tuple[float, float] | None = None
         self._midterm: tuple[float, float] | None = None
         self._fails: dict[tuple, int] = {}
+        self._bumps: deque = deque(maxlen=24)  # (x, y, yaw) of its last forward steps into walls
+        self._came: float | None = None  # the heading of the last step that moved it
+        self._escaped_at: tuple[float, float] | None = None  # where its last way out began
         self._recent: deque = deque(maxlen=40)
         self._wander: tuple[float, float] | None = None
         self._wander_since = 0
@@ -243,10 +251,17 @@ class Agent(AgentParts):
         self.exploration._sync_collisions()
         if self.explorer == "camon":
             self._see_teammates(obs)
-        if obs.collided and self.last_action == "forward" and not _teammate_ahead(obs):
+        if obs.collided and self.last_action == "forward" and not self._into_teammate(obs):
             # (A teammate in the way moves on: marked, it would wall off a
             # doorway for good.)
             self.exploration._mark_collision(obs.x, obs.y, obs.yaw)
+            self._bumps.append((obs.x, obs.y, obs.yaw))
+        if obs.collided and self.last_action == "forward" and self.mode in ("recover", "give_way"):
+            # A way out or aside that ran into something: the rest of it would too.
+            while self.queue and self.queue[0][1] == self.mode:
+                self.queue.pop(0)
+        if self.trajectory and self.last_action == "forward" and not obs.collided:
+            self._came = self.trajectory[-1].yaw
         if obs.found is not None:
             self.goal_approach._on_found(obs)
         self.topology.update(self.map)
@@ -259,8 +274,7 @@ class Agent(AgentParts):
         if self.stuck.update(obs.x, obs.y, obs.collided and self.last_action == "forward", trying):
             self.stats.escapes += 1
             self.stuck.reset()
-            grid = self.exploration._grid()
-            self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, obs.x, obs.y, obs.yaw)]
+            self.queue = self._way_out()
             self._frontier = None
         if trying:
             self._recent.append((obs.x, obs.y))
@@ -272,6 +286,12 @@ class Agent(AgentParts):
                     self._give_up(self._target_key(self.mode))
                     self._recent.clear()
         action, mode = await self._decide_action(obs)
+        if action == "forward" and any(abs(math.remainder(obs.yaw - b, 2 * math.pi)) < 0.1 for b in self._bumped()):
+            # This very step ran into something before (unseen, or in a gap
+            # the grid gets wrong), and would again: a way out instead.
+            self.stats.escapes += 1
+            self.queue = self._way_out()
+            action, mode = self.queue.pop(0)
         if self.explorer == "camon":
             action, mode = self.avoidance.filter(action, mode)
             if action == "forward" and self._yield_to_teammate(obs):
@@ -333,13 +353,45 @@ class Agent(AgentParts):
                 if self._fails[key] >= 3:
                     self._give_up(key)
                 self.stats.escapes += 1
-                grid = self.exploration._grid()
-                self.queue = [(a, "recover") for a in escape_plan(self.rng, grid, *self.pose)]
+                self.queue = self._way_out()
                 self._frontier = self._midterm = None
                 return self.queue.pop(0)
             return act
         finally:
             self.stats.motion_ms.append((time.perf_counter() - t0) * 1000)
+
+    def _into_teammate(self, obs: AgentObservation) -> bool:
+        """Whether the forward step that collided ran into a teammate: one
+        whose traffic puts it where the step ends, or (a robot that hears no
+        traffic) one in the middle of the view. By the view alone, at 6
+        robots a teammate near in the start room left a wall unmarked, and
+        the robot walked into it again and again (seed 17: 15 times)."""
+        heard = self.avoidance.heard() if self.explorer == "camon" else []
+        if not heard:
+            return _teammate_ahead(obs)
+        nx, ny = obs.x + FORWARD_M * math.cos(obs.yaw), obs.y + FORWARD_M * math.sin(obs.yaw)
+        return any(math.dist((nx, ny), p) < 2 * ROBOT_RADIUS + 0.1 for t in heard for p in t.places())
+
+    def _bumped(self) -> list[float]:
+        """The headings in which a step from here ran into a wall."""
+        x, y, _ = self.pose
+        return [b[2] for b in self._bumps if math.dist((x, y), b[:2]) < 0.05]
+
+    def _way_out(self) -> list[tuple[str, str]]:
+        """A way out by the map; from where the last one began and got
+        nowhere, back the way it came instead (seed 4, 6 robots: a robot in
+        a gap the coarse grid closes took a way out by the map 26 times, each
+        into furniture)."""
+        x, y, yaw = self.pose
+        if self._escaped_at is not None and math.dist((x, y), self._escaped_at) < 0.1 and self._came is not None:
+            self.stats.backed_out += 1
+            plan = back_out(yaw, self._came)
+        else:
+            # On the map's own cells: the coarse grid closes a 0.5 m gap
+            # the robot stands in, and a way out into it looks walled.
+            plan = escape_plan(self.rng, build_grid(self.map, self.collisions, pool=1), x, y, yaw, self._bumped())
+        self._escaped_at = (x, y)
+        return [(a, "recover") for a in plan]
 
     def _target_key(self, mode: str) -> tuple:
         if mode == "goto_object":

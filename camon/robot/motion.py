@@ -366,11 +366,15 @@ class StuckDetector:
         return False
 
 
-def escape_plan(rng: np.random.Generator, grid: PlanGrid, x: float, y: float, yaw: float) -> list[str]:
-    """A way out: turn to the most open direction (of 12), then two steps forward."""
+def escape_plan(rng: np.random.Generator, grid: PlanGrid, x: float, y: float, yaw: float,
+                bumped: Sequence[float] = ()) -> list[str]:
+    """A way out: turn to the most open direction (of 12, but those in
+    `bumped`, where a step from here ran into something), then two steps forward."""
     best_k, best_free = 0, -1.0
     for k in range(1, 12):
         a = yaw + k * TURN_RAD
+        if any(abs(math.remainder(a - b, 2 * math.pi)) < 0.1 for b in bumped):
+            continue
         free = 0.0
         for s in range(1, 9):
             r, c = grid.cell(x + s * 0.15 * math.cos(a), y + s * 0.15 * math.sin(a))
@@ -383,3 +387,12 @@ def escape_plan(rng: np.random.Generator, grid: PlanGrid, x: float, y: float, ya
             best_k, best_free = k, free
     turns = ["left"] * best_k if best_k <= 6 else ["right"] * (12 - best_k)
     return turns + ["forward", "forward"]
+
+
+def back_out(yaw: float, came_yaw: float) -> list[str]:
+    """Turns to face back along the robot's last step that moved it, then that
+    step in reverse: the one way known to be free, since it just came by it
+    (a way out by the map ran into what the map lacks, say a gap the coarse
+    grid closes, and the next would too)."""
+    k = round(_angle(came_yaw + math.pi - yaw) / TURN_RAD) % 12
+    return [*(["left"] * k if k <= 6 else ["right"] * (12 - k)), "forward"]
