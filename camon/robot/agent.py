@@ -363,9 +363,8 @@ class Agent(AgentParts):
     def _into_teammate(self, obs: AgentObservation) -> bool:
         """Whether the forward step that collided ran into a teammate: one
         whose traffic puts it where the step ends, or (a robot that hears no
-        traffic) one in the middle of the view. By the view alone, at 6
-        robots a teammate near in the start room left a wall unmarked, and
-        the robot walked into it again and again (seed 17: 15 times)."""
+        traffic) one in the middle of the view. The view alone says so of a
+        wall bumped into with a teammate near ahead, and leaves it unmarked."""
         heard = self.avoidance.heard() if self.explorer == "camon" else []
         if not heard:
             return _teammate_ahead(obs)

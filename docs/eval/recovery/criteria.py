@@ -39,8 +39,9 @@ def rates(eps: dict, label: str) -> dict[int, float]:
 def paired_figures(a: dict, b: dict, label: str) -> None:
     for n in (3, 6):
         for key in ("makespan", "ppl", "collisions", "success"):
-            if series(a, "camon", n, key) and series(b, "camon", n, key):
-                print(f"  {label}, {n} robots, {key}: {interval(series(a, 'camon', n, key), series(b, 'camon', n, key))}")
+            sa, sb = series(a, "camon", n, key), series(b, "camon", n, key)
+            if sa and sb:
+                print(f"  {label}, {n} robots, {key}: {interval(sa, sb)}")
 
 
 def main() -> int:
