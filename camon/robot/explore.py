@@ -11,6 +11,7 @@ import numpy as np
 from camon.robot.fanout import PATH_NEARER_COST_M, heading_cost, nearer_by_path, taken_by_lower_id, teammate_fields
 from camon.robot.motion import (
     POOL,
+    TURN_RAD,
     PlanGrid,
     Step,
     build_grid,
@@ -30,6 +31,7 @@ from camon.robot.tuning import (
     TEAM_ROOM_SEEN,
     TEAMMATE_NEARER_M,
     TEAMMATE_PENALTY_M,
+    TURN_COST_M,
 )
 
 _BESIDE_M = 0.3  # a frontier off the grid is measured from the free cells this near it
@@ -127,12 +129,14 @@ class Exploration:
 
     def _pick_frontier(self, grid: PlanGrid, targets: Sequence[tuple[float, float, int]], dist: np.ndarray,
                        heard: Sequence[Teammate]) -> tuple[float, float] | None:
-        """The frontier of least cost: the way there, less a little for its
-        size, plus what the team's whereabouts add (camon.robot.fanout)."""
+        """The frontier of least cost: the way there and the turns to face
+        it, less a little for its size, plus what the team's whereabouts add
+        (camon.robot.fanout)."""
         covered = self._covered_by_team()
         headings = [t.goal for t in heard if t.goal is not None]
         fields = teammate_fields(grid, heard)
         best, best_cost = None, math.inf
+        x, y, yaw = self.agent.pose
         for tx, ty, size in targets:
             tr, tc = grid.cell(tx, ty)
             d = float(dist[tr, tc]) if grid.inside(tr, tc) else math.inf
@@ -142,6 +146,9 @@ class Exploration:
                                                     self._teammate_cost(tx, ty, covered))
             if nearer_by_path((tr, tc), d, fields):
                 cost += PATH_NEARER_COST_M
+            # The turns to face it are steps too: of two frontiers about as
+            # far, the one ahead (over a third of a team's steps were turns).
+            cost += TURN_COST_M * round(abs(math.remainder(math.atan2(ty - y, tx - x) - yaw, 2 * math.pi)) / TURN_RAD)
             if cost < best_cost:
                 best, best_cost = (tx, ty), cost
         return best

@@ -20,6 +20,7 @@ HOLD_RECHECK_STEPS = 25  # holding still with nothing left: look again (targets 
 TEAMMATE_MEMORY_STEPS = 30  # a teammate seen this recently still counts where it was seen
 TEAMMATE_NEARER_M = 0.5  # a frontier a teammate is this much nearer to (straight line) is its own
 TEAMMATE_PENALTY_M = 3.0  # ... and costs this much more to go to (so the team spreads out)
+TURN_COST_M = 0.75  # a frontier costs this much more per 30-degree turn to face it (tuned: 0.25, 0.5, 0.75, 1.0)
 TEAM_ROOM_NEAR_M = 3.0  # a frontier this near a room only teammates mapped costs that much more too ...
 TEAM_ROOM_SEEN = 0.5  # ... once they have seen this share of it
 YIELD_WITHIN_M = 0.55  # a teammate this near just ahead is waited for (a step forward would touch it)
