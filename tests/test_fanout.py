@@ -23,6 +23,7 @@ from camon.robot.fanout import (
 )
 from camon.robot.motion import PlanGrid, distance_field
 from camon.robot.traffic import Teammate
+from camon.robot.tuning import TURN_COST_M
 from camon.team.checks import House
 from camon.team.traffic import TrafficView
 
@@ -71,8 +72,9 @@ def test_nearer_by_the_way_there_not_by_a_straight_line():
     assert teammate_fields(grid, [_mate(1, 50.0, 50.0)]) == []  # off this robot's map: no field
 
 
-def _explorer(heard):
-    agent = SimpleNamespace(id=1, pose=(5.0, 3.0, 0.0), explorer="camon", _bad_frontiers=[], teammates_seen=[],
+def _explorer(heard, yaw=math.pi / 2):
+    """Facing north by default: frontiers east and west are as many turns away."""
+    agent = SimpleNamespace(id=1, pose=(5.0, 3.0, yaw), explorer="camon", _bad_frontiers=[], teammates_seen=[],
                             team=SimpleNamespace(traffic=lambda: heard, unknown_rooms=lambda: []))
     return Exploration(agent)
 
@@ -90,6 +92,21 @@ def test_a_teammates_heading_turns_the_choice_the_other_way():
     standing = [_mate(0, 2.5, 3.0)]
     assert _explorer(standing)._pick_frontier(grid, [west, east], dist, standing) == (8.0, 3.0)
     assert PATH_NEARER_COST_M > 0
+
+
+def test_a_frontier_behind_costs_the_turns_to_face_it():
+    grid = _grid()
+    here = np.zeros(grid.traversable.shape, bool)
+    here[30, 50] = True  # (5.0, 3.0)
+    dist = distance_field(grid.traversable, here, grid.res)
+    behind, ahead = (2.5, 3.0, 10), (8.0, 3.0, 10)  # 2.5 m west, 3 m east
+    facing_east = _explorer([], yaw=0.0)
+    # West: 2.5 m and six turns (4.5 m); east: 3 m and none.
+    assert facing_east._pick_frontier(grid, [behind, ahead], dist, []) == (8.0, 3.0)
+    assert _explorer([], yaw=math.pi)._pick_frontier(grid, [behind, ahead], dist, []) == (2.5, 3.0)
+    # Facing north both are three turns off: the nearer wins, as before.
+    assert _explorer([])._pick_frontier(grid, [behind, ahead], dist, []) == (2.5, 3.0)
+    assert TURN_COST_M * 6 > 0.5
 
 
 def test_a_heading_from_numpy_goes_on_the_wire():
