@@ -566,7 +566,7 @@ def test_a_frontier_a_teammate_is_nearer_to_is_left_to_it():
         west = (wx > -1.6) & (wx < -1.5) & (np.abs(wy) < 0.35)
         m.obstacle[west] = False
         m.explored[west] = True
-        a.pose = (0.3, 0.0, 0.0)
+        a.pose = (0.3, 0.0, math.pi / 2)  # facing north: both gaps as many turns away
         return a
 
     def heading(a: Agent) -> float:
