@@ -125,6 +125,8 @@ def test_a_kept_team_gives_the_episodes_of_fresh_processes(tmp_path):
         return c
 
     assert first["config"]["seed"] == 1 and first["goals"] != fresh["goals"]
-    # This episode's own traffic, not the team's: an act for each step its robots took (it may end before STEPS).
-    assert episode(second)["comm"]["by_kind"]["act"] == sum(a["steps"] for a in second["agents"]) > 0
+    # This episode's own traffic, not the team's: an act for each step its robots took (it may end before
+    # STEPS), and at most one more for each robot after the one whose `found` ended it in its last round.
+    steps = sum(a["steps"] for a in second["agents"])
+    assert 0 < steps <= episode(second)["comm"]["by_kind"]["act"] <= steps + cfg.agents - 1
     assert differences(episode(fresh), episode(second)) == []
