@@ -22,6 +22,9 @@ from camon.tools.recorder import stop_recorder, wait_for_recorder
 
 # The episode `bench comm` counts messages on (see bench_comm).
 COMM_SEED = 7
+# Counting episodes run with at most this many full robots (in the small
+# house, on 2 cores); larger teams are measured by the team at size only.
+EPISODE_MAX_ROBOTS = 12
 
 
 def row(figure: str, value: float, unit: str, limit: float | None, params: dict) -> dict:
@@ -214,10 +217,22 @@ def _raw_get_ms(endpoint: str, team: str, n: int, gap_s: float = 0.0) -> list[fl
 
 
 def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 150, max_steps: int = 80,
-               out=sys.stderr) -> list[dict]:
+               out=sys.stderr, team_asks: int = 0, team_rate: float | None = None, team_only: bool = False
+               ) -> list[dict]:
     """The leader ask's round trip next to a raw Zenoh get between two
-    processes, measured in the same run; and messages per consultation from
-    real episodes for each organization and team size."""
+    processes, measured in the same run; messages per consultation from
+    real episodes for each organization and team size (up to
+    EPISODE_MAX_ROBOTS); and, with `team_asks`, a team of each size asking
+    its migrating leader (camon.tools.benchteam)."""
+    from camon.tools import benchteam
+
+    team = benchteam.bench_team(robot_counts, team_asks, team_rate or benchteam.TEAM_RATE, out) if team_asks else []
+    if team_only:
+        return team
+    return _bench_comm(robot_counts, organizations, asks, max_steps, out) + team
+
+
+def _bench_comm(robot_counts: list[int], organizations: list[str], asks: int, max_steps: int, out) -> list[dict]:
     import numpy as np
 
     from camon.tools.launcher import RunConfig, run_episode
@@ -258,6 +273,10 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
     per: dict[tuple[str, int], float] = {}
     for org in organizations:
         for n in robot_counts:
+            if n > EPISODE_MAX_ROBOTS:
+                print(f"bench comm: no counting episode of {n} full robots (at most {EPISODE_MAX_ROBOTS}); "
+                      "the team at size measures it", file=out, flush=True)
+                continue
             print(f"bench comm: {org}, {n} robots, {max_steps} steps ...", file=out, flush=True)
             # The workload of the first rounds (a small house, 5 goals), so figures compare across versions.
             # A camon member asks only when the leader has a choice to make, and in the small house two
@@ -287,6 +306,14 @@ def bench_comm(robot_counts: list[int], organizations: list[str], asks: int = 15
 def print_comm_rows(rows: list[dict], as_json: bool) -> None:
     if as_json:
         print(json.dumps(rows))
+        return
+    from camon.tools.benchteam import print_team_rows
+
+    team = [r for r in rows if r["figure"].startswith("team_")]
+    rows = [r for r in rows if not r["figure"].startswith("team_")]
+    if team:
+        print_team_rows(team)
+    if not rows:
         return
     for r in rows:
         p = r["params"]

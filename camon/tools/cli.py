@@ -10,39 +10,7 @@ from agent_process.config import add_team_args, positive_int
 from camon import __version__
 from camon.bus.zconf import add_zenoh_args, config_from_args
 from camon.protocol import HOUSE_SIZES, Organization
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a comma-separated list of integers, got {text!r}") from None
-    if not values or any(v < 1 for v in values):
-        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
-    return values
-
-
-def _seed_range(text: str) -> list[int]:
-    """0-19, or 1,4,7, or a mix: 0-3,9."""
-    out: list[int] = []
-    try:
-        for part in text.split(","):
-            part = part.strip()
-            if "-" in part:
-                a, b = part.split("-", 1)
-                lo, hi = int(a), int(b)
-                if hi < lo:
-                    raise ValueError
-                out += list(range(lo, hi + 1))
-            elif part:
-                out.append(int(part))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seeds like 0-19 or 1,4,7, got {text!r}") from None
-    if not out or any(v < 0 for v in out):
-        raise argparse.ArgumentTypeError(f"expected non-negative seeds, got {text!r}")
-    return out
-
-
+from camon.tools.argtypes import int_list, nonneg_int, positive_number, seed_range
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,8 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      "(resumable)")
     ev.add_argument("--organizations", default=",".join(Organization.choices()),
                     help="comma-separated (default all four)")
-    ev.add_argument("--agents", type=_int_list, default=[2, 4, 8], help="team sizes, e.g. 2,4,8 (default)")
-    ev.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 (default)")
+    ev.add_argument("--agents", type=int_list, default=[2, 4, 8], help="team sizes, e.g. 2,4,8 (default)")
+    ev.add_argument("--seeds", type=seed_range, default=list(range(20)), help="seeds, e.g. 0-19 (default)")
     ev.add_argument("--goals", type=int, default=4, help="goal categories per episode (default 4)")
     ev.add_argument("--house", default="medium", choices=HOUSE_SIZES, help="house size (default medium)")
     ev.add_argument("--max-steps", type=int, default=500, help="step budget of each robot (default 500)")
@@ -149,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="measure figures against their limits, in the same run")
     bsub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
     sim = bsub.add_parser("sim", help="robot-steps/s served over Zenoh vs the raw in-process render loop")
-    sim.add_argument("--robots", type=_int_list, default=[1, 3, 8], help="robot counts (default 1,3,8)")
+    sim.add_argument("--robots", type=int_list, default=[1, 3, 8], help="robot counts (default 1,3,8)")
     sim.add_argument("--rounds", type=int, default=150, help="lockstep rounds measured per count (default 150)")
     sim.add_argument("--seed", type=int, default=1)
     sim.add_argument("--width", type=int, default=320)
@@ -159,16 +127,22 @@ def build_parser() -> argparse.ArgumentParser:
                      help="also serve each count with `camon record` listening: served steps/s with the recorder "
                           "vs without it, in the same run")
     mot = bsub.add_parser("motion", help="milliseconds per planning step of a robot on real episodes")
-    mot.add_argument("--seeds", type=_seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
+    mot.add_argument("--seeds", type=seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
     mot.add_argument("--max-steps", type=int, default=400, help="steps per episode (default 400)")
     mot.add_argument("--json", action="store_true", help="print one JSON list of rows")
     comm = bsub.add_parser("comm", help="leader ask round trip vs a raw Zenoh get; messages per consultation "
                                         "by organization and team size")
-    comm.add_argument("--robots", type=_int_list, default=[2, 4, 8], help="team sizes (default 2,4,8)")
+    comm.add_argument("--robots", type=int_list, default=[2, 4, 8], help="team sizes (default 2,4,8)")
     comm.add_argument("--organizations", default="camon,broadcast",
                       help="comma-separated (default camon,broadcast)")
     comm.add_argument("--asks", type=int, default=150, help="leader asks per robot for the round trip")
     comm.add_argument("--max-steps", type=int, default=120, help="steps of each counting episode (default 120)")
+    comm.add_argument("--team-asks", type=nonneg_int, default=10,
+                      help="asks per robot of the team at size: N robot processes asking their migrating leader, "
+                           "for each --robots size (default 10; 0: none)")
+    comm.add_argument("--team-rate", type=positive_number, default=4.0,
+                      help="the team at size's asks a second, in all (default 4: four times an episode's here)")
+    comm.add_argument("--team-only", action="store_true", help="only the team at size")
     comm.add_argument("--json", action="store_true", help="print one JSON list of rows")
     fo = bsub.add_parser("failover", help="SIGKILL the leader at random moments: time to the next served decision "
                                           "vs the liveliness delete time")
@@ -177,24 +151,24 @@ def build_parser() -> argparse.ArgumentParser:
     fo.add_argument("--seed", type=int, default=0, help="seed of the kill moments (default 0)")
     fo.add_argument("--json", action="store_true", help="print one JSON list of rows")
     perc = bsub.add_parser("perception", help="map, waypoint-graph and room-segmentation times per update")
-    perc.add_argument("--seeds", type=_seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
+    perc.add_argument("--seeds", type=seed_range, default=[0, 1, 2], help="seeds, e.g. 0-2 or 1,4 (default 0,1,2)")
     perc.add_argument("--json", action="store_true", help="print one JSON list of rows")
     pr = bsub.add_parser("prompt", help="language-model tokens per decision and per episode by organization and "
                                         "team size, against camon's member prompt at the smallest size")
-    pr.add_argument("--robots", type=_int_list, default=[2, 4, 8, 16], help="team sizes (default 2,4,8,16)")
+    pr.add_argument("--robots", type=int_list, default=[2, 4, 8, 16], help="team sizes (default 2,4,8,16)")
     pr.add_argument("--organizations", default="camon,broadcast,fixed-leader",
                     help="comma-separated (default camon,broadcast,fixed-leader)")
-    pr.add_argument("--seeds", type=_seed_range, default=[1], help="episode seeds per row (default 1)")
+    pr.add_argument("--seeds", type=seed_range, default=[1], help="episode seeds per row (default 1)")
     pr.add_argument("--max-steps", type=positive_int, default=150, help="steps of each episode (default 150)")
     pr.add_argument("--house", default="medium", choices=HOUSE_SIZES, help="house size (default medium)")
     pr.add_argument("--plot", metavar="PNG", help="also draw tokens per decision and per episode by team size")
     pr.add_argument("--json", action="store_true", help="print one JSON list of rows")
     hou = bsub.add_parser("houses", help="milliseconds to generate one house, per size, vs the 1 s bound")
-    hou.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds (default 0-19)")
+    hou.add_argument("--seeds", type=seed_range, default=list(range(20)), help="seeds (default 0-19)")
     hou.add_argument("--json", action="store_true", help="print one JSON list of rows")
     solo = sub.add_parser("solo", help="in-process episodes of one team without communication (independent "
                                        "robots, or the greedy frontier explorer), as a table")
-    solo.add_argument("--seeds", type=_seed_range, default=list(range(20)), help="seeds, e.g. 0-19 or 1,4,7")
+    solo.add_argument("--seeds", type=seed_range, default=list(range(20)), help="seeds, e.g. 0-19 or 1,4,7")
     solo.add_argument("--agents", type=int, default=1, help="robots (default 1)")
     solo.add_argument("--goals", type=int, default=4, help="goal categories (default 4)")
     solo.add_argument("--house", default="medium", choices=HOUSE_SIZES, help="house size (default medium)")
@@ -399,7 +373,14 @@ def _bench(args) -> int:
         if bad or not orgs:
             print(f"camon bench comm: unknown organization(s) {bad or orgs}", file=sys.stderr)
             return 2
-        rows = bench.bench_comm(args.robots, orgs, args.asks, args.max_steps)
+        if args.team_only and not args.team_asks:
+            print("camon bench comm: --team-only needs --team-asks above 0", file=sys.stderr)
+            return 2
+        if any(n < 2 for n in args.robots):
+            print(f"camon bench comm: team sizes must be at least 2, got {args.robots}", file=sys.stderr)
+            return 2
+        rows = bench.bench_comm(args.robots, orgs, args.asks, args.max_steps, team_asks=args.team_asks,
+                                team_rate=args.team_rate, team_only=args.team_only)
         bench.print_comm_rows(rows, args.json)
         return 0
     if args.bench == "prompt":
