@@ -4,7 +4,7 @@ left out, the pairing by seed and a paired difference computed by hand."""
 import json
 import tarfile
 
-from camon.tools.archive import episodes, interval, series
+from camon.tools.archive import episodes, interval, series, step_totals
 
 
 def _episode(d, org, n, seed, makespan):
@@ -32,3 +32,16 @@ def test_an_archive_read_and_paired(tmp_path):
     assert interval(m3, m1, 0.5).endswith("(n 3)")
     assert interval(m3, series(eps, "camon", 6, "makespan")) == "no pairs"  # no seed in common
     assert episodes(tmp_path / "not-run.tar.xz") == {}
+
+
+def test_step_totals_pool_one_organization_at_one_size():
+    def ep(steps: dict, coll: float, mates: float) -> dict:
+        return {"steps_by_cause": steps, "metrics": {"collisions": coll, "teammate_collisions": mates}}
+
+    eps = {("camon", 3, 1): ep({"path": 100, "turn": 50}, 2.0, 0.0),
+           ("camon", 3, 2): ep({"path": 40, "yield": 10}, 1.0, 1.0),
+           ("camon", 6, 1): ep({"path": 999}, 9.0, 9.0),
+           ("broadcast", 3, 1): ep({"path": 999}, 9.0, 9.0)}
+    rs, steps, coll, mates = step_totals(eps, "camon", 3)
+    assert len(rs) == 2 and steps == 200 and coll == 3.0 and mates == 1.0  # 150 + 50 steps, 2 + 1 collisions
+    assert step_totals(eps, "independent", 3) == ([], 0, 0, 0)

@@ -38,3 +38,12 @@ def interval(a: dict[int, float], b: dict[int, float], f: float = 1.0) -> str:
         return "no pairs"
     c = paired([a[s] for s in common], [f * b[s] for s in common])
     return f"{c.delta:+.4f} [{c.lo:+.4f}, {c.hi:+.4f}] (n {c.n})"
+
+
+def step_totals(eps: dict, org: str, n: int) -> tuple[list[dict], int, float, float]:
+    """The episodes of one organization at one team size, with their robot-steps,
+    collisions and teammate collisions pooled (per robot-step rates divide these)."""
+    rs = [r for (o, k, _), r in eps.items() if o == org and k == n]
+    steps = sum(sum(r["steps_by_cause"].values()) for r in rs)
+    return (rs, steps, sum(r["metrics"]["collisions"] for r in rs),
+            sum(r["metrics"]["teammate_collisions"] for r in rs))

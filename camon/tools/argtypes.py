@@ -16,21 +16,22 @@ def int_list(text: str) -> list[int]:
     return values
 
 
-def nonneg_int(text: str) -> int:
+def _parsed(text: str, kind: type, expected: str):
     try:
-        v = int(text)
+        return kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+
+
+def nonneg_int(text: str) -> int:
+    v = _parsed(text, int, "an integer")
     if v < 0:
         raise argparse.ArgumentTypeError(f"expected 0 or more, got {v}")
     return v
 
 
 def positive_number(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    v = _parsed(text, float, "a number")
     if not 0 < v < 3600:  # (NaN fails this too)
         raise argparse.ArgumentTypeError(f"expected a number above 0 and below 3600, got {text!r}")
     return v

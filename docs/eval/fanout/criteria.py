@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import episodes, interval, series
+from camon.tools.archive import episodes, interval, series, step_totals
 from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
@@ -39,12 +39,9 @@ def medium(m: dict) -> None:
         print("  makespan(3) - 0.55 makespan(1):", interval(m3, m1, 0.55))
         print("  makespan(6) - 0.8 makespan(3):", interval(m6, m3, 0.8))
     for n in (3, 6):
-        eps = [r for (org, k, _), r in m.items() if org == "camon" and k == n]
+        eps, steps, coll, mates = step_totals(m, "camon", n)
         if not eps:
             continue
-        steps = sum(sum(r["steps_by_cause"].values()) for r in eps)
-        coll = sum(r["metrics"]["collisions"] for r in eps)
-        mates = sum(r["metrics"]["teammate_collisions"] for r in eps)
         causes: dict[str, int] = {}
         for r in eps:
             for c, v in r["steps_by_cause"].items():

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import episodes, interval, series
+from camon.tools.archive import episodes, interval, series, step_totals
 
 HERE = Path(__file__).parent
 
@@ -20,12 +20,9 @@ def rates(eps: dict, label: str) -> dict[int, float]:
     """Per team size: collisions per robot-step (pooled), and the rest of the plan's figures."""
     out = {}
     for n in (3, 6):
-        rs = [r for (o, k, _), r in eps.items() if o == "camon" and k == n]
+        rs, steps, coll, mates = step_totals(eps, "camon", n)
         if not rs:
             continue
-        steps = sum(sum(r["steps_by_cause"].values()) for r in rs)
-        coll = sum(r["metrics"]["collisions"] for r in rs)
-        mates = sum(r["metrics"]["teammate_collisions"] for r in rs)
         out[n] = coll / steps
         print(f"  {label}, {n} robots: {len(rs)} episodes, collisions per robot-step {coll / steps:.5f} "
               f"({coll:.0f} in {steps} steps), teammate collisions per 1000 {1000 * mates / steps:.3f}, "
