@@ -225,3 +225,26 @@ def test_the_claim_tells_each_robot_the_rooms_only_its_teammates_have_mapped():
         await net.settle()
 
     run(go())
+
+
+def test_a_grant_overtaken_by_a_newer_claim_closes_the_leader_queryable():
+    """Robot 0 grants the lead to robot 1, and before robot 1's claim comes a
+    newer claim from robot 2 (robot 1 had granted on at once: a team of 32
+    asking four times a second). Robot 0 neither leads nor hands over: its
+    `leader` queryable must go, or it answers every ask on the leader key
+    with a redirect from then on (two robots of 32 answered 17,000 asks so)."""
+    async def go():
+        net, (r0, r1, r2) = await team(3)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
+        ok, reply = await r0.organization._serve(req, recovering=False)
+        assert ok and decode(reply, AskReply).kind == "grant"
+        assert r0.lead.handing_over and not r0.lead.leading
+        stray = LocalBus(net)
+        stray.put(TeamKeys.claim(2), encode(Claim(holder=2, epoch=8, chain=[0, 1], state=r0.lead.handed)), "claim")
+        await net.settle()
+        assert r0.lead.holder == 2 and not r0.lead.handing_over and not r0.lead.leading
+        assert not [s for s in net.servers if s[0] == TeamKeys.LEADER_ASKS and s[3] is r0.bus.stats]
+
+    run(go())

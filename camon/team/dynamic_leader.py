@@ -263,9 +263,14 @@ class DynamicLeader(TeamOrganization):
             log.warning("robot %d refutes a claim in its name at epoch %d: it leads at epoch %d", self.rt.me,
                         claim.epoch, refutation.epoch)
             self._became_leader(refutation)
-        elif outcome in ("stepped_down", "confirmed"):
-            if outcome == "stepped_down":
-                log.warning("robot %d steps down: robot %d leads at epoch %d", self.rt.me, claim.holder, claim.epoch)
+        elif outcome == "stepped_down":
+            log.warning("robot %d steps down: robot %d leads at epoch %d", self.rt.me, claim.holder, claim.epoch)
+        if not lead.leading and not lead.handing_over:
+            # The `leader` queryable is held while leading or handing over,
+            # never after: a newer claim can also overtake a pending grant
+            # (its grantee granted on before its own claim got here), and a
+            # queryable kept then answered every ask with a redirect (two
+            # robots of a 32-robot team answered 17,000 asks so).
             self._step_down()
 
     def tick(self) -> None:
