@@ -72,7 +72,7 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
     import numpy as np
 
     from camon.bus import ZenohBus
-    from camon.planning import MemberContext, Option, Planner, Progress, RobotRecord, RoomRecord
+    from camon.planning import MemberContext, Option, Planner, Progress, RobotRecord, RoomRecord, tokens
     from camon.protocol import Status, TeamKeys
     from camon.team import TeamRuntime
 
@@ -80,8 +80,6 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
     rooms = [RoomRecord(id=k, type=t, explored=0.2, centroid=(3.0 * k, 0.0))
              for k, t in enumerate(["bedroom", "bathroom", "living_room", "kitchen"])]
     options = [Option(room=r.id, type=r.type, distance=2.0 + r.id) for r in rooms]
-    from camon.planning import tokens
-
     # As a robot does at start-up: the token counter's first count reads its
     # ranks (0.4 s), which the bootstrap leader's first served ask paid.
     tokens.warm()

@@ -19,7 +19,6 @@ run: flat means a ratio near 1."""
 from __future__ import annotations
 
 import json
-import os
 import sys
 import tempfile
 import time
@@ -28,11 +27,8 @@ import numpy as np
 
 from camon.bus.zconf import free_port
 from camon.tools.procgroup import ProcessGroup, python_cmd
+from camon.tools.report import CONSULT_KINDS
 
-# A consultation's messages, by the kinds a bench robot's bus counts (as
-# camon.tools.report counts an episode's, less findings and interrupts).
-CONSULT_KINDS = ("ask", "ask_reply", "leader_ask", "leader_ask_reply", "recover_ask", "recover_ask_reply",
-                 "claim", "state")
 # Asks a second for the whole team: four times what a team reaches in an
 # episode here (about 200 robot-steps a second served on 2 cores, one
 # consultation per 200 robot-steps: docs/bench/README.md).
@@ -63,9 +59,6 @@ def team_at_size(n: int, asks: int, rate: float = TEAM_RATE, out=sys.stderr, log
                 reports.append(json.loads(stdout.strip().splitlines()[-1]))
             except (IndexError, json.JSONDecodeError) as e:
                 raise RuntimeError(f"bench robot {i} of {n} gave no report: {stdout[-500:]!r}") from e
-    if os.environ.get("CAMON_BENCH_DUMP"):
-        with open(os.environ["CAMON_BENCH_DUMP"], "w") as f:
-            json.dump(reports, f)
     rtts = [x for r in reports for x in r["rtt_ms"]]
     if not rtts:
         raise RuntimeError(f"no leader ask completed in a team of {n}")

@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     comm.add_argument("--team-asks", type=nonneg_int, default=10,
                       help="asks per robot of the team at size: N robot processes asking their migrating leader, "
                            "for each --robots size (default 10; 0: none)")
-    comm.add_argument("--team-rate", type=positive_number, default=4.0,
+    comm.add_argument("--team-rate", type=positive_number,
                       help="the team at size's asks a second, in all (default 4: four times an episode's here)")
     comm.add_argument("--team-only", action="store_true", help="only the team at size")
     comm.add_argument("--json", action="store_true", help="print one JSON list of rows")

@@ -31,6 +31,9 @@ def _percentiles(values: list[float]) -> dict:
 TEAM_KINDS = ("ask", "ask_reply", "leader_ask", "leader_ask_reply", "recover_ask", "recover_ask_reply",
               "direct_ask", "direct_ask_reply", "broadcast_ask", "broadcast_ask_reply", "claim", "interrupt",
               "status_get", "status_get_reply", "status", "status_reply", "finding")
+# A consultation's own messages: the request, the replies and the handoff's
+# claim (interrupts, findings and status gets are counted on their own).
+CONSULT_KINDS = tuple(k for k in TEAM_KINDS if k not in ("interrupt", "finding") and not k.startswith("status"))
 
 
 def llm_summary(by_kind: dict, decisions: int) -> dict:
@@ -84,8 +87,7 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
     # others) and findings (a find or sighting told to the team) are counted
     # on their own.
     bootstrap = sum(n for k, n in sent.items() if k.startswith("status")) + (1 if claims else 0)
-    consult_msgs = sum(n for k, n in sent.items() if k in TEAM_KINDS and k not in ("interrupt", "finding")
-                       and not k.startswith("status")) - (1 if claims else 0)
+    consult_msgs = sum(n for k, n in sent.items() if k in CONSULT_KINDS) - (1 if claims else 0)
     interrupts = sent.get("interrupt", 0)
     # A leader deciding for itself sends nothing: that is the point of the
     # migrating lead, but it is also shown apart, per decision that did go
