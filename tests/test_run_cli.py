@@ -87,13 +87,15 @@ def test_camon_run_writes_a_result_and_leaves_nothing(tmp_path):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_camon_run_stops_everything_on_a_signal(tmp_path, sig):
     team = f"sigtest{os.getpid()}{int(sig)}"
-    p = subprocess.Popen([CAMON, "run", "--agents", "2", "--max-steps", "100000", "--team", team, "--quiet"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    logs = tmp_path / "logs"
+    p = subprocess.Popen([CAMON, "run", "--agents", "2", "--max-steps", "100000", "--team", team, "--quiet",
+                          "--log-dir", str(logs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
         while len(processes_with(team)) < 4 and time.monotonic() < deadline:  # camon, sim, 2 robots
             time.sleep(0.2)
-        assert len(processes_with(team)) >= 4
+        # (Once, in CI, one of them was gone at start-up: its log says why.)
+        assert len(processes_with(team)) >= 4, {f.name: f.read_text()[-2000:] for f in logs.glob("*.log")}
         time.sleep(2.0)
         p.send_signal(sig)
         rc = p.wait(timeout=30)
