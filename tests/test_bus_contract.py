@@ -111,6 +111,27 @@ async def test_a_request_gets_its_answer_on_the_concrete_key_and_both_sides_coun
 
 
 @contract
+async def test_every_server_of_a_key_is_heard_even_when_they_answer_on_one_key(a: Bus, b: Bus, settle):
+    """In a handoff the old holder (a redirect) and the new one (the grant)
+    both answer an ask on the leader key, on the same concrete key: the asker
+    gets both. (Zenoh's default consolidation kept only the first reply per
+    key, and a lost grant left the team's leader key silent for a second.)"""
+    async def old(key: str, payload: bytes):
+        return True, b"redirect"
+
+    async def new(key: str, payload: bytes):
+        return True, b"grant"
+
+    a.serve("leader/ask/*", old, "leader_ask")
+    b.serve("leader/ask/*", new, "leader_ask")
+    await settle()
+    for _ in range(3):
+        replies = await a.request("leader/ask/7", b"x", "ask")
+        assert sorted((r.payload, r.key) for r in replies) == [(b"grant", "leader/ask/7"),
+                                                               (b"redirect", "leader/ask/7")]
+
+
+@contract
 async def test_a_handler_that_raises_is_an_error_reply_and_serving_goes_on(a: Bus, b: Bus, settle):
     calls = []
 
@@ -161,6 +182,34 @@ async def test_a_request_ends_at_its_timeout_and_the_late_answer_goes_nowhere(a:
     release.set()
     await settle()
     assert finished == [b"1"] and a.stats.received["slow_reply"] == 0
+
+
+@contract
+async def test_a_request_with_enough_ends_at_the_reply_it_wants(a: Bus, b: Bus, settle):
+    """`enough` ends a get at the first reply it accepts, without waiting for
+    a server that has not answered (a robot that stepped down as the ask went
+    out): the replies up to it, that one last."""
+    release = asyncio.Event()
+    finished = []
+
+    async def grant(key: str, payload: bytes):
+        return True, b"grant"
+
+    async def hung(key: str, payload: bytes):
+        await release.wait()
+        finished.append(payload)
+        return True, b"late"
+
+    a.serve("leader/ask/*", grant, "leader_ask")
+    b.serve("leader/ask/*", hung, "leader_ask")
+    await settle()
+    replies = await a.request("leader/ask/3", b"x", "ask", timeout=30.0, enough=lambda r: r.payload == b"grant")
+    assert [(r.ok, r.payload) for r in replies] == [(True, b"grant")]
+    assert finished == []  # it ended before the hung server answered
+    # None it wants: it waits for every server, as without `enough`.
+    asyncio.get_running_loop().call_later(0.2, release.set)
+    not_it = await a.request("leader/ask/4", b"y", "ask", timeout=30.0, enough=lambda r: r.payload == b"nothing")
+    assert sorted(r.payload for r in not_it) == [b"grant", b"late"] and finished
 
 
 @contract

@@ -248,3 +248,35 @@ def test_a_grant_overtaken_by_a_newer_claim_closes_the_leader_queryable():
         assert not [s for s in net.servers if s[0] == TeamKeys.LEADER_ASKS and s[3] is r0.bus.stats]
 
     run(go())
+
+
+def test_a_robot_that_asks_while_handing_over_takes_the_grant_and_not_its_own_refusal():
+    """Robot 0 grants the lead to robot 1 and, before robot 1's claim comes,
+    consults again: its ask on the leader key reaches robot 1 (the new
+    holder) and its own queryable, still up while it hands over. It takes
+    robot 1's grant; its own queryable stays silent (it answered "a robot does
+    not ask itself" before, and that refusal ended the consultation with the
+    grant unclaimed: a team of 32 fell back so, and the leader key went
+    silent for a second)."""
+    async def go():
+        net, (r0, r1, r2) = await team(3)
+        await r0.maybe_bootstrap()
+        await net.settle()
+        req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
+        ok, raw = await r0.organization._serve(req, recovering=False)
+        reply = decode(raw, AskReply)
+        granted = r1.lead.on_reply(reply)
+        assert granted is not None
+        # Robot 1 leads and its queryable is up; its claim is still on its
+        # way to robot 0.
+        org1 = r1.organization
+        r1.state = granted.state
+        org1._leader_q = r1.bus.serve(TeamKeys.LEADER_ASKS, org1._serve_leader, "leader_ask")
+        assert r0.lead.handing_over and r1.lead.leading
+        served_before = r0.bus.stats.sent.get("leader_ask_reply", 0)
+        a = await decide(r0, net)
+        assert a.source == "leader" and r0.lead.leading and r0.lead.holder == 0
+        assert r0.bus.stats.sent.get("leader_ask_reply", 0) == served_before  # nothing from its own queryable
+        assert not r0.stats.fallbacks
+
+    run(go())

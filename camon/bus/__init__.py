@@ -198,10 +198,13 @@ class Bus(Protocol):
     def subscribe(self, key: str, kind: str) -> Subscription[Sample]: ...
 
     async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
-                      abandon: Callable[[], bool] | None = None) -> list[Reply]:
+                      abandon: Callable[[], bool] | None = None,
+                      enough: Callable[[Reply], bool] | None = None) -> list[Reply]:
         """Replies to a get. With `abandon`, a get that is still waiting ends
         as soon as abandon() says so (checked every 20 ms), with the replies
-        that came by then."""
+        that came by then. With `enough`, it ends at the first reply for which
+        enough(reply) is true, with the replies that came by then, that one
+        last: the other servers' answers are not waited for."""
         ...
 
     def serve(self, key: str, server: Server, kind: str) -> Handle: ...

@@ -72,7 +72,8 @@ class LocalBus:
         return sub
 
     async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
-                      abandon: Callable[[], bool] | None = None) -> list[Reply]:
+                      abandon: Callable[[], bool] | None = None,
+                      enough: Callable[[Reply], bool] | None = None) -> list[Reply]:
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
         out = []
@@ -104,6 +105,8 @@ class LocalBus:
             if data is not None:
                 out.append(Reply(ok, data, concrete(key, pattern)))
                 self.stats.inc(kind + "_reply", len(data))
+                if enough is not None and enough(out[-1]):
+                    break
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)
         return out
 

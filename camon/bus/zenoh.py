@@ -115,27 +115,48 @@ class ZenohBus:
         return sub
 
     async def request(self, key: str, payload: bytes, kind: str, timeout: float = 2.0,
-                      abandon: Callable[[], bool] | None = None) -> list[Reply]:
+                      abandon: Callable[[], bool] | None = None,
+                      enough: Callable[[Reply], bool] | None = None) -> list[Reply]:
         t0 = time.perf_counter()
         self.stats.out(kind, len(payload))
         # Zenoh's thread collects the replies and the loop hears once, at the
         # end of the get: one crossing per request, whatever the replies.
+        # With `enough` the loop hears each reply, to end at the one it wants.
         replies: list[Reply] = []
         done = self._loop.create_future()
-        rel = self._rel
+        rel, push = self._rel, self.bridge.push
+
+        def arrived(reply: Reply) -> None:  # the loop
+            if not done.done():
+                replies.append(reply)
+                if enough is not None and enough(reply):
+                    done.set_result(None)
 
         def on_reply(r: zenoh.Reply) -> None:  # Zenoh's thread
             if r.ok is not None:
-                replies.append(Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr))))
+                reply = Reply(True, r.ok.payload.to_bytes(), rel(str(r.ok.key_expr)))
             elif r.err is not None and (err := r.err.payload.to_bytes()) != _TIMED_OUT:
-                replies.append(Reply(False, err))
+                reply = Reply(False, err)
+            else:
+                return
+            if enough is None:
+                replies.append(reply)
+            else:
+                push(arrived, reply)
 
+        # No consolidation: Zenoh's default keeps one reply per key, and two
+        # robots answering an ask on the leader key (the old holder's
+        # redirect, the new one's grant) answer on the same key; the grant
+        # was lost so, and the team's leader key went silent until the
+        # grant was taken back.
         self.session.get(self._k(key), payload=payload, timeout=timeout,
+                         consolidation=self._z.ConsolidationMode.NONE,
                          handler=self._cb(on_reply, lambda: self.bridge.push(_settle, done)))
         out = await _until_done(self._loop, done, replies, abandon)
         if out is None:
-            out = list(replies)
             self.stats.inc(kind + "_abandoned", 0)
+        # A copy: the get may go on meanwhile (abandoned, or ended by `enough`).
+        out = list(replies)
         for r in out:
             self.stats.inc(kind + "_reply", len(r.payload))
         self.stats.request_ms[kind].append((time.perf_counter() - t0) * 1000)

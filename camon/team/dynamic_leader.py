@@ -131,10 +131,14 @@ class DynamicLeader(TeamOrganization):
             else:
                 assert who is not None  # next_target names the robot to recover from
                 key = TeamKeys.ask(who, self.rt.me)
-            replies = await self.request(key, req, "ask" if target == "leader" else "recover_ask", to=who)
+            replies = await self.request(key, req, "ask" if target == "leader" else "recover_ask", to=who,
+                                         until_grant=True)
             if replies and target == "leader":
                 lead.on_answer()
-            for reply in replies:
+            # A grant first, whatever came before it: the old holder's
+            # redirect and the new holder's grant can answer one ask, and a
+            # grant left unclaimed keeps its granter silent until it is taken back.
+            for reply in sorted(replies, key=lambda r: r.kind != "grant"):
                 if reply.kind == "grant":
                     granted = lead.on_reply(reply)
                     if granted is None:
@@ -200,6 +204,12 @@ class DynamicLeader(TeamOrganization):
         req = self.rt.decode_ask(key, payload)
         if isinstance(req, AskReply):
             return False, encode(req)
+        if req.asker == self.rt.me:
+            # My own ask on the leader key, met by my own queryable while I
+            # hand over (a get reaches its own session's queryables too): it
+            # asks the others, not me. Answered, its refusal was taken for
+            # the leader's, and the grant the same ask got was lost.
+            return True, None
         return await self._serve(req, recovering=False)
 
     async def _serve(self, req: AskRequest, recovering: bool) -> tuple[bool, bytes | None]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 from typing import TYPE_CHECKING
 
+from camon.bus import Reply
 from camon.planning import MemberContext
 from camon.protocol import (
     AskReply,
@@ -75,15 +76,19 @@ class TeamOrganization:
 
     # ------------------------------------------------- for the organizations that talk
 
-    async def request(self, key: str, req: AskRequest, kind: str, to: int | None = None) -> list[AskReply]:
-        """An ask on `key`; the answers that are a robot's answers."""
+    async def request(self, key: str, req: AskRequest, kind: str, to: int | None = None,
+                      until_grant: bool = False) -> list[AskReply]:
+        """An ask on `key`; the answers that are a robot's answers. With
+        `until_grant`, it ends at a grant: nothing after one matters, and a
+        robot that stepped down as the ask went out (a slow process, on a
+        loaded machine) can leave it unfinished until its timeout."""
         rt = self.rt
         out = []
         # A get to a robot whose token goes (SIGKILL, or a hung robot past its
         # lease) ends then, not at its timeout.
         abandon = (lambda: to not in rt.alive()) if to is not None else None
         for r in await rt.bus.request(key, encode(req), kind, timeout=rt.lead.timing.ask_timeout_s,
-                                      abandon=abandon):
+                                      abandon=abandon, enough=_a_grant if until_grant else None):
             try:
                 out.append(decode(r.payload, AskReply))
             except MalformedMessage:
@@ -123,3 +128,13 @@ def organization_for(name: str | Organization, rt: TeamRuntime) -> TeamOrganizat
     kinds: dict[Organization, type[TeamOrganization]] = {
         o.name: o for o in (DynamicLeader, FixedLeader, Broadcast, TeamOrganization)}
     return kinds[Organization.parse(name)](rt)
+
+
+def _a_grant(r: Reply) -> bool:
+    """Whether a reply is a grant of the lead."""
+    if not r.ok:
+        return False
+    try:
+        return decode(r.payload, AskReply).kind == "grant"
+    except MalformedMessage:
+        return False
