@@ -280,3 +280,63 @@ def test_a_robot_that_asks_while_handing_over_takes_the_grant_and_not_its_own_re
         assert not r0.stats.fallbacks
 
     run(go())
+
+
+def test_an_ask_met_while_handing_over_is_held_and_answered_when_the_handoff_ends():
+    """Realtime: robot 0 has granted the lead to robot 1, whose claim is not
+    here yet. Robot 2's ask on the leader key is held, not left unanswered
+    (silence had the asker retry blind, with a doubling backoff), and
+    answered once the handoff ends: a redirect to robot 1 when its claim comes;
+    served by robot 0 itself when it takes the grant back."""
+    async def go():
+        now = [0.0]
+        net = LocalBus.Net()
+        rts = []
+        for i in range(3):
+            bus = LocalBus(net)
+            bus.token(TeamKeys.alive_agent(i))
+            rt = TeamRuntime(bus, i, GOALS, 3, "camon", Planner(robot=i), clock=lambda: now[0])
+            rt.status = (lambda i=i: Status(robot=i, record=RobotRecord(id=i, position=(float(i), 0.0)),
+                                            rooms=ROOMS, steps=5, max_steps=100))
+            rt.start()
+            rts.append(rt)
+        r0, r1, r2 = rts
+        await net.settle()
+        await r0.maybe_bootstrap()
+        await net.settle()
+
+        async def grant_unclaimed(granter, grantee):
+            req = grantee.lead.make_ask(Proposal(locks=[], action=0), grantee.status(), OPTIONS)
+            ok, raw = await granter.organization._serve(req, recovering=False)
+            granted = grantee.lead.on_reply(decode(raw, AskReply))
+            assert granted is not None and granter.lead.handing_over
+            return granted
+
+        def hold(server, asker):
+            ask = asker.lead.make_ask(Proposal(locks=[], action=0), asker.status(), OPTIONS)
+            return asyncio.create_task(server.organization._serve(ask, recovering=False))
+
+        # The claim comes: the held ask is redirected to robot 1.
+        granted = await grant_unclaimed(r0, r1)
+        held = hold(r0, r2)
+        await asyncio.sleep(0.01)
+        assert not held.done()
+        r1.organization._became_leader(granted)
+        await net.settle()
+        ok, raw = await asyncio.wait_for(held, 1.0)
+        reply = decode(raw, AskReply)
+        assert ok and reply.kind == "redirect" and reply.holder == 1
+
+        # No claim comes: robot 1 takes its grant to robot 2 back, and serves
+        # the ask it held.
+        await grant_unclaimed(r1, r2)
+        held = hold(r1, r0)
+        await asyncio.sleep(0.01)
+        assert not held.done()
+        now[0] += 2 * r1.lead.timing.confirm_s
+        r1.organization.tick()
+        ok, raw = await asyncio.wait_for(held, 1.0)
+        reply = decode(raw, AskReply)
+        assert ok and reply.kind == "grant" and reply.holder == 0 and r1.stats.grants_taken_back == 1
+
+    run(go())

@@ -38,6 +38,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("camon.runtime")
 BOOTSTRAP_WAIT_S = 30.0  # lockstep: how long the bootstrap waits for every robot's token
+HOLD_S = 0.5  # realtime: an ask met while handing over waits this long at most for the handoff to end
 
 
 class DynamicLeader(TeamOrganization):
@@ -50,6 +51,7 @@ class DynamicLeader(TeamOrganization):
     def __init__(self, rt: TeamRuntime):
         super().__init__(rt)
         self._leader_q: Handle | None = None
+        self._held: list[asyncio.Future[None]] = []  # asks held while my grant is unconfirmed
 
     def start(self) -> None:
         rt = self.rt
@@ -62,6 +64,7 @@ class DynamicLeader(TeamOrganization):
 
     def close(self) -> None:
         self._step_down()
+        self._release_held()
 
     async def bootstrap(self) -> None:
         """The lowest live robot takes the lead with its own status: S_g
@@ -212,14 +215,40 @@ class DynamicLeader(TeamOrganization):
             return True, None
         return await self._serve(req, recovering=False)
 
-    async def _serve(self, req: AskRequest, recovering: bool) -> tuple[bool, bytes | None]:
+    async def _handoff_ended(self) -> None:
+        """Until my grant is confirmed or taken back, HOLD_S at most."""
+        waiter = asyncio.get_running_loop().create_future()
+        self._held.append(waiter)
+        try:
+            await asyncio.wait([waiter], timeout=HOLD_S)
+        finally:
+            if waiter in self._held:
+                self._held.remove(waiter)
+
+    def _release_held(self) -> None:
+        if self.rt.lead.handing_over:
+            return
+        for waiter in self._held:
+            if not waiter.done():
+                waiter.set_result(None)
+        self._held.clear()
+
+    async def _serve(self, req: AskRequest, recovering: bool, held_once: bool = True) -> tuple[bool, bytes | None]:
         lead = self.rt.lead
         lctx, refusal, state = lead.serve(req, self.rt.alive(), recovering=recovering)
         if refusal is not None and refusal.kind == "redirect" and not recovering and lead.handing_over:
             # On the leader key while my grant is unconfirmed: the new holder
-            # answers there; a redirect from me too would only double the
-            # messages of every ask in the handoff.
-            return True, None
+            # answers there once its queryable is up. In realtime the ask is
+            # held until the handoff ends, then answered as of then (a
+            # redirect once the grantee's claim is here, served if I took the
+            # grant back): one answer when the new holder can take the next
+            # ask, where silence had the asker retry blind with a doubling
+            # backoff (a 32-robot team's p99). In lockstep, silence: the new
+            # holder answers within the same turn.
+            if self.rt.lockstep or not held_once:
+                return True, None
+            await self._handoff_ended()
+            return await self._serve(req, recovering, held_once=False)
         if refusal is not None:
             return refusal.kind != "error", encode(refusal)
         assert lctx is not None and state is not None  # served: no refusal
@@ -282,6 +311,7 @@ class DynamicLeader(TeamOrganization):
             # queryable kept then answered every ask with a redirect (two
             # robots of a 32-robot team answered 17,000 asks so).
             self._step_down()
+        self._release_held()
 
     def tick(self) -> None:
         """Time-driven rules of the leadership: a grant never confirmed is taken back."""
@@ -292,3 +322,4 @@ class DynamicLeader(TeamOrganization):
             log.warning("robot %d takes back its grant to robot %s: no claim came (epoch %d)", self.rt.me, grantee,
                         claim.epoch)
             self._became_leader(claim)
+            self._release_held()
