@@ -114,7 +114,11 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
                 polled = time.monotonic()
                 if len(set(await bus.alive("bench/done/*")) - {f"bench/done/{rid}"}) >= agents - 1:
                     break
-            await asyncio.sleep(0.0005)  # wait to be asked (or for the bootstrap claim)
+            # Wait to be asked (or for the bootstrap claim). Paced, a robot
+            # leads for seconds: polling every 0.5 ms then kept a core busy
+            # for nothing (the asks are served by their own callbacks), and a
+            # team of 32 on 2 cores paid for it in every hop.
+            await asyncio.sleep(0.01 if pace_s else 0.0005)
             continue
         # Also lets the new holder's queryable reach the router first, so
         # the figure is the ask itself and not the transit retry.
