@@ -64,7 +64,7 @@ class DynamicLeader(TeamOrganization):
 
     def close(self) -> None:
         self._step_down()
-        self._release_held()
+        self._release_held(closing=True)
 
     async def bootstrap(self) -> None:
         """The lowest live robot takes the lead with its own status: S_g
@@ -225,15 +225,16 @@ class DynamicLeader(TeamOrganization):
             if waiter in self._held:
                 self._held.remove(waiter)
 
-    def _release_held(self) -> None:
-        if self.rt.lead.handing_over:
+    def _release_held(self, closing: bool = False) -> None:
+        """The held asks are answered now, once the handoff has ended."""
+        if self.rt.lead.handing_over and not closing:
             return
         for waiter in self._held:
             if not waiter.done():
                 waiter.set_result(None)
         self._held.clear()
 
-    async def _serve(self, req: AskRequest, recovering: bool, held_once: bool = True) -> tuple[bool, bytes | None]:
+    async def _serve(self, req: AskRequest, recovering: bool, may_hold: bool = True) -> tuple[bool, bytes | None]:
         lead = self.rt.lead
         lctx, refusal, state = lead.serve(req, self.rt.alive(), recovering=recovering)
         if refusal is not None and refusal.kind == "redirect" and not recovering and lead.handing_over:
@@ -245,10 +246,10 @@ class DynamicLeader(TeamOrganization):
             # ask, where silence had the asker retry blind with a doubling
             # backoff (a 32-robot team's p99). In lockstep, silence: the new
             # holder answers within the same turn.
-            if self.rt.lockstep or not held_once:
+            if self.rt.lockstep or not may_hold:
                 return True, None
             await self._handoff_ended()
-            return await self._serve(req, recovering, held_once=False)
+            return await self._serve(req, recovering, may_hold=False)
         if refusal is not None:
             return refusal.kind != "error", encode(refusal)
         assert lctx is not None and state is not None  # served: no refusal
