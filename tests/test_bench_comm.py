@@ -58,6 +58,7 @@ def test_a_team_at_size_passes_the_lead_among_all_its_robots():
         # other robot done, nobody is left to ask.
         assert 5 * n - 5 < p["consultations"] == p["answered"] <= 5 * n, p
         assert not p["fallbacks"], p
+        assert p["supersessions"] == 0 and p["grants_taken_back"] == 0, p  # no stall of the team
         # Every robot was granted the lead at least once, and each leader
         # but the last served the ask that moved the lead on.
         assert p["robots_that_served"] >= n - 1 and sum(p["served"]) >= p["consultations"], p

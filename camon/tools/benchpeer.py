@@ -151,6 +151,7 @@ async def _robot_on_bus(session, team: str, rid: int, agents: int, asks: int, se
     print(json.dumps({"robot": rid, "rtt_ms": rtts, "sent": dict(bus.stats.sent),
                       "sources": sources, "asked_s": round(asked_s, 2),
                       "fallbacks": dict(rt.stats.fallbacks),
+                      "supersessions": rt.stats.supersessions, "grants_taken_back": rt.stats.grants_taken_back,
                       "get_ms": bus.stats.request_ms.get("ask", []),
                       "serve_ms": bus.stats.serve_ms.get("leader_ask", []),
                       "bridge": {"batches": bus.bridge.batches, "items": bus.bridge.items}}), flush=True)

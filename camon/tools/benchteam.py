@@ -76,7 +76,11 @@ def team_at_size(n: int, asks: int, rate: float = TEAM_RATE, out=sys.stderr, log
             "ask_p99_ms": float(np.percentile(rtts, 99)),
             "messages_per_consultation": msgs / consultations if consultations else 0.0,
             "served_max_share": served[0] / max(1, sum(served)), "robots_that_served": sum(1 for s in served if s),
-            "served": served, "fallbacks": fallbacks, "log_dir": log_dir}
+            "served": served, "fallbacks": fallbacks,
+            # A holder silent for over a second was superseded, or a grant
+            # never claimed was taken back: each a stall of the whole team.
+            "supersessions": sum(r.get("supersessions", 0) for r in reports),
+            "grants_taken_back": sum(r.get("grants_taken_back", 0) for r in reports), "log_dir": log_dir}
 
 
 def bench_team(sizes: list[int], asks: int, rate: float = TEAM_RATE, out=sys.stderr) -> list[dict]:
@@ -88,7 +92,8 @@ def bench_team(sizes: list[int], asks: int, rate: float = TEAM_RATE, out=sys.std
     rows = []
     for t in teams:
         params = {k: t[k] for k in ("robots", "asks_per_robot", "team_rate", "pace_s", "consultations", "answered",
-                                    "robots_that_served", "served", "fallbacks", "log_dir")}
+                                    "robots_that_served", "served", "fallbacks", "supersessions",
+                                    "grants_taken_back", "log_dir")}
         params["limit_is"] = f"the same figure in a team of {base['robots']}, this run"
         for figure, unit in (("team_ask_p50_ms", "ms"), ("team_ask_p99_ms", "ms"),
                              ("team_messages_per_consultation", "messages")):
@@ -106,15 +111,16 @@ def print_team_rows(rows: list[dict]) -> None:
     for r in rows:
         by.setdefault(r["params"]["robots"], {})[r["figure"]] = r
     print(f"\n{'team':>5}{'asks':>7}{'p50 ms':>9}{'p99 ms':>9}{'x smallest':>12}{'msgs/cons.':>12}"
-          f"{'x smallest':>12}{'most served':>13}{'1/N':>7}{'served by':>11}{'no answer':>11}")
+          f"{'x smallest':>12}{'most served':>13}{'1/N':>7}{'served by':>11}{'no answer':>11}{'stalls':>8}")
     for n, f in sorted(by.items()):
         p99, m, s = f["team_ask_p99_ms"], f["team_messages_per_consultation"], f["team_served_max_share"]
         p = p99["params"]
         print(f"{n:>5}{p['consultations']:>7}{f['team_ask_p50_ms']['value']:>9.2f}{p99['value']:>9.2f}"
               f"{p99['ratio']:>12.2f}{m['value']:>12.2f}{m['ratio']:>12.2f}{s['value']:>13.3f}{s['limit']:>7.3f}"
-              f"{p['robots_that_served']:>8}/{n:<2}{sum(p['fallbacks'].values()):>11}")
+              f"{p['robots_that_served']:>8}/{n:<2}{sum(p['fallbacks'].values()):>11}"
+              f"{p['supersessions'] + p['grants_taken_back']:>8}")
     rate = rows[0]["params"]["team_rate"] if rows else TEAM_RATE
     print(f"a team at size: N robot processes (the team runtime, no simulator, no map) asking their migrating "
           f"leader, {rate:g} asks a second in all, each robot after a drawn wait; x smallest is the ratio to the "
           "smallest team of this run (flat: near 1); most served is the largest share of the asks one robot served "
-          "as leader, against an even 1/N")
+          "as leader, against an even 1/N; stalls are supersessions of a silent holder and grants taken back")
