@@ -83,18 +83,33 @@ class TeamOrganization:
         robot that stepped down as the ask went out (a slow process, on a
         loaded machine) can leave it unfinished until its timeout."""
         rt = self.rt
-        out = []
+        answers: dict[int, AskReply | None] = {}  # by reply: each is decoded once, for `enough` and here
+
+        def answer(r: Reply) -> AskReply | None:
+            if id(r) not in answers:
+                try:
+                    answers[id(r)] = decode(r.payload, AskReply)
+                except MalformedMessage:
+                    answers[id(r)] = None
+            return answers[id(r)]
+
+        def a_grant(r: Reply) -> bool:
+            a = answer(r)
+            return r.ok and a is not None and a.kind == "grant"
+
         # A get to a robot whose token goes (SIGKILL, or a hung robot past its
         # lease) ends then, not at its timeout.
         abandon = (lambda: to not in rt.alive()) if to is not None else None
+        out = []
         for r in await rt.bus.request(key, encode(req), kind, timeout=rt.lead.timing.ask_timeout_s,
-                                      abandon=abandon, enough=_a_grant if until_grant else None):
-            try:
-                out.append(decode(r.payload, AskReply))
-            except MalformedMessage:
+                                      abandon=abandon, enough=a_grant if until_grant else None):
+            a = answer(r)
+            if a is None:
                 # Not a robot's answer: Zenoh's own error reply (a replier that
                 # timed out: hung, not gone) or garbage. Either way no answer.
                 rt.drop("reply_not_an_answer" if not r.ok else "malformed_reply", "reply on %s", key)
+            else:
+                out.append(a)
         return out
 
     async def decide_self(self, ctx: MemberContext, p: Proposal, status: Status, alive: set[int]) -> Assignment:
@@ -129,12 +144,3 @@ def organization_for(name: str | Organization, rt: TeamRuntime) -> TeamOrganizat
         o.name: o for o in (DynamicLeader, FixedLeader, Broadcast, TeamOrganization)}
     return kinds[Organization.parse(name)](rt)
 
-
-def _a_grant(r: Reply) -> bool:
-    """Whether a reply is a grant of the lead."""
-    if not r.ok:
-        return False
-    try:
-        return decode(r.payload, AskReply).kind == "grant"
-    except MalformedMessage:
-        return False
