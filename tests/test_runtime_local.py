@@ -4,6 +4,7 @@ that must change nothing."""
 
 import asyncio
 import dataclasses
+import time
 
 import msgspec
 
@@ -23,13 +24,13 @@ class Scratch:
         self.history = []
 
 
-async def team(n, org="camon"):
+async def team(n, org="camon", clock=time.monotonic):
     net = LocalBus.Net()
     rts = []
     for i in range(n):
         bus = LocalBus(net)
         token = bus.token(TeamKeys.alive_agent(i))
-        rt = TeamRuntime(bus, i, GOALS, n, org, Planner(robot=i))
+        rt = TeamRuntime(bus, i, GOALS, n, org, Planner(robot=i), clock=clock)
         rt.token = token
         rt.status = (lambda i=i: Status(robot=i, record=RobotRecord(id=i, position=(float(i), 0.0)), rooms=ROOMS,
                                         steps=5, max_steps=100))
@@ -37,6 +38,21 @@ async def team(n, org="camon"):
         rts.append(rt)
     await net.settle()
     return net, rts
+
+
+async def led_by_0(clock=time.monotonic):
+    """A team of 3 whose robot 0 took the lead at the bootstrap."""
+    net, rts = await team(3, clock=clock)
+    await rts[0].maybe_bootstrap()
+    await net.settle()
+    return net, rts
+
+
+async def serve_ask(server, asker):
+    """`asker`'s ask on the leader key as `server` serves it: (ok, the decoded reply or None)."""
+    req = asker.lead.make_ask(Proposal(locks=[], action=0), asker.status(), OPTIONS)
+    ok, raw = await server.organization._serve(req, recovering=False)
+    return ok, None if raw is None else decode(raw, AskReply)
 
 
 async def decide(rt, net, locks=("bed",)):
@@ -234,12 +250,9 @@ def test_a_grant_overtaken_by_a_newer_claim_closes_the_leader_queryable():
     `leader` queryable must go, or it answers every ask on the leader key
     with a redirect from then on (two robots of 32 answered 17,000 asks so)."""
     async def go():
-        net, (r0, r1, r2) = await team(3)
-        await r0.maybe_bootstrap()
-        await net.settle()
-        req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
-        ok, reply = await r0.organization._serve(req, recovering=False)
-        assert ok and decode(reply, AskReply).kind == "grant"
+        net, (r0, r1, r2) = await led_by_0()
+        ok, reply = await serve_ask(r0, r1)
+        assert ok and reply.kind == "grant"
         assert r0.lead.handing_over and not r0.lead.leading
         stray = LocalBus(net)
         stray.put(TeamKeys.claim(2), encode(Claim(holder=2, epoch=8, chain=[0, 1], state=r0.lead.handed)), "claim")
@@ -259,12 +272,8 @@ def test_a_robot_that_asks_while_handing_over_takes_the_grant_and_not_its_own_re
     grant unclaimed: a team of 32 fell back so, and the leader key went
     silent for a second)."""
     async def go():
-        net, (r0, r1, r2) = await team(3)
-        await r0.maybe_bootstrap()
-        await net.settle()
-        req = r1.lead.make_ask(Proposal(locks=[], action=0), r1.status(), OPTIONS)
-        ok, raw = await r0.organization._serve(req, recovering=False)
-        reply = decode(raw, AskReply)
+        net, (r0, r1, r2) = await led_by_0()
+        ok, reply = await serve_ask(r0, r1)
         granted = r1.lead.on_reply(reply)
         assert granted is not None
         # Robot 1 leads and its queryable is up; its claim is still on its
@@ -290,31 +299,16 @@ def test_an_ask_met_while_handing_over_is_held_and_answered_when_the_handoff_end
     served by robot 0 itself when it takes the grant back."""
     async def go():
         now = [0.0]
-        net = LocalBus.Net()
-        rts = []
-        for i in range(3):
-            bus = LocalBus(net)
-            bus.token(TeamKeys.alive_agent(i))
-            rt = TeamRuntime(bus, i, GOALS, 3, "camon", Planner(robot=i), clock=lambda: now[0])
-            rt.status = (lambda i=i: Status(robot=i, record=RobotRecord(id=i, position=(float(i), 0.0)),
-                                            rooms=ROOMS, steps=5, max_steps=100))
-            rt.start()
-            rts.append(rt)
-        r0, r1, r2 = rts
-        await net.settle()
-        await r0.maybe_bootstrap()
-        await net.settle()
+        net, (r0, r1, r2) = await led_by_0(clock=lambda: now[0])
 
         async def grant_unclaimed(granter, grantee):
-            req = grantee.lead.make_ask(Proposal(locks=[], action=0), grantee.status(), OPTIONS)
-            ok, raw = await granter.organization._serve(req, recovering=False)
-            granted = grantee.lead.on_reply(decode(raw, AskReply))
+            ok, reply = await serve_ask(granter, grantee)
+            granted = grantee.lead.on_reply(reply)
             assert granted is not None and granter.lead.handing_over
             return granted
 
         def hold(server, asker):
-            ask = asker.lead.make_ask(Proposal(locks=[], action=0), asker.status(), OPTIONS)
-            return asyncio.create_task(server.organization._serve(ask, recovering=False))
+            return asyncio.create_task(serve_ask(server, asker))
 
         # The claim comes: the held ask is redirected to robot 1.
         granted = await grant_unclaimed(r0, r1)
@@ -323,8 +317,7 @@ def test_an_ask_met_while_handing_over_is_held_and_answered_when_the_handoff_end
         assert not held.done()
         r1.organization._became_leader(granted)
         await net.settle()
-        ok, raw = await asyncio.wait_for(held, 1.0)
-        reply = decode(raw, AskReply)
+        ok, reply = await asyncio.wait_for(held, 1.0)
         assert ok and reply.kind == "redirect" and reply.holder == 1
 
         # No claim comes: robot 1 takes its grant to robot 2 back, and serves
@@ -335,8 +328,7 @@ def test_an_ask_met_while_handing_over_is_held_and_answered_when_the_handoff_end
         assert not held.done()
         now[0] += 2 * r1.lead.timing.confirm_s
         r1.organization.tick()
-        ok, raw = await asyncio.wait_for(held, 1.0)
-        reply = decode(raw, AskReply)
+        ok, reply = await asyncio.wait_for(held, 1.0)
         assert ok and reply.kind == "grant" and reply.holder == 0 and r1.stats.grants_taken_back == 1
 
     run(go())
