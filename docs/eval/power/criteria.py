@@ -1,0 +1,91 @@
+"""The figures of PLAN.md from the archive beside this file:
+`python docs/eval/power/criteria.py` (from the repository root, in its
+virtual environment). power.tar.xz: seeds 900-959, camon at 1, 3 and 6
+robots and broadcast at 6, today's code. A run that did not happen has no
+episodes, and its part says so."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from camon.tools.archive import episodes, interval, series, step_totals
+from camon.tools.scaling import speedup
+
+HERE = Path(__file__).parent
+
+
+def sizes(eps: dict) -> None:
+    per_step = {}
+    for n in (1, 3, 6):
+        rs, steps, coll, mates = step_totals(eps, "camon", n)
+        if not rs:
+            print(f"  camon {n}: not run")
+            continue
+        per_step[n] = coll / steps
+        ms = np.mean([r["metrics"]["makespan"] for r in rs])
+        print(f"  camon {n} robots: {len(rs)} episodes, makespan {ms:.1f}, "
+              f"success {np.mean([r['metrics']['success'] for r in rs]):.3f}, collisions per robot-step "
+              f"{per_step[n]:.5f} ({coll:.0f} in {steps} robot-steps), teammate collisions per 1000 robot-steps "
+              f"{1000 * mates / steps:.3f}")
+    if 3 in per_step and 6 in per_step:
+        print(f"  collisions per robot-step, 6 over 3: {per_step[6] / per_step[3]:.2f} {collision_ratio_ci(eps)}"
+              " (bar 1.5)")
+    m = {n: series(eps, "camon", n, "makespan") for n in (1, 3, 6)}
+    for a, b in ((1, 3), (3, 6)):
+        if m[a] and m[b]:
+            s = speedup(m[a], m[b])
+            print(f"  speed-up {b}/{a}: {s['speedup']} {s['ci95']} (n {s['n']})")
+    if m[1] and m[3]:
+        print(f"  makespan(3) - 0.55 makespan(1): {interval(m[3], m[1], 0.55)}")
+    if m[3] and m[6]:
+        print(f"  makespan(6) - 0.8 makespan(3): {interval(m[6], m[3], 0.8)}")
+
+
+def collision_ratio_ci(eps: dict) -> str:
+    """The 95% bootstrap interval of the 6-over-3 ratio of pooled collision
+    rates, seeds resampled together (10,000 resamples, seed 0): a few dozen
+    collisions in all, so the ratio moves a lot from set to set."""
+    def per_seed(n: int) -> dict[int, tuple[float, int]]:
+        return {s: (r["metrics"]["collisions"], sum(r["steps_by_cause"].values()))
+                for (o, k, s), r in eps.items() if o == "camon" and k == n}
+    a, b = per_seed(3), per_seed(6)
+    common = sorted(set(a) & set(b))
+    c3, s3 = (np.array([a[s][i] for s in common], float) for i in (0, 1))
+    c6, s6 = (np.array([b[s][i] for s in common], float) for i in (0, 1))
+    idx = np.random.default_rng(0).integers(0, len(common), (10_000, len(common)))
+    r3, r6 = c3[idx].sum(1) / s3[idx].sum(1), c6[idx].sum(1) / s6[idx].sum(1)
+    ok = r3 > 0
+    lo, hi = np.percentile(r6[ok] / r3[ok], [2.5, 97.5])
+    return f"[{lo:.2f}, {hi:.2f}] (n {len(common)})"
+
+
+def against_broadcast(eps: dict) -> None:
+    if not series(eps, "broadcast", 6, "makespan"):
+        print("  broadcast 6: not run")
+        return
+    for k in ("ppl", "makespan"):
+        print(f"  6 robots, camon minus broadcast, {k}: "
+              f"{interval(series(eps, 'camon', 6, k), series(eps, 'broadcast', 6, k))}")
+    common = sorted(set(series(eps, "camon", 6, "makespan")) & set(series(eps, "broadcast", 6, "makespan")))
+    msgs = {o: np.mean([eps[(o, 6, s)]["comm"]["messages"] for s in common]) for o in ("camon", "broadcast")}
+    finds = np.mean([eps[("camon", 6, s)]["comm"]["findings"] for s in common])
+    print(f"  6 robots, coordination messages camon / broadcast: {msgs['camon']:.2f} / {msgs['broadcast']:.2f} "
+          f"({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25; camon's findings {finds:.2f} of them)")
+
+
+def main() -> int:
+    eps = episodes(HERE / "power.tar.xz")
+    if not eps:
+        print("not run")
+        return 0
+    print("Seeds 900-959, medium houses, 4 goals, 500 steps")
+    sizes(eps)
+    against_broadcast(eps)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
