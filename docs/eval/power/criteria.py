@@ -1,8 +1,9 @@
 """The figures of PLAN.md from the archive beside this file:
 `python docs/eval/power/criteria.py` (from the repository root, in its
 virtual environment). power.tar.xz: seeds 900-959, camon at 1, 3 and 6
-robots and broadcast at 6, today's code. A run that did not happen has no
-episodes, and its part says so."""
+robots and broadcast at 6, today's code (and independent robots at 3 and
+6, run after the plan's). A run that did not happen has no episodes, and
+its part says so."""
 
 from __future__ import annotations
 
@@ -76,6 +77,17 @@ def against_broadcast(eps: dict) -> None:
           f"({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25; camon's findings {finds:.2f} of them)")
 
 
+def against_independent(eps: dict) -> None:
+    """Not in the plan: run after it, on the same seeds (README says so)."""
+    for n in (3, 6):
+        if not series(eps, "independent", n, "makespan"):
+            print(f"  independent {n}: not run")
+            continue
+        for k in ("ppl", "makespan"):
+            print(f"  {n} robots, camon minus independent, {k}: "
+                  f"{interval(series(eps, 'camon', n, k), series(eps, 'independent', n, k))}")
+
+
 def main() -> int:
     eps = episodes(HERE / "power.tar.xz")
     if not eps:
@@ -84,6 +96,7 @@ def main() -> int:
     print("Seeds 900-959, medium houses, 4 goals, 500 steps")
     sizes(eps)
     against_broadcast(eps)
+    against_independent(eps)
     return 0
 
 
