@@ -12,6 +12,14 @@ the goals should also lie two or more rooms (doors) away from every start.
 Start rooms are tried in a seeded order until one allows all of that; where
 none does (a 4-room house), the first room with enough goals out of sight is
 taken, and the plan records how far each goal is.
+
+A seed is one task at every team size up to PLAN_TEAM robots: the start
+room, the goals and the first robots' starts are drawn for a team of
+PLAN_TEAM (goals out of sight of all its starts), and a smaller team takes
+the first of those starts. Drawn for the team at hand, only 24 of 60 seeds
+had the same goals at 1 and 3 robots, so a speed-up "paired by seed"
+compared different tasks. Where no room allows that (small houses), the
+plan is drawn for the team at hand.
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ from sim_server.geometry import Rect, points_to_rects_distance, rects_array
 from sim_server.houses import ROBOT_RADIUS, House
 
 START_SPACING = 1.0  # metres between two robots' starts
+PLAN_TEAM = 8  # the team an episode is drawn for (see the module text)
 
 
 class EpisodeSamplingError(ValueError):
@@ -113,7 +122,10 @@ def _room_cells(house: House, room_ids: list[int]) -> np.ndarray:
 
 
 def _place_starts(house: House, room: int, hops: dict[int, dict[int, int]], n: int,
-                  rng: np.random.Generator) -> list[tuple[float, float, int]] | None:
+                  rng: np.random.Generator) -> list[tuple[float, float, int]]:
+    """Up to n starts in the room and its neighbours. Each is accepted in the
+    order the generator draws, whatever n is, so fewer robots get the first
+    of a larger team's starts."""
     spec = house.grid_spec()
     obstacles = house.obstacle_array()
     # The start room first, then its neighbours, for a team too big for it.
@@ -131,7 +143,7 @@ def _place_starts(house: House, room: int, hops: dict[int, dict[int, int]], n: i
             starts.append((round(x, 3), round(y, 3), int(rng.integers(12))))
             if len(starts) == n:
                 return starts
-    return None
+    return starts
 
 
 def _ranked(pool: list[str], rng: np.random.Generator) -> list[str]:
@@ -142,34 +154,52 @@ def _ranked(pool: list[str], rng: np.random.Generator) -> list[str]:
 
 def sample_episode(house: House, n_robots: int, n_goals: int, rng: np.random.Generator) -> EpisodePlan:
     """Start poses and goals for an episode in `house` (see the module text)."""
+    base = int(rng.integers(2**62))
+    for team in dict.fromkeys((max(n_robots, PLAN_TEAM), n_robots)):
+        plan = _sample(house, n_robots, team, n_goals, base)
+        if plan is not None:
+            return plan
+    raise EpisodeSamplingError(
+        f"house {house.seed} ({len(house.rooms)} rooms) has no start room that fits {n_robots} robots with "
+        f"{n_goals} goals out of sight ({(n_goals + 1) // 2} of them two or more rooms away); "
+        "try fewer robots or goals, a larger --house, or another seed")
+
+
+def _sample(house: House, n_robots: int, team: int, n_goals: int, base: int) -> EpisodePlan | None:
+    """The plan of a team of `team` robots (None: no room allows one), its
+    first n_robots starts taken. Each draw has its own generator, so that
+    the number of robots placed changes none of the others."""
     hops = room_hops(house)
     reachable = [o for o in house.objects if house.is_reachable(o)]
     categories = sorted({o.category for o in reachable})
     need_far = (n_goals + 1) // 2
+
+    def rooms_of(starts: list[tuple[float, float, int]]) -> list[int]:
+        return sorted({r.id for x, y, _ in starts if (r := house.room_at(x, y)) is not None})
+
+    def hops_from(rooms: list[int], c: str) -> int:
+        return min(hops[s].get(o.room, 99) for s in rooms for o in reachable if o.category == c)
+
     best: EpisodePlan | None = None
-    for room in (int(r) for r in rng.permutation(len(house.rooms))):
-        starts = _place_starts(house, room, hops, n_robots, rng)
-        if starts is None:
+    for room in (int(r) for r in np.random.default_rng([base, 0]).permutation(len(house.rooms))):
+        drawn = _place_starts(house, room, hops, team, np.random.default_rng([base, 1, room]))
+        if len(drawn) < team:
             continue
-        start_rooms = sorted({house.room_at(x, y).id for x, y, _ in starts if house.room_at(x, y) is not None})
-        seen = set().union(*(in_sight(house, x, y) for x, y, _ in starts))
+        team_rooms = rooms_of(drawn)
+        seen = set().union(*(in_sight(house, x, y) for x, y, _ in drawn))
         seen_cats = {o.category for o in house.objects if o.instance in seen}
         eligible = [c for c in categories if c not in seen_cats]
-        away = {c: min(hops[s].get(o.room, 99) for s in start_rooms for o in reachable if o.category == c)
-                for c in eligible}
-        far = [c for c in eligible if away[c] >= 2]
         if len(eligible) < n_goals:
             continue
-        goals = _ranked(far, rng)[:need_far]
-        goals += [c for c in _ranked(eligible, rng) if c not in goals][: n_goals - len(goals)]
-        plan = EpisodePlan(starts, goals, start_rooms, {c: away[c] for c in goals})
+        far = [c for c in eligible if hops_from(team_rooms, c) >= 2]
+        pick = np.random.default_rng([base, 2, room])
+        goals = _ranked(far, pick)[:need_far]
+        goals += [c for c in _ranked(eligible, pick) if c not in goals][: n_goals - len(goals)]
+        starts = drawn[:n_robots]
+        start_rooms = rooms_of(starts)
+        plan = EpisodePlan(starts, goals, start_rooms, {c: hops_from(start_rooms, c) for c in goals})
         if len(far) >= need_far:
             return plan
         # Out of sight but too near: keep the first such plan in case no room does better.
         best = best or plan
-    if best is not None:
-        return best
-    raise EpisodeSamplingError(
-        f"house {house.seed} ({len(house.rooms)} rooms) has no start room that fits {n_robots} robots with "
-        f"{n_goals} goals out of sight ({need_far} of them two or more rooms away); try fewer robots or goals, "
-        "a larger --house, or another seed")
+    return best

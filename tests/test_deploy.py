@@ -145,7 +145,8 @@ def test_secure_episode_over_tls_with_a_user_per_robot_and_access_control(procs,
     cwd = str(secure)
     root = "camon/alpha"
     start_router(procs, tls, config="router.json5", cwd=cwd)
-    start_sim(procs, tls, "alpha", agents=2, goals=5, max_steps=150, config="alpha-sim.json5", cwd=cwd)
+    # (seed 0: robot 1 asks and the lead moves twice in 150 steps; 4 of 5 goals found)
+    start_sim(procs, tls, "alpha", seed=0, agents=2, goals=5, max_steps=150, config="alpha-sim.json5", cwd=cwd)
     for rid in range(2):
         start_agent(procs, rid, tls, "alpha", config=f"alpha-robot-{rid}.json5", cwd=cwd)
     watch = ScoreWatch([tls], "alpha", conf=_client(secure, "alpha-dashboard", tls))

@@ -103,3 +103,23 @@ def test_a_house_too_small_for_the_team_says_so():
     house = generate_house(42)
     with pytest.raises(EpisodeSamplingError, match="fewer robots or goals"):
         sample_episode(house, 40, 8, np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("size,sizes,goals,seeds", [("medium", (1, 3, 6), 4, range(6)),
+                                                    ("large", (2, 4, 8), 8, range(2))])
+def test_a_seed_is_one_task_at_every_team_size(size, sizes, goals, seeds):
+    # A speed-up paired by seed compares one task: the same house, goals and
+    # start room at every size, the smaller team on the larger one's first starts.
+    from sim_server.episodes import PLAN_TEAM, sample_episode
+
+    assert max(sizes) <= PLAN_TEAM
+    for s in seeds:
+        house = generate_house(s, size)
+        plans = [sample_episode(house, n, goals, np.random.default_rng([s, 7919])) for n in sizes]
+        for n, plan in zip(sizes, plans, strict=True):
+            assert len(plan.starts) == n
+            assert plan.goals == plans[0].goals, (s, n, plan.goals, plans[0].goals)
+            assert plan.starts == plans[-1].starts[:n], (s, n)
+        # A team larger than the one plans are drawn for gets a plan of its own.
+        other = sample_episode(house, 12, goals, np.random.default_rng([s, 7919]))
+        assert len(other.starts) == 12

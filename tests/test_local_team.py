@@ -17,9 +17,9 @@ from camon.tools.launcher import RunError
 from camon.tools.report import TEAM_KINDS
 from tests.test_run_cli import CAMON, assert_all_gone, processes_with
 
-# Small house, 150 steps: 6 consultations, 3 handoffs and 7 findings on seed 3,
+# Small house, 150 steps: 6 consultations, 3 handoffs and 7 findings on seed 1,
 # so the comparison covers the protocol's traffic, not only the motion.
-EPISODE = ["--agents", "3", "--seed", "3", "--house", "small", "--max-steps", "150", "--quiet"]
+EPISODE = ["--agents", "3", "--seed", "1", "--house", "small", "--max-steps", "150", "--quiet"]
 
 
 def _run(tmp_path, name: str, *extra: str) -> dict:

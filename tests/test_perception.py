@@ -81,7 +81,7 @@ def test_the_map_grows_as_the_robot_sees_farther(world):
 
 
 def test_a_robot_against_a_wall(world):
-    world.reset(seed=3)
+    world.reset(seed=1)  # (straight ahead of the start: a wall)
     r = world.robots[0]
     # Drive forward until the wall stops us; the wall is then < 0.5 m: depth 0.
     for _ in range(100):

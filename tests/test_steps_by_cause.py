@@ -59,7 +59,7 @@ def test_a_hand_built_episode_counts_every_step_under_its_cause(world):
 
 
 def test_a_wall_is_not_a_teammate(world):
-    world.reset(seed=4)
+    world.reset(seed=2)  # (seven steps from a wall, no teammate on the way)
     for _ in range(200):  # straight on until something stops it
         if world.step({0: "forward"}, causes={0: "path"}).observations[0].collided:
             break

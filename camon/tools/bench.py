@@ -21,7 +21,7 @@ from camon.tools.procgroup import ProcessGroup, python_cmd
 from camon.tools.recorder import stop_recorder, wait_for_recorder
 
 # The episode `bench comm` counts messages on (see bench_comm).
-COMM_SEED = 7
+COMM_SEED = 1
 # Counting episodes run with at most this many full robots (in the small
 # house, on 2 cores); larger teams are measured by the team at size only.
 EPISODE_MAX_ROBOTS = 12
@@ -280,7 +280,7 @@ def _bench_comm(robot_counts: list[int], organizations: list[str], asks: int, ma
             print(f"bench comm: {org}, {n} robots, {max_steps} steps ...", file=out, flush=True)
             # The workload of the first rounds (a small house, 5 goals), so figures compare across versions.
             # A camon member asks only when the leader has a choice to make, and in the small house two
-            # robots rarely give it one: on seed 7 they do once in 90 steps (4 robots 6 times, 8 robots 12).
+            # robots rarely give it one: on seed 1 they do twice in 90 steps (4 robots 7 times, 8 robots 12).
             res = run_episode(RunConfig(agents=n, seed=COMM_SEED, goals=5, max_steps=max_steps, organization=org,
                                         house="small", team=f"bc{org[:3]}{n}"), progress=False)
             c = res["comm"]
