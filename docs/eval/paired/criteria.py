@@ -1,0 +1,126 @@
+"""The figures of PLAN.md from the archives beside this file:
+`python docs/eval/paired/criteria.py` (from the repository root, in its
+virtual environment). medium.tar.xz: seeds 1000-1059, medium houses, 4
+goals, 500 steps, camon at 1, 3 and 6 robots, broadcast and independent
+robots at 3 and 6; large.tar.xz: seeds 1100-1119, large houses, 8 goals,
+1500 steps, camon at 2, 4 and 8. A run that did not happen has no
+episodes, and its part says so."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from camon.tools.archive import episodes, interval, series, step_totals
+from camon.tools.scaling import speedup
+
+HERE = Path(__file__).parent
+
+
+def one_task(eps: dict, sizes: tuple[int, ...]) -> None:
+    """Every seed's goals at every size against its goals at the smallest."""
+    goals = {(n, s): tuple(sorted(r["goals"])) for (o, n, s), r in eps.items() if o == "camon"}
+    seeds = sorted({s for _, s in goals})
+    same = [s for s in seeds if all((n, s) in goals for n in sizes)
+            and len({goals[(n, s)] for n in sizes}) == 1]
+    whole = [s for s in seeds if all((n, s) in goals for n in sizes)]
+    print(f"  the same goals at {', '.join(map(str, sizes))} robots: {len(same)} of {len(whole)} seeds")
+
+
+def collision_ratio_ci(eps: dict, a_n: int, b_n: int) -> str:
+    """The 95% bootstrap interval of the b_n-over-a_n ratio of pooled
+    collision rates, seeds resampled together (10,000 resamples, seed 0)."""
+    def per_seed(n: int) -> dict[int, tuple[float, int]]:
+        return {s: (r["metrics"]["collisions"], sum(r["steps_by_cause"].values()))
+                for (o, k, s), r in eps.items() if o == "camon" and k == n}
+    a, b = per_seed(a_n), per_seed(b_n)
+    common = sorted(set(a) & set(b))
+    ca, sa = (np.array([a[s][i] for s in common], float) for i in (0, 1))
+    cb, sb = (np.array([b[s][i] for s in common], float) for i in (0, 1))
+    idx = np.random.default_rng(0).integers(0, len(common), (10_000, len(common)))
+    ra, rb = ca[idx].sum(1) / sa[idx].sum(1), cb[idx].sum(1) / sb[idx].sum(1)
+    ok = ra > 0
+    lo, hi = np.percentile(rb[ok] / ra[ok], [2.5, 97.5])
+    return f"[{lo:.2f}, {hi:.2f}] (n {len(common)})"
+
+
+def table(eps: dict, sizes: tuple[int, ...]) -> dict[int, float]:
+    per_step = {}
+    for n in sizes:
+        rs, steps, coll, mates = step_totals(eps, "camon", n)
+        if not rs:
+            print(f"  camon {n}: not run")
+            continue
+        per_step[n] = coll / steps
+        print(f"  camon {n} robots: {len(rs)} episodes, makespan {np.mean([r['metrics']['makespan'] for r in rs]):.1f},"
+              f" success {np.mean([r['metrics']['success'] for r in rs]):.3f},"
+              f" T* {np.mean([r['metrics']['t_star'] for r in rs]):.1f}, collisions per robot-step"
+              f" {per_step[n]:.5f} ({coll:.0f} in {steps} robot-steps), teammate collisions per 1000 robot-steps"
+              f" {1000 * mates / steps:.3f}")
+    return per_step
+
+
+def medium(eps: dict) -> None:
+    print("Seeds 1000-1059, medium houses, 4 goals, 500 steps")
+    one_task(eps, (1, 3, 6))
+    per_step = table(eps, (1, 3, 6))
+    if 3 in per_step and 6 in per_step:
+        print(f"  collisions per robot-step, 6 over 3: {per_step[6] / per_step[3]:.2f} "
+              f"{collision_ratio_ci(eps, 3, 6)} (bar 1.5)")
+    m = {n: series(eps, "camon", n, "makespan") for n in (1, 3, 6)}
+    for a, b in ((1, 3), (3, 6), (1, 6)):
+        if m[a] and m[b]:
+            s = speedup(m[a], m[b])
+            print(f"  speed-up {b}/{a}: {s['speedup']} {s['ci95']} (n {s['n']})")
+    if m[1] and m[3]:
+        print(f"  makespan(3) - 0.55 makespan(1): {interval(m[3], m[1], 0.55)}")
+    if m[3] and m[6]:
+        print(f"  makespan(6) - 0.8 makespan(3): {interval(m[6], m[3], 0.8)}")
+    for other in ("broadcast", "independent"):
+        for n in (3, 6):
+            if not series(eps, other, n, "makespan"):
+                print(f"  {other} {n}: not run")
+                continue
+            for k in ("ppl", "makespan"):
+                print(f"  {n} robots, camon minus {other}, {k}: "
+                      f"{interval(series(eps, 'camon', n, k), series(eps, other, n, k))}")
+    common = sorted(set(series(eps, "camon", 6, "makespan")) & set(series(eps, "broadcast", 6, "makespan")))
+    if common:
+        msgs = {o: np.mean([eps[(o, 6, s)]["comm"]["messages"] for s in common]) for o in ("camon", "broadcast")}
+        print(f"  6 robots, coordination messages camon / broadcast: {msgs['camon']:.2f} / "
+              f"{msgs['broadcast']:.2f} ({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25)")
+
+
+def large(eps: dict) -> None:
+    print("Seeds 1100-1119, large houses, 8 goals, 1500 steps")
+    one_task(eps, (2, 4, 8))
+    table(eps, (2, 4, 8))
+    m = {n: series(eps, "camon", n, "makespan") for n in (2, 4, 8)}
+    if m[2]:
+        ok = sum(eps[("camon", 2, s)]["metrics"]["success"] for s in m[2])
+        print(f"  two robots succeed in {ok:.0f} of {len(m[2])} (bar: at least half)")
+    if m[2] and m[8]:
+        s = speedup(m[2], m[8])
+        print(f"  speed-up 8/2: {s['speedup']} {s['ci95']} (n {s['n']}); "
+              f"makespan(8) - 0.5 makespan(2): {interval(m[8], m[2], 0.5)}")
+    for a, b in ((2, 4), (4, 8)):
+        if m[a] and m[b]:
+            print(f"  makespan({b}) - makespan({a}): {interval(m[b], m[a])}")
+
+
+def main() -> int:
+    for name, part in (("medium", medium), ("large", large)):
+        eps = episodes(HERE / f"{name}.tar.xz")
+        if not eps:
+            eps = episodes(HERE / name)
+        if eps:
+            part(eps)
+        else:
+            print(f"{name}: not run")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
