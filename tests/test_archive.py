@@ -4,7 +4,7 @@ left out, the pairing by seed and a paired difference computed by hand."""
 import json
 import tarfile
 
-from camon.tools.archive import episodes, interval, series, step_totals
+from camon.tools.archive import collision_ratio, episodes, interval, series, step_totals
 
 
 def _episode(d, org, n, seed, makespan):
@@ -45,3 +45,20 @@ def test_step_totals_pool_one_organization_at_one_size():
     rs, steps, coll, mates = step_totals(eps, "camon", 3)
     assert len(rs) == 2 and steps == 200 and coll == 3.0 and mates == 1.0  # 150 + 50 steps, 2 + 1 collisions
     assert step_totals(eps, "independent", 3) == ([], 0, 0, 0)
+
+
+def test_the_collision_ratio_pools_the_seeds_both_sizes_ran():
+    def ep(steps: int, coll: float) -> dict:
+        return {"steps_by_cause": {"path": steps}, "metrics": {"collisions": coll}}
+
+    # 3 robots: 2 + 2 collisions in 400 + 400 steps (0.005); 6 robots: 6 + 6 in
+    # 600 + 600 (0.01): twice as many per robot-step, on every resample too.
+    eps = {("camon", 3, 1): ep(400, 2.0), ("camon", 3, 2): ep(400, 2.0),
+           ("camon", 6, 1): ep(600, 6.0), ("camon", 6, 2): ep(600, 6.0),
+           ("camon", 6, 3): ep(600, 60.0),  # no 3-robot episode on seed 3: left out
+           ("broadcast", 3, 1): ep(1, 1.0)}
+    ratio, lo, hi, n = collision_ratio(eps, "camon", 3, 6)
+    assert n == 2 and abs(ratio - 2.0) < 1e-9 and abs(lo - 2.0) < 1e-9 and abs(hi - 2.0) < 1e-9
+    eps[("camon", 3, 2)] = ep(400, 0.0)  # now 2 in 800 at 3 robots: 0.0025, ratio 4
+    ratio, lo, hi, _ = collision_ratio(eps, "camon", 3, 6)
+    assert abs(ratio - 4.0) < 1e-9 and lo <= 4.0 <= hi

@@ -6,6 +6,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
+
 from camon.tools.compare import load
 from camon.tools.paired import paired
 
@@ -47,3 +49,24 @@ def step_totals(eps: dict, org: str, n: int) -> tuple[list[dict], int, float, fl
     steps = sum(sum(r["steps_by_cause"].values()) for r in rs)
     return (rs, steps, sum(r["metrics"]["collisions"] for r in rs),
             sum(r["metrics"]["teammate_collisions"] for r in rs))
+
+
+def collision_ratio(eps: dict, org: str, a_n: int, b_n: int, seed: int = 0,
+                    n_boot: int = 10_000) -> tuple[float, float, float, int]:
+    """Collisions per robot-step of `org` at b_n robots over those at a_n,
+    each pooled over the seeds both ran, with the 95% bootstrap interval of
+    the ratio (seeds resampled together): (ratio, lo, hi, seeds). A few
+    dozen collisions decide it, so the ratio is read with its spread."""
+    def per_seed(n: int) -> dict[int, tuple[float, int]]:
+        return {s: (r["metrics"]["collisions"], sum(r["steps_by_cause"].values()))
+                for (o, k, s), r in eps.items() if o == org and k == n}
+    a, b = per_seed(a_n), per_seed(b_n)
+    common = sorted(set(a) & set(b))
+    ca, sa = (np.array([a[s][i] for s in common], float) for i in (0, 1))
+    cb, sb = (np.array([b[s][i] for s in common], float) for i in (0, 1))
+    ratio = float((cb.sum() / sb.sum()) / (ca.sum() / sa.sum())) if ca.sum() > 0 else float("inf")
+    idx = np.random.default_rng(seed).integers(0, len(common), (n_boot, len(common)))
+    ra, rb = ca[idx].sum(1) / sa[idx].sum(1), cb[idx].sum(1) / sb[idx].sum(1)
+    ok = ra > 0
+    lo, hi = np.percentile(rb[ok] / ra[ok], [2.5, 97.5]) if ok.any() else (float("inf"), float("inf"))
+    return ratio, float(lo), float(hi), len(common)

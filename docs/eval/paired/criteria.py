@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import episodes, interval, series, step_totals
+from camon.tools.archive import collision_ratio, episodes, interval, series, step_totals
 from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
@@ -31,19 +31,9 @@ def one_task(eps: dict, sizes: tuple[int, ...]) -> None:
 
 def collision_ratio_ci(eps: dict, a_n: int, b_n: int) -> str:
     """The 95% bootstrap interval of the b_n-over-a_n ratio of pooled
-    collision rates, seeds resampled together (10,000 resamples, seed 0)."""
-    def per_seed(n: int) -> dict[int, tuple[float, int]]:
-        return {s: (r["metrics"]["collisions"], sum(r["steps_by_cause"].values()))
-                for (o, k, s), r in eps.items() if o == "camon" and k == n}
-    a, b = per_seed(a_n), per_seed(b_n)
-    common = sorted(set(a) & set(b))
-    ca, sa = (np.array([a[s][i] for s in common], float) for i in (0, 1))
-    cb, sb = (np.array([b[s][i] for s in common], float) for i in (0, 1))
-    idx = np.random.default_rng(0).integers(0, len(common), (10_000, len(common)))
-    ra, rb = ca[idx].sum(1) / sa[idx].sum(1), cb[idx].sum(1) / sb[idx].sum(1)
-    ok = ra > 0
-    lo, hi = np.percentile(rb[ok] / ra[ok], [2.5, 97.5])
-    return f"[{lo:.2f}, {hi:.2f}] (n {len(common)})"
+    collision rates (`camon.tools.archive.collision_ratio`)."""
+    _, lo, hi, n = collision_ratio(eps, "camon", a_n, b_n)
+    return f"[{lo:.2f}, {hi:.2f}] (n {n})"
 
 
 def table(eps: dict, sizes: tuple[int, ...]) -> dict[int, float]:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import episodes, interval, series, step_totals
+from camon.tools.archive import collision_ratio, episodes, interval, series, step_totals
 from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
@@ -47,20 +47,9 @@ def sizes(eps: dict) -> None:
 
 def collision_ratio_ci(eps: dict) -> str:
     """The 95% bootstrap interval of the 6-over-3 ratio of pooled collision
-    rates, seeds resampled together (10,000 resamples, seed 0): a few dozen
-    collisions in all, so the ratio moves a lot from set to set."""
-    def per_seed(n: int) -> dict[int, tuple[float, int]]:
-        return {s: (r["metrics"]["collisions"], sum(r["steps_by_cause"].values()))
-                for (o, k, s), r in eps.items() if o == "camon" and k == n}
-    a, b = per_seed(3), per_seed(6)
-    common = sorted(set(a) & set(b))
-    c3, s3 = (np.array([a[s][i] for s in common], float) for i in (0, 1))
-    c6, s6 = (np.array([b[s][i] for s in common], float) for i in (0, 1))
-    idx = np.random.default_rng(0).integers(0, len(common), (10_000, len(common)))
-    r3, r6 = c3[idx].sum(1) / s3[idx].sum(1), c6[idx].sum(1) / s6[idx].sum(1)
-    ok = r3 > 0
-    lo, hi = np.percentile(r6[ok] / r3[ok], [2.5, 97.5])
-    return f"[{lo:.2f}, {hi:.2f}] (n {len(common)})"
+    rates (`camon.tools.archive.collision_ratio`)."""
+    _, lo, hi, n = collision_ratio(eps, "camon", 3, 6)
+    return f"[{lo:.2f}, {hi:.2f}] (n {n})"
 
 
 def against_broadcast(eps: dict) -> None:
