@@ -4,7 +4,7 @@ left out, the pairing by seed and a paired difference computed by hand."""
 import json
 import tarfile
 
-from camon.tools.archive import collision_ratio, episodes, interval, series, step_totals
+from camon.tools.archive import collision_ratio, episodes, interval, series, speedup_lines, step_totals
 
 
 def _episode(d, org, n, seed, makespan):
@@ -31,6 +31,11 @@ def test_an_archive_read_and_paired(tmp_path):
     assert interval(m3, m1, 0.5).startswith("+11.6667 [")
     assert interval(m3, m1, 0.5).endswith("(n 3)")
     assert interval(m3, series(eps, "camon", 6, "makespan")) == "no pairs"  # no seed in common
+    # Speed-up 3/1: mean 223.33 / mean 123.33 = 1.8108; the 6-robot run shares no seed.
+    lines = speedup_lines(eps, "camon")
+    assert lines[0].startswith("  speed-up 3/1: 1.8108 [") and lines[0].endswith("(n 3)")
+    assert lines[1].startswith("  makespan(3) - 0.55 makespan(1): ") and len(lines) == 3
+    assert lines[2] == "  makespan(6) - 0.8 makespan(3): no pairs"
     assert episodes(tmp_path / "not-run.tar.xz") == {}
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from camon.tools.compare import load
 from camon.tools.paired import paired
+from camon.tools.scaling import speedup
 
 _NAME = re.compile(r"(.+)-(\d+)r-seed(\d+)\.json")
 
@@ -70,3 +71,20 @@ def collision_ratio(eps: dict, org: str, a_n: int, b_n: int, seed: int = 0,
     ok = ra > 0
     lo, hi = np.percentile(rb[ok] / ra[ok], [2.5, 97.5]) if ok.any() else (float("inf"), float("inf"))
     return ratio, float(lo), float(hi), len(common)
+
+
+def speedup_lines(eps: dict, org: str, sizes: tuple[int, ...] = (1, 3, 6),
+                  bars: tuple[tuple[int, int, float], ...] = ((3, 1, 0.55), (6, 3, 0.8))) -> list[str]:
+    """Issue 36's speed-up figures as the criteria print them: the speed-up
+    of each size over the one before it, with its interval, then each bar
+    makespan(big) - f makespan(small) as a paired difference."""
+    m = {n: series(eps, org, n, "makespan") for n in sizes}
+    out = []
+    for a, b in zip(sizes, sizes[1:], strict=False):
+        s = speedup(m[a], m[b])
+        if s is not None:
+            out.append(f"  speed-up {b}/{a}: {s['speedup']} {s['ci95']} (n {s['n']})")
+    for big, small, f in bars:
+        if m.get(big) and m.get(small):
+            out.append(f"  makespan({big}) - {f:g} makespan({small}): {interval(m[big], m[small], f)}")
+    return out

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import collision_ratio, episodes, interval, series, step_totals
+from camon.tools.archive import collision_ratio, episodes, interval, series, speedup_lines, step_totals
 from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
@@ -59,15 +59,7 @@ def medium(eps: dict) -> None:
     if 3 in per_step and 6 in per_step:
         print(f"  collisions per robot-step, 6 over 3: {per_step[6] / per_step[3]:.2f} "
               f"{collision_ratio_ci(eps, 3, 6)} (bar 1.5)")
-    m = {n: series(eps, "camon", n, "makespan") for n in (1, 3, 6)}
-    for a, b in ((1, 3), (3, 6), (1, 6)):
-        if m[a] and m[b]:
-            s = speedup(m[a], m[b])
-            print(f"  speed-up {b}/{a}: {s['speedup']} {s['ci95']} (n {s['n']})")
-    if m[1] and m[3]:
-        print(f"  makespan(3) - 0.55 makespan(1): {interval(m[3], m[1], 0.55)}")
-    if m[3] and m[6]:
-        print(f"  makespan(6) - 0.8 makespan(3): {interval(m[6], m[3], 0.8)}")
+    print("\n".join(speedup_lines(eps, "camon")))
     for other in ("broadcast", "independent"):
         for n in (3, 6):
             if not series(eps, other, n, "makespan"):
