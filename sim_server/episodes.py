@@ -31,7 +31,7 @@ import numpy as np
 
 from camon.protocol.categories import HM3D_CATEGORIES
 from sim_server.geometry import Rect, points_to_rects_distance, rects_array
-from sim_server.houses import ROBOT_RADIUS, House
+from sim_server.houses import ROBOT_RADIUS, House, HouseObject
 
 START_SPACING = 1.0  # metres between two robots' starts
 PLAN_TEAM = 8  # the team an episode is drawn for (see the module text)
@@ -155,8 +155,11 @@ def _ranked(pool: list[str], rng: np.random.Generator) -> list[str]:
 def sample_episode(house: House, n_robots: int, n_goals: int, rng: np.random.Generator) -> EpisodePlan:
     """Start poses and goals for an episode in `house` (see the module text)."""
     base = int(rng.integers(2**62))
+    hops = room_hops(house)
+    reachable = [o for o in house.objects if house.is_reachable(o)]
+    sight: dict[tuple[float, float], set[int]] = {}  # both passes draw the same starts first
     for team in dict.fromkeys((max(n_robots, PLAN_TEAM), n_robots)):
-        plan = _sample(house, n_robots, team, n_goals, base)
+        plan = _sample(house, hops, reachable, sight, n_robots, team, n_goals, base)
         if plan is not None:
             return plan
     raise EpisodeSamplingError(
@@ -165,12 +168,12 @@ def sample_episode(house: House, n_robots: int, n_goals: int, rng: np.random.Gen
         "try fewer robots or goals, a larger --house, or another seed")
 
 
-def _sample(house: House, n_robots: int, team: int, n_goals: int, base: int) -> EpisodePlan | None:
+def _sample(house: House, hops: dict[int, dict[int, int]], reachable: list[HouseObject],
+            sight: dict[tuple[float, float], set[int]], n_robots: int, team: int, n_goals: int,
+            base: int) -> EpisodePlan | None:
     """The plan of a team of `team` robots (None: no room allows one), its
     first n_robots starts taken. Each draw has its own generator, so that
     the number of robots placed changes none of the others."""
-    hops = room_hops(house)
-    reachable = [o for o in house.objects if house.is_reachable(o)]
     categories = sorted({o.category for o in reachable})
     need_far = (n_goals + 1) // 2
 
@@ -186,7 +189,10 @@ def _sample(house: House, n_robots: int, team: int, n_goals: int, base: int) -> 
         if len(drawn) < team:
             continue
         team_rooms = rooms_of(drawn)
-        seen = set().union(*(in_sight(house, x, y) for x, y, _ in drawn))
+        for x, y, _ in drawn:
+            if (x, y) not in sight:
+                sight[(x, y)] = in_sight(house, x, y)
+        seen = set().union(*(sight[(x, y)] for x, y, _ in drawn))
         seen_cats = {o.category for o in house.objects if o.instance in seen}
         eligible = [c for c in categories if c not in seen_cats]
         if len(eligible) < n_goals:
