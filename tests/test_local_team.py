@@ -34,7 +34,8 @@ def _team_traffic(r: dict) -> dict:
     c = r["comm"]
     return {"by_kind": {k: n for k, n in c["by_kind"].items() if k in TEAM_KINDS},
             **{k: c[k] for k in ("messages", "bytes", "consultations", "handoffs", "interrupts", "findings",
-                                 "foregone", "messages_per_consultation", "remote_consultations")},
+                                 "foregone", "messages_per_consultation", "remote_consultations", "traffic",
+                                 "maps")},
             "asks": [a[2:] for a in c["ask_log"]],  # outcome and robot, in order (not times)
             "leaders": [(x["epoch"], x["holder"], x["round"], x["why"]) for x in r["leaders"]]}
 
@@ -48,6 +49,7 @@ def test_the_in_process_episode_is_the_real_runs(tmp_path):
     assert local["found"] == real["found"] and len(real["found"]) >= 2
     assert _team_traffic(local) == _team_traffic(real)
     assert real["comm"]["consultations"] >= 3 and real["comm"]["handoffs"] >= 1  # the protocol was exercised
+    assert real["comm"]["maps"] > 0 and real["comm"]["wire"]["messages"]["map"] == real["comm"]["maps"]
     assert [(a["id"], a["steps"], a["path_length"], a["found"]) for a in local["agents"]] == \
         [(a["id"], a["steps"], a["path_length"], a["found"]) for a in real["agents"]]
     assert local["invariants"] == real["invariants"] == {"double_locks": 0, "split_brain_epochs": 0}

@@ -1,7 +1,8 @@
 """Forged team messages during real episodes (camon run, real processes on
 127.0.0.1, plain TCP, no access control): claims with an overflowing epoch,
 for a ghost and for a live robot that never claimed, an ask in a live
-robot's name, and a last observation far in the future on a robot's key.
+robot's name, a last observation far in the future on a robot's key, and
+map patches from the wrong party or walling off a corner of the house.
 No robot exits, the episode completes, the drops are counted, the forged
 claim for a live robot is refuted, and the invariants hold."""
 
@@ -57,3 +58,6 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     # So are findings that are garbage, in another robot's name, or from a robot no team has.
     assert dropped.get("malformed_finding", 0) >= 4, dropped
     assert dropped.get("finding_not_from_sender", 0) >= 4 and dropped.get("finding_foreign", 0) >= 4, dropped
+    # And map patches that are garbage, in another robot's name, or from a ghost.
+    assert dropped.get("malformed_map", 0) >= 4 and dropped.get("map_not_from_sender", 0) >= 3, dropped
+    assert dropped.get("map_out_of_house", 0) >= 3, dropped

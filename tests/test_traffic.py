@@ -170,6 +170,9 @@ def test_six_robot_processes_leave_one_room_without_touching(tmp_path):
     from camon.tools.report import TEAM_KINDS
 
     assert comm["messages"] == sum(n for k, n in comm["by_kind"].items() if k in TEAM_KINDS) < comm["traffic"]
+    # And every step each robot put what its map newly held, which every teammate took in.
+    assert comm["maps"] == sum(a["steps"] for a in res["agents"]) == comm["wire"]["messages"]["map"]
+    assert not any("map" in reason for reason in comm["dropped_by_robots"]), comm["dropped_by_robots"]
 
 
 @pytest.mark.slow

@@ -80,6 +80,7 @@ class TeamKeys:
     LEADER_ASKS = "leader/ask/*"
     FINDINGS = "team/finding/*"
     TRAFFIC = "team/traffic/*"
+    MAPS = "team/map/*"
 
     @staticmethod
     def alive_agent(robot: int | str) -> str:
@@ -121,6 +122,10 @@ class TeamKeys:
     @staticmethod
     def traffic(robot: int | str) -> str:
         return f"team/traffic/{robot}"
+
+    @staticmethod
+    def map(robot: int | str) -> str:
+        return f"team/map/{robot}"
 
     @staticmethod
     def telemetry(robot: int | str) -> str:

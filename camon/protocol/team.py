@@ -177,6 +177,31 @@ class Traffic(Message):
     goal: Point | None = None
 
 
+MAP_CELLS_MAX = 400  # a patch's rows and columns: 20 m at 5 cm, more than a frame's reach (twice 6.6 m)
+GRID_MAX = 20_000  # a patch's first row and column, in 5 cm cells of the world grid: 1 km, as COORD_MAX
+
+
+class MapPatch(Message):
+    """What a robot's own map newly holds, on team/map/<robot> after each
+    frame: the window of the world's 5 cm grid that frame touched, as its
+    free floor, obstacle and wall cells (each a bit per cell, row-major,
+    packed and compressed with zlib). Teammates take into their maps the
+    cells they know nothing of (camon.robot.perception.sharing), so a robot
+    plans to the team's frontiers, not only its own. Not coordination:
+    counted as its own kind, apart from the messages that compare
+    organizations."""
+
+    max_bytes: ClassVar[int] = 64 * KB  # a frame's window, compressed: a few KB
+
+    robot: Id
+    round: Step
+    row: Annotated[int, msgspec.Meta(ge=-GRID_MAX, le=GRID_MAX)]
+    col: Annotated[int, msgspec.Meta(ge=-GRID_MAX, le=GRID_MAX)]
+    rows: Annotated[int, msgspec.Meta(ge=1, le=MAP_CELLS_MAX)]
+    cols: Annotated[int, msgspec.Meta(ge=1, le=MAP_CELLS_MAX)]
+    cells: bytes  # zlib of the packed bits: free, then obstacle, then wall
+
+
 class Telemetry(Message):
     """A robot's report on telemetry/<id>, for the dashboard and the launcher."""
 

@@ -40,6 +40,7 @@ from camon.robot.motion import (
 )
 from camon.robot.perception.mapping import SemanticMap, robots_in_view
 from camon.robot.perception.rooms import RoomSegmenter
+from camon.robot.perception.sharing import own_patch, take_in
 from camon.robot.perception.topology import Topology
 from camon.robot.rooms import RoomSearch
 from camon.robot.state import AgentParts
@@ -247,7 +248,13 @@ class Agent(AgentParts):
         self.step = obs.step
         self.pose = (obs.x, obs.y, obs.yaw)
         self._last_obs = obs
+        if self.explorer == "camon":
+            # Teammates' maps where this robot knows nothing; its own view then wins.
+            for row, col, layers in self.team.map_patches():
+                take_in(self.map, row, col, layers)
         self.map.update(obs.depth, obs.x, obs.y, obs.yaw, obs.semantic, obs.instance)
+        if self.explorer == "camon" and (patch := own_patch(self.map)) is not None:
+            self.team.tell_map(self.step, *patch)
         self.exploration._sync_collisions()
         if self.explorer == "camon":
             self._see_teammates(obs)

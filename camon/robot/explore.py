@@ -21,6 +21,7 @@ from camon.robot.motion import (
     frontier_targets,
     next_action,
 )
+from camon.robot.perception.sharing import forget_borrowed
 from camon.robot.state import AgentParts
 from camon.robot.traffic import Teammate
 from camon.robot.tuning import (
@@ -88,6 +89,7 @@ class Exploration:
         return step.action, "goto_point"
 
     def _forgive(self) -> None:
+        forget_borrowed(self.agent.map)
         self.agent._bad_frontiers.clear()
         self.agent._fails.clear()
         self.agent.done_rooms = {r.id for r in self.agent.rooms.rooms.values() if r.explored >= ROOM_DONE}

@@ -8,6 +8,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, cast
 
+import numpy as np
+
 from camon.planning import Decision, MemberContext, Option, Progress, Proposal, RobotRecord, RoomRecord
 from camon.robot.motion import (
     distance_field,
@@ -71,6 +73,12 @@ class Team(Protocol):
         """Say where this robot is and stands next (before its action goes), whether it makes way, and
         where it is heading."""
 
+    def map_patches(self) -> list[tuple[int, int, np.ndarray]]:
+        """Teammates' map patches heard since the last call: (row, col, layers)."""
+
+    def tell_map(self, step: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
+        """Say what this robot's map newly holds (camon.robot.perception.sharing)."""
+
 
 class IndependentTeam:
     """No communication: a robot decides alone with its planner."""
@@ -109,6 +117,12 @@ class IndependentTeam:
 
     def tell_traffic(self, step: int, x: float, y: float, yaw: float, path: list[tuple[float, float]],
                      yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
+        pass
+
+    def map_patches(self) -> list[tuple[int, int, np.ndarray]]:
+        return []  # no messages: its map is what it saw
+
+    def tell_map(self, step: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
         pass
 
 

@@ -6,17 +6,16 @@ only the `Team` interface; this module never touches the simulator.
 
 Everything runs on the process's one asyncio loop: the robot's loop awaits
 `decide`; the bus runs the handlers of `leader/ask/*` and `agent/<id>/ask/*`
-as tasks; claims, interrupts, traffic and teammates' liveliness are handled
-as they arrive, in their order of arrival. The leadership state machine is
-only ever called between awaits, so it needs no lock. Time comes from
-`clock` and every timing rule is the state machine's (`Timing`,
-`Consultation`): this module only moves messages.
+as tasks; claims, interrupts, traffic, map patches and liveliness are handled
+as they arrive, in order. The leadership state machine is only called
+between awaits, so it needs no lock. Time comes from `clock`, every timing
+rule is the state machine's (`Timing`, `Consultation`): this module only
+moves messages.
 
-Lockstep (the simulator's turns): `clock` counts rounds and the timing is
+Lockstep (the simulator's turns): `clock` counts rounds, the timing is
 `Timing.lockstep()`; a robot decides only in its turn, and what its decision
-makes others do (interrupts, the new leader's claim) goes out before its
-turn ends, so each robot sees the same messages before its next turn on
-every run.
+makes others do (interrupts, the new leader's claim, traffic, map patches)
+goes out before its turn ends: the same messages before each turn, every run.
 """
 
 from __future__ import annotations
@@ -56,6 +55,7 @@ from camon.robot.traffic import Teammate
 from camon.team.checks import House, ask_problem, state_problem
 from camon.team.knowledge import TeamKnowledge
 from camon.team.leadership import Leadership, Timing
+from camon.team.mapshare import MapView, SharesMaps
 from camon.team.merge import rooms_known_to, teammates
 from camon.team.organization import organization_for
 from camon.team.telemetry import TelemetryReporter
@@ -82,7 +82,7 @@ class RuntimeStats:
     foregone: int = 0  # decisions the leader could not have changed: not asked
 
 
-class TeamRuntime:
+class TeamRuntime(SharesMaps):
     """The `Team` of one robot process."""
 
     def __init__(self, bus: Bus, robot: int, goals: list[str], agents: int, organization: str = "camon",
@@ -111,6 +111,7 @@ class TeamRuntime:
         self._subs: list[Subscription[Any]] = []
         self.traffic_view = TrafficView(bus, robot, lambda: self.lead.house, clock, 2.0 if lockstep else 1.0,
                                         self.drop, lossy=not lockstep)
+        self.map_view = MapView(bus, robot, lambda: self.lead.house, self.drop, lossy=not lockstep)
         self._handles: list[Handle] = []
         # How this team decides: chosen here, once.
         self.organization = organization_for(organization, self)
@@ -137,6 +138,7 @@ class TeamRuntime:
         self.listen(bus.watch("alive/agent/*"), self._on_alive)
         self.listen(bus.subscribe(TeamKeys.SCORE, "score"), self._on_score)
         self.listen(bus.subscribe(TeamKeys.TRAFFIC, "traffic"), self.traffic_view.on_traffic)
+        self.listen(bus.subscribe(TeamKeys.MAPS, "map"), self.map_view.on_map)
         self._handles.append(bus.serve(TeamKeys.ask(self.me, "*"), self._serve_direct, "direct_ask"))
         self.organization.start()
 
@@ -202,10 +204,8 @@ class TeamRuntime:
     def unknown_rooms(self) -> list[RoomRecord]:
         """The team's rooms this robot has no alias for, as S_g holds them."""
         st = self.state
-        if st is None:
-            return []
-        mine = rooms_known_to(st, self.me)
-        return [r for r in st.rooms if r.id not in mine]
+        mine = rooms_known_to(st, self.me) if st is not None else set()
+        return [r for r in st.rooms if r.id not in mine] if st is not None else []
 
     def report_found(self, agent: Agent, category: str) -> None:
         self.know_found([category], own=True)

@@ -177,7 +177,7 @@ async def _forge_other(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         rnd = random.Random(ch.at)
         junk = [b"", b"\xc1", bytes(rnd.getrandbits(8) for _ in range(64)), b"\x93\x01\x02\x03"]
         keys_put = [TeamKeys.claim(0), TeamKeys.interrupt(0, 1), TeamKeys.telemetry(cfg.agents + 7),
-                    TeamKeys.telemetry(0), TeamKeys.finding(1)]
+                    TeamKeys.telemetry(0), TeamKeys.finding(1), TeamKeys.map(1)]
         for k in keys_put:
             for j in junk:
                 bus.put(k, j, "forged_garbage")
@@ -188,12 +188,23 @@ async def _forge_other(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         ghost = cfg.agents + 3
         bus.put(TeamKeys.finding(1), encode(Finding(robot=2, category="bed", kind="found")), "forged_garbage")
         bus.put(TeamKeys.finding(ghost), encode(Finding(robot=ghost, category="bed", kind="found")), "forged_garbage")
+        # Map patches: in robot 2's name on robot 1's key, from a ghost, and a
+        # well-formed one in robot 1's name that says a 10 m square round
+        # the house's origin is all obstacle (each robot's own view replaces it).
+        import zlib
+
+        from camon.protocol import MapPatch
+
+        wall = zlib.compress(b"\x00" * 2500 + b"\xff" * 2500 + b"\x00" * 2500)  # 200 by 100 cells, 3 layers
+        for key_robot, robot in ((1, 2), (ghost, ghost), (1, 1)):
+            bus.put(TeamKeys.map(key_robot), encode(MapPatch(robot=robot, round=ch.at, row=0, col=0, rows=100,
+                                                            cols=200, cells=wall)), "forged_garbage")
         replies = []
         for k in (TeamKeys.leader_ask(0), TeamKeys.ask(0, 1), TeamKeys.ask(1, 0)):
             for j in junk:
                 replies += [("ok" if r.ok else "error")
                             for r in await bus.request(k, j, "forged_garbage", timeout=2.0)]
-        entry["puts"] = len(keys_put) * len(junk) + 2
+        entry["puts"] = len(keys_put) * len(junk) + 5
         entry["replies"] = replies
     sys.stderr.write(f"\nchaos: {ch.action} at round {entry['round']}\n")
     return entry

@@ -149,7 +149,7 @@ def result_of(cfg, info, last, group, watch, chaos: list[dict], log_dir: str, t0
             refutations=sum(t.refutations for t in tel.values()),
             grants_taken_back=sum(t.grants_taken_back for t in tel.values()),
             foregone=sum(t.foregone for t in tel.values()),
-            traffic=sent.get("traffic", 0),
+            traffic=sent.get("traffic", 0), maps=sent.get("map", 0),
             dropped_by_robots=team_dropped,
             ask_latency_ms=_percentiles([a[1] for a in all_asks]),
             by_kind=sent, wire={"messages": wire_msgs, "bytes": wire_bytes},
@@ -243,7 +243,8 @@ def format_table(result: dict) -> str:
                   f"{'  of them remote':<14}{comm.get('remote_consultations', 0):>8d}",
                   f"{'handoffs':<14}{comm['handoffs']:>10d}", f"{'interrupts':<14}{comm['interrupts']:>10d}",
                   f"{'recoveries':<14}{comm['recoveries']:>10d}",
-                  f"{'traffic':<14}{comm.get('traffic', 0):>10d}  (poses and next steps, not in messages)"]
+                  f"{'traffic':<14}{comm.get('traffic', 0):>10d}  (poses and next steps, not in messages)",
+                  f"{'map patches':<14}{comm.get('maps', 0):>10d}  (maps' new cells, not in messages)"]
         if lat["count"]:
             lines.append(f"ask latency ms p50 {lat['p50']}  p95 {lat['p95']}  p99 {lat['p99']}")
         inv = result["invariants"]

@@ -47,6 +47,8 @@ class Comm(msgspec.Struct, kw_only=True):
     # The robots' traffic (poses and next steps, camon.team.traffic): not
     # coordination, so not in `messages`; shown beside it.
     traffic: int = 0
+    # The robots' map patches (camon.team.mapshare): not coordination either.
+    maps: int = 0
     dropped_by_robots: dict[str, int] = {}  # team messages the robots refused, by reason
     ask_latency_ms: dict[str, Any] = {}  # p50, p95, p99 and count
     by_kind: dict[str, int] = {}  # messages sent, by kind

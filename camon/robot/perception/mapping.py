@@ -85,6 +85,10 @@ class SemanticMap:
         self.obstacle = np.zeros((0, 0), bool)
         self.explored = np.zeros((0, 0), bool)
         self.wall = np.zeros((0, 0), bool)
+        # Cells taken from a teammate's map (camon.robot.perception.sharing),
+        # not seen by this robot: its own next view of one replaces it.
+        self.borrowed = np.zeros((0, 0), bool)
+        self.last_window: tuple[int, int, int, int] | None = None  # the last frame's, in the world grid
         self.category = np.zeros((len(OBJECT_CATEGORIES), 0, 0), bool)
         self.instances: dict[int, ObjectInstance] = {}
         self.frames = 0
@@ -154,6 +158,7 @@ class SemanticMap:
             return out
 
         self.obstacle, self.explored, self.wall = grown(self.obstacle), grown(self.explored), grown(self.wall)
+        self.borrowed = grown(self.borrowed)
         self.category = grown(self.category)
 
     # ------------------------------------------------------------- update
@@ -235,8 +240,16 @@ class SemanticMap:
         cv2.circle(free, (int(c_cam) - c0, int(r_cam) - r0), rad, 1, -1)
         explored = self.explored[r0:r1, c0:c1]  # a view
         before = int(explored.sum())
-        explored |= free.astype(bool)
+        seen = free.astype(bool)
+        borrowed = self.borrowed[r0:r1, c0:c1]
+        if borrowed.any():  # what it sees for itself replaces a teammate's word
+            self.obstacle[r0:r1, c0:c1] &= ~(seen & borrowed)
+            self.wall[r0:r1, c0:c1] &= ~(seen & borrowed)
+            borrowed &= ~seen
+            self.borrowed[hr, hc] = False
+        explored |= seen
         self.obstacle[hr, hc] = True
+        self.last_window = (r0 + self.origin[0], r1 + self.origin[0], c0 + self.origin[1], c1 + self.origin[1])
         # The known area's bounding box, in the fixed world grid.
         box = (int(poly[:, 1].min()) + self.origin[0], int(poly[:, 1].max()) + self.origin[0] + 1,
                int(poly[:, 0].min()) + self.origin[1], int(poly[:, 0].max()) + self.origin[1] + 1)
