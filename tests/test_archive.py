@@ -4,7 +4,15 @@ left out, the pairing by seed and a paired difference computed by hand."""
 import json
 import tarfile
 
-from camon.tools.archive import collision_ratio, episodes, interval, series, speedup_lines, step_totals
+from camon.tools.archive import (
+    collision_ratio,
+    episodes,
+    interval,
+    series,
+    size_summary,
+    speedup_lines,
+    step_totals,
+)
 
 
 def _episode(d, org, n, seed, makespan):
@@ -50,6 +58,21 @@ def test_step_totals_pool_one_organization_at_one_size():
     rs, steps, coll, mates = step_totals(eps, "camon", 3)
     assert len(rs) == 2 and steps == 200 and coll == 3.0 and mates == 1.0  # 150 + 50 steps, 2 + 1 collisions
     assert step_totals(eps, "independent", 3) == ([], 0, 0, 0)
+
+
+def test_a_size_summary_on_two_hand_made_episodes():
+    def ep(steps: dict, coll: float, mates: float, makespan: float, success: float, t_star: float) -> dict:
+        return {"steps_by_cause": steps, "metrics": {"collisions": coll, "teammate_collisions": mates,
+                                                     "makespan": makespan, "success": success, "t_star": t_star}}
+
+    eps = {("camon", 3, 1): ep({"path": 100, "turn": 50}, 2.0, 0.0, 150.0, 1.0, 40.0),
+           ("camon", 3, 2): ep({"path": 40, "yield": 10}, 1.0, 1.0, 500.0, 0.0, 60.0)}
+    line, rate = size_summary(eps, "camon", 3)
+    # 3 collisions in 200 robot-steps; makespan (150 + 500) / 2; 1 teammate collision in 200 steps.
+    assert rate == 0.015
+    assert line == ("  camon 3 robots: 2 episodes, makespan 325.0, success 0.500, T* 50.0, collisions per"
+                    " robot-step 0.01500 (3 in 200 robot-steps), teammate collisions per 1000 robot-steps 5.000")
+    assert size_summary(eps, "camon", 6) is None
 
 
 def test_the_collision_ratio_pools_the_seeds_both_sizes_ran():

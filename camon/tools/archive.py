@@ -88,3 +88,17 @@ def speedup_lines(eps: dict, org: str, sizes: tuple[int, ...] = (1, 3, 6),
         if m.get(big) and m.get(small):
             out.append(f"  makespan({big}) - {f:g} makespan({small}): {interval(m[big], m[small], f)}")
     return out
+
+
+def size_summary(eps: dict, org: str, n: int) -> tuple[str, float] | None:
+    """One organization at one team size as the criteria print it: its
+    episodes, mean makespan, success and T*, pooled collisions per
+    robot-step and teammate collisions per 1,000 robot-steps, with the
+    collision rate; None when it did not run."""
+    rs, steps, coll, mates = step_totals(eps, org, n)
+    if not rs:
+        return None
+    mean = {k: float(np.mean([r["metrics"][k] for r in rs])) for k in ("makespan", "success", "t_star")}
+    return (f"  {org} {n} robots: {len(rs)} episodes, makespan {mean['makespan']:.1f}, success {mean['success']:.3f},"
+            f" T* {mean['t_star']:.1f}, collisions per robot-step {coll / steps:.5f} ({coll:.0f} in {steps}"
+            f" robot-steps), teammate collisions per 1000 robot-steps {1000 * mates / steps:.3f}", coll / steps)

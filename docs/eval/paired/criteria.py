@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import collision_ratio, episodes, interval, series, speedup_lines, step_totals
+from camon.tools.archive import collision_ratio, episodes, interval, series, size_summary, speedup_lines
 from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
@@ -39,16 +39,12 @@ def collision_ratio_ci(eps: dict, a_n: int, b_n: int) -> str:
 def table(eps: dict, sizes: tuple[int, ...]) -> dict[int, float]:
     per_step = {}
     for n in sizes:
-        rs, steps, coll, mates = step_totals(eps, "camon", n)
-        if not rs:
+        line = size_summary(eps, "camon", n)
+        if line is None:
             print(f"  camon {n}: not run")
             continue
-        per_step[n] = coll / steps
-        print(f"  camon {n} robots: {len(rs)} episodes, makespan {np.mean([r['metrics']['makespan'] for r in rs]):.1f},"
-              f" success {np.mean([r['metrics']['success'] for r in rs]):.3f},"
-              f" T* {np.mean([r['metrics']['t_star'] for r in rs]):.1f}, collisions per robot-step"
-              f" {per_step[n]:.5f} ({coll:.0f} in {steps} robot-steps), teammate collisions per 1000 robot-steps"
-              f" {1000 * mates / steps:.3f}")
+        print(line[0])
+        per_step[n] = line[1]
     return per_step
 
 
