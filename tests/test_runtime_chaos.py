@@ -35,7 +35,9 @@ def check(res):
 
 
 def test_kill_leader_after_a_handoff(tmp_path):
-    res = run(tmp_path, "--chaos", "kill-leader@80", seed=4, goals=5)
+    # Seed 2: the lead moves at rounds 12, 37 and 44, and the team asks again after 80 (seed 4, the test's
+    # seed before robots shared their maps, has no handoff at all now).
+    res = run(tmp_path, "--chaos", "kill-leader@80", seed=2, goals=5)
     check(res)
     (ch,) = res["chaos"]
     assert "skipped" not in ch, ch
