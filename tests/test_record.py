@@ -72,7 +72,9 @@ def _without_frames(counts: dict) -> dict:
 def test_a_recorded_episode_with_a_killed_leader_reads_back_and_replays(tmp_path):
     endpoint, team = f"tcp/127.0.0.1:{free_port()}", f"rec{os.getpid()}"
     mcap_path, out = tmp_path / "ep.mcap", tmp_path / "r.json"
-    cmd = [CAMON, "run", "--agents", "3", "--seed", "4", "--goals", "5", "--max-steps", "400", "--team", team,
+    # Seed 2: the lead held by robot 0 at the kill, and a recovery after it (seed 4, before robots shared their
+    # maps, now never asks again after round 60 until round 251 and recovers nothing).
+    cmd = [CAMON, "run", "--agents", "3", "--seed", "2", "--goals", "5", "--max-steps", "400", "--team", team,
            "--chaos", "kill-leader@60", "--record", str(mcap_path), "--endpoint", endpoint, "--quiet",
            "--out", str(out), "--log-dir", str(tmp_path / "logs")]
     dash_port = free_port()
@@ -138,8 +140,8 @@ def test_a_recorded_episode_with_a_killed_leader_reads_back_and_replays(tmp_path
                 break
             time.sleep(0.5)
         check_pages(seen, res)
-        # Seek back to before the kill, paused: the first leader leads again, and is alive.
-        first = res["leaders"][0]
+        # Seek back to before the kill, paused: the leader of round 29 leads again, and the killed robot is alive.
+        first = [ld for ld in res["leaders"] if ld["round"] <= 29][-1]
         st = httpx.post(f"http://127.0.0.1:{port}/api/replay?round=30&action=pause", timeout=30).json()
         assert st["round"] == 29 and not st["playing"], st
         time.sleep(1.5)
