@@ -1,0 +1,104 @@
+"""The figures of PLAN.md from the archives beside this file:
+`python docs/eval/mapshare/criteria.py` (from the repository root, in its
+virtual environment). after.tar.xz: seeds 1200-1259 on the code with map
+sharing; before.tar.xz: the same seeds on the code before it (5d4fbcd).
+Medium houses, 4 goals, 500 steps. A run that did not happen has no
+episodes, and its part says so."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from camon.tools.archive import collision_ratio, episodes, interval, series, size_summary, speedup_lines
+
+HERE = Path(__file__).parent
+ORGS = ("camon", "broadcast", "independent")
+SEEDS = 60  # 1200-1259
+
+
+def load(name: str) -> dict:
+    eps = episodes(HERE / f"{name}.tar.xz")
+    return eps or episodes(HERE / name)
+
+
+def table(eps: dict, org: str, sizes: tuple[int, ...]) -> dict[int, float]:
+    per_step = {}
+    for n in sizes:
+        line = size_summary(eps, org, n)
+        if line is None:
+            print(f"  {org} {n}: not run")
+            continue
+        rs = [r for (o, k, _), r in eps.items() if o == org and k == n]
+        if len(rs) < SEEDS:
+            print(f"  ({org} {n}: {len(rs)} of {SEEDS} seeds, stopped: not run under the plan, for information)")
+        print(f"{line[0]}, PPL {np.mean([r['metrics']['ppl'] for r in rs]):.3f}, messages"
+              f" {np.mean([r['comm']['messages'] for r in rs]):.1f}, map patches"
+              f" {np.mean([r['comm'].get('maps', 0) for r in rs]):.0f}")
+        per_step[n] = line[1]
+    return per_step
+
+
+def after(eps: dict) -> None:
+    print("After (map sharing), seeds 1200-1259, medium houses, 4 goals, 500 steps")
+    per_step = table(eps, "camon", (1, 3, 6))
+    if 3 in per_step and 6 in per_step:
+        ratio, lo, hi, n = collision_ratio(eps, "camon", 3, 6)
+        print(f"  collisions per robot-step, 6 over 3: {ratio:.2f} [{lo:.2f}, {hi:.2f}] (n {n}, bar 1.5)")
+    print("\n".join(speedup_lines(eps, "camon")))
+    for other in ("broadcast", "independent"):
+        table(eps, other, (3, 6))
+        for n in (3, 6):
+            if series(eps, other, n, "makespan"):
+                for k in ("ppl", "makespan"):
+                    print(f"  {n} robots, camon minus {other}, {k}: "
+                          f"{interval(series(eps, 'camon', n, k), series(eps, other, n, k))}")
+    common = sorted(set(series(eps, "camon", 6, "makespan")) & set(series(eps, "broadcast", 6, "makespan")))
+    if common:
+        msgs = {o: np.mean([eps[(o, 6, s)]["comm"]["messages"] for s in common]) for o in ("camon", "broadcast")}
+        print(f"  6 robots, coordination messages camon / broadcast: {msgs['camon']:.2f} / "
+              f"{msgs['broadcast']:.2f} ({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25)")
+
+
+def before_after(new: dict, old: dict) -> None:
+    print("After minus before, paired by seed")
+    for org in ORGS:
+        for n in (1, 3, 6):
+            if series(new, org, n, "makespan") and series(old, org, n, "makespan"):
+                for k in ("makespan", "ppl", "success"):
+                    print(f"  {org} {n} robots, {k}: {interval(series(new, org, n, k), series(old, org, n, k))}")
+    print("Before, for reference")
+    table(old, "camon", (1, 3, 6))
+    print("\n".join(speedup_lines(old, "camon")))
+
+
+def lone_robot_same(new: dict, old: dict) -> None:
+    """A lone robot's patches reach nobody: its episodes should be the same
+    before and after in all but the count of patches it put (metrics,
+    finds, steps by cause, each robot's steps, path and finds)."""
+    def what(r: dict) -> tuple:
+        return (r["metrics"], r["found"], r["steps_by_cause"],
+                [(a["steps"], a["path_length"], a["found"]) for a in r["agents"]])
+    seeds = sorted(s for (o, n, s) in new if o == "camon" and n == 1 and ("camon", 1, s) in old)
+    same = sum(what(new[("camon", 1, s)]) == what(old[("camon", 1, s)]) for s in seeds)
+    print(f"A lone robot before and after: {same} of {len(seeds)} episodes the same")
+
+
+def main() -> int:
+    new, old = load("after"), load("before")
+    if not new:
+        print("after: not run")
+        return 0
+    after(new)
+    if old:
+        before_after(new, old)
+        lone_robot_same(new, old)
+    else:
+        print("before: not run")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
