@@ -8,6 +8,7 @@ from camon.tools.archive import (
     collision_ratio,
     episodes,
     interval,
+    message_ratio,
     series,
     size_summary,
     speedup_lines,
@@ -90,3 +91,14 @@ def test_the_collision_ratio_pools_the_seeds_both_sizes_ran():
     eps[("camon", 3, 2)] = ep(400, 0.0)  # now 2 in 800 at 3 robots: 0.0025, ratio 4
     ratio, lo, hi, _ = collision_ratio(eps, "camon", 3, 6)
     assert abs(ratio - 4.0) < 1e-9 and lo <= 4.0 <= hi
+
+
+def test_the_message_ratio_on_the_seeds_both_ran():
+    def ep(messages: int) -> dict:
+        return {"metrics": {"makespan": 100.0}, "comm": {"messages": messages}}
+
+    eps = {("camon", 6, 1): ep(20), ("camon", 6, 2): ep(40), ("broadcast", 6, 1): ep(100),
+           ("broadcast", 6, 2): ep(140), ("camon", 6, 3): ep(999)}  # seed 3: camon only, left out
+    # (20 + 40) / 2 = 30 against (100 + 140) / 2 = 120: 0.25.
+    assert message_ratio(eps) == "  6 robots, coordination messages camon / broadcast: 30.00 / 120.00 (0.250, bar 0.25)"
+    assert message_ratio(eps, 3) is None

@@ -102,3 +102,15 @@ def size_summary(eps: dict, org: str, n: int) -> tuple[str, float] | None:
     return (f"  {org} {n} robots: {len(rs)} episodes, makespan {mean['makespan']:.1f}, success {mean['success']:.3f},"
             f" T* {mean['t_star']:.1f}, collisions per robot-step {coll / steps:.5f} ({coll:.0f} in {steps}"
             f" robot-steps), teammate collisions per 1000 robot-steps {1000 * mates / steps:.3f}", coll / steps)
+
+
+def message_ratio(eps: dict, n: int = 6) -> str | None:
+    """Camon's mean coordination messages over broadcast's at n robots, on
+    the seeds both ran, as the criteria print it (issue 36's bar: 0.25);
+    None when they share no seed."""
+    common = sorted(set(series(eps, "camon", n, "makespan")) & set(series(eps, "broadcast", n, "makespan")))
+    if not common:
+        return None
+    msgs = {o: float(np.mean([eps[(o, n, s)]["comm"]["messages"] for s in common])) for o in ("camon", "broadcast")}
+    return (f"  {n} robots, coordination messages camon / broadcast: {msgs['camon']:.2f} / "
+            f"{msgs['broadcast']:.2f} ({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25)")

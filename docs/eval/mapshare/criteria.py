@@ -12,7 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from camon.tools.archive import collision_ratio, episodes, interval, series, size_summary, speedup_lines
+from camon.tools.archive import (
+    collision_ratio,
+    episodes,
+    interval,
+    message_ratio,
+    series,
+    size_summary,
+    speedup_lines,
+)
 
 HERE = Path(__file__).parent
 ORGS = ("camon", "broadcast", "independent")
@@ -55,11 +63,9 @@ def after(eps: dict) -> None:
                 for k in ("ppl", "makespan"):
                     print(f"  {n} robots, camon minus {other}, {k}: "
                           f"{interval(series(eps, 'camon', n, k), series(eps, other, n, k))}")
-    common = sorted(set(series(eps, "camon", 6, "makespan")) & set(series(eps, "broadcast", 6, "makespan")))
-    if common:
-        msgs = {o: np.mean([eps[(o, 6, s)]["comm"]["messages"] for s in common]) for o in ("camon", "broadcast")}
-        print(f"  6 robots, coordination messages camon / broadcast: {msgs['camon']:.2f} / "
-              f"{msgs['broadcast']:.2f} ({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25)")
+    line = message_ratio(eps)
+    if line:
+        print(line)
 
 
 def before_after(new: dict, old: dict) -> None:
