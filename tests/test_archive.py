@@ -8,6 +8,7 @@ from camon.tools.archive import (
     collision_ratio,
     episodes,
     interval,
+    large_lines,
     message_ratio,
     series,
     size_summary,
@@ -102,3 +103,17 @@ def test_the_message_ratio_on_the_seeds_both_ran():
     # (20 + 40) / 2 = 30 against (100 + 140) / 2 = 120: 0.25.
     assert message_ratio(eps) == "  6 robots, coordination messages camon / broadcast: 30.00 / 120.00 (0.250, bar 0.25)"
     assert message_ratio(eps, 3) is None
+
+
+def test_the_large_house_lines_on_hand_made_episodes():
+    def ep(makespan: float, success: float = 1.0) -> dict:
+        return {"metrics": {"makespan": makespan, "success": success}}
+
+    eps = {("camon", 2, 1): ep(600.0), ("camon", 2, 2): ep(1500.0, 0.0), ("camon", 8, 1): ep(280.0),
+           ("camon", 8, 2): ep(700.0)}
+    lines = large_lines(eps)
+    assert lines[0] == "  two robots succeed in 1 of 2 (bar: at least half)"
+    # 8 against half of 2, seed by seed: 280 - 300 = -20 and 700 - 750 = -50, mean -35.
+    assert "makespan(8) - 0.5 makespan(2): -35.0000" in lines[1] and "(n 2)" in lines[1]
+    assert len(lines) == 2  # no 4-robot runs: no step from 2 to 4 or from 4 to 8
+    assert large_lines({}) == []

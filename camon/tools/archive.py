@@ -114,3 +114,23 @@ def message_ratio(eps: dict, n: int = 6) -> str | None:
     msgs = {o: float(np.mean([eps[(o, n, s)]["comm"]["messages"] for s in common])) for o in ("camon", "broadcast")}
     return (f"  {n} robots, coordination messages camon / broadcast: {msgs['camon']:.2f} / "
             f"{msgs['broadcast']:.2f} ({msgs['camon'] / msgs['broadcast']:.3f}, bar 0.25)")
+
+
+def large_lines(eps: dict, org: str = "camon") -> list[str]:
+    """Issue 36's large-house bars as the criteria print them: two robots'
+    successes (at least half), the speed-up 8/2 with makespan(8) - 0.5
+    makespan(2), and makespan falling from 2 to 4 and from 4 to 8."""
+    m = {n: series(eps, org, n, "makespan") for n in (2, 4, 8)}
+    out = []
+    if m[2]:
+        ok = sum(eps[(org, 2, s)]["metrics"]["success"] for s in m[2])
+        out.append(f"  two robots succeed in {ok:.0f} of {len(m[2])} (bar: at least half)")
+    if m[2] and m[8]:
+        s = speedup(m[2], m[8])
+        if s is not None:
+            out.append(f"  speed-up 8/2: {s['speedup']} {s['ci95']} (n {s['n']}); "
+                       f"makespan(8) - 0.5 makespan(2): {interval(m[8], m[2], 0.5)}")
+    for a, b in ((2, 4), (4, 8)):
+        if m[a] and m[b]:
+            out.append(f"  makespan({b}) - makespan({a}): {interval(m[b], m[a])}")
+    return out

@@ -15,12 +15,12 @@ from camon.tools.archive import (
     collision_ratio,
     episodes,
     interval,
+    large_lines,
     message_ratio,
     series,
     size_summary,
     speedup_lines,
 )
-from camon.tools.scaling import speedup
 
 HERE = Path(__file__).parent
 
@@ -79,17 +79,7 @@ def large(eps: dict) -> None:
     print("Seeds 1100-1119, large houses, 8 goals, 1500 steps")
     one_task(eps, (2, 4, 8))
     table(eps, (2, 4, 8))
-    m = {n: series(eps, "camon", n, "makespan") for n in (2, 4, 8)}
-    if m[2]:
-        ok = sum(eps[("camon", 2, s)]["metrics"]["success"] for s in m[2])
-        print(f"  two robots succeed in {ok:.0f} of {len(m[2])} (bar: at least half)")
-    if m[2] and m[8]:
-        s = speedup(m[2], m[8])
-        print(f"  speed-up 8/2: {s['speedup']} {s['ci95']} (n {s['n']}); "
-              f"makespan(8) - 0.5 makespan(2): {interval(m[8], m[2], 0.5)}")
-    for a, b in ((2, 4), (4, 8)):
-        if m[a] and m[b]:
-            print(f"  makespan({b}) - makespan({a}): {interval(m[b], m[a])}")
+    print("\n".join(large_lines(eps)))
 
 
 def main() -> int:
