@@ -2,8 +2,10 @@
 `python docs/eval/mapshare/criteria.py` (from the repository root, in its
 virtual environment). after.tar.xz: seeds 1200-1259 on the code with map
 sharing; before.tar.xz: the same seeds on the code before it (5d4fbcd).
-Medium houses, 4 goals, 500 steps. A run that did not happen has no
-episodes, and its part says so."""
+Medium houses, 4 goals, 500 steps. large.tar.xz: the addendum's run 6,
+large houses, 8 goals, 1500 steps, seeds 1100-1119, paired with the same
+seeds before map sharing (../paired/large.tar.xz). A run that did not
+happen has no episodes, and its part says so."""
 
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from camon.tools.archive import (
     collision_ratio,
     episodes,
     interval,
+    large_lines,
     message_ratio,
     series,
     size_summary,
@@ -32,7 +35,7 @@ def load(name: str) -> dict:
     return eps or episodes(HERE / name)
 
 
-def table(eps: dict, org: str, sizes: tuple[int, ...]) -> dict[int, float]:
+def table(eps: dict, org: str, sizes: tuple[int, ...], seeds: int = SEEDS) -> dict[int, float]:
     per_step = {}
     for n in sizes:
         line = size_summary(eps, org, n)
@@ -40,8 +43,8 @@ def table(eps: dict, org: str, sizes: tuple[int, ...]) -> dict[int, float]:
             print(f"  {org} {n}: not run")
             continue
         rs = [r for (o, k, _), r in eps.items() if o == org and k == n]
-        if len(rs) < SEEDS:
-            print(f"  ({org} {n}: {len(rs)} of {SEEDS} seeds, stopped: not run under the plan, for information)")
+        if len(rs) < seeds:
+            print(f"  ({org} {n}: {len(rs)} of {seeds} seeds, stopped: not run under the plan, for information)")
         print(f"{line[0]}, PPL {np.mean([r['metrics']['ppl'] for r in rs]):.3f}, messages"
               f" {np.mean([r['comm']['messages'] for r in rs]):.1f}, map patches"
               f" {np.mean([r['comm'].get('maps', 0) for r in rs]):.0f}")
@@ -92,6 +95,22 @@ def lone_robot_same(new: dict, old: dict) -> None:
     print(f"A lone robot before and after: {same} of {len(seeds)} episodes the same")
 
 
+def large() -> None:
+    """The addendum's run 6: issue 36's large-house bars after, and after
+    minus before at each team size."""
+    print("Large houses, 8 goals, 1500 steps, seeds 1100-1119, after")
+    new, old = load("large"), episodes(HERE.parent / "paired" / "large.tar.xz")
+    if not new:
+        print("  not run")
+        return
+    table(new, "camon", (2, 4, 8), seeds=20)
+    print("\n".join(large_lines(new)))
+    for n in (2, 4, 8):
+        if series(new, "camon", n, "makespan") and series(old, "camon", n, "makespan"):
+            print(f"  camon {n} robots, after minus before, makespan: "
+                  f"{interval(series(new, 'camon', n, 'makespan'), series(old, 'camon', n, 'makespan'))}")
+
+
 def main() -> int:
     new, old = load("after"), load("before")
     if not new:
@@ -103,6 +122,7 @@ def main() -> int:
         lone_robot_same(new, old)
     else:
         print("before: not run")
+    large()
     return 0
 
 
