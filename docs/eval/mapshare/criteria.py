@@ -83,16 +83,17 @@ def before_after(new: dict, old: dict) -> None:
     print("\n".join(speedup_lines(old, "camon")))
 
 
-def lone_robot_same(new: dict, old: dict) -> None:
-    """A lone robot's patches reach nobody: its episodes should be the same
-    before and after in all but the count of patches it put (metrics,
-    finds, steps by cause, each robot's steps, path and finds)."""
+def same_episodes(new: dict, old: dict, org: str, n: int, label: str) -> None:
+    """A team whose patches reach nobody (a lone robot) or that puts none
+    (independent robots) should have the same episodes before and after in
+    all but the count of patches (metrics, finds, steps by cause, each
+    robot's steps, path and finds)."""
     def what(r: dict) -> tuple:
         return (r["metrics"], r["found"], r["steps_by_cause"],
                 [(a["steps"], a["path_length"], a["found"]) for a in r["agents"]])
-    seeds = sorted(s for (o, n, s) in new if o == "camon" and n == 1 and ("camon", 1, s) in old)
-    same = sum(what(new[("camon", 1, s)]) == what(old[("camon", 1, s)]) for s in seeds)
-    print(f"A lone robot before and after: {same} of {len(seeds)} episodes the same")
+    seeds = sorted(s for (o, k, s) in new if o == org and k == n and (org, n, s) in old)
+    same = sum(what(new[(org, n, s)]) == what(old[(org, n, s)]) for s in seeds)
+    print(f"{label} before and after: {same} of {len(seeds)} episodes the same")
 
 
 def large() -> None:
@@ -119,7 +120,8 @@ def main() -> int:
     after(new)
     if old:
         before_after(new, old)
-        lone_robot_same(new, old)
+        same_episodes(new, old, "camon", 1, "A lone robot")
+        same_episodes(new, old, "independent", 3, "Independent robots, 3")
     else:
         print("before: not run")
     large()
