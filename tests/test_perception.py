@@ -15,7 +15,7 @@ from camon.robot.perception.panorama import RoomViews
 from camon.robot.perception.rooms import RoomSegmenter, guess_room_type
 from camon.robot.perception.topology import Topology, skeleton_graph
 from camon.robot.perception.tour import record_tour, score_tour
-from sim_server.world import World, WorldConfig
+from sim_server.world import InvalidAction, World, WorldConfig
 from tests.helpers import on_both_cores, sweep
 
 
@@ -189,6 +189,31 @@ def test_topology_is_lazy_and_connected_per_free_region(world):
     assert topo.components() == n - 1
     node = topo.nearest_node(world.robots[0].pose.x, world.robots[0].pose.y)
     assert node is not None and topo.graph.nodes[node]["kind"] in ("end", "junction", "loop")
+
+
+def test_a_deferred_rebuild_is_the_graph_of_the_map_it_was_decided_on(world):
+    """`update` decides, the first read builds: from the map as it was at
+    `update`, even when the map has grown (and its origin moved) since."""
+    world.reset(seed=5)
+    smap = SemanticMap()
+    o = spin(world, smap)
+    now, later = Topology(), Topology()
+    assert now.update(smap) and later.update(smap)
+    now.build()
+    assert (now.built, later.built) == (1, 0)
+    origin = smap.origin
+    for dx, dy in [(s * d, 0.0) for s in (-1, 1) for d in (4.0, 3.0, 2.0)] + \
+            [(0.0, s * d) for s in (-1, 1) for d in (4.0, 3.0, 2.0)]:
+        try:  # looks around elsewhere grow the map (to the west or south: a new origin)
+            spin(world, smap, o.pose.x + dx, o.pose.y + dy)
+        except InvalidAction:
+            continue  # inside furniture or out of the house
+    assert smap.origin != origin
+    assert sorted(later.graph.nodes(data=True)) == sorted(now.graph.nodes(data=True))
+    assert sorted(later.graph.edges(data="length")) == sorted(now.graph.edges(data="length"))
+    assert (later.nav == now.nav).all() and later.built == 1
+    assert later.update(smap) and later.built == 1  # decided, not yet read
+    assert later.graph.number_of_nodes() > now.graph.number_of_nodes() and later.built == 2
 
 
 def test_room_ids_stay_stable_as_the_map_grows(world):

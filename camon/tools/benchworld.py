@@ -61,6 +61,7 @@ def bench_perception(seeds: list[int], out=sys.stderr) -> list[dict]:
                 if i % 12 == 11:  # after each panorama, as a robot does
                     t = time.perf_counter()
                     topo.update(smap, force=True)
+                    topo.build()
                     topo_ms.append((time.perf_counter() - t) * 1000)
                     t = time.perf_counter()
                     seg.update(smap)

@@ -4,7 +4,12 @@ whose edges carry their lengths. Spurs under 0.5 m are pruned.
 
 The graph is rebuilt lazily: only when the free space has changed by enough
 cells since the last build (or when asked), and only over the known part of
-the map, so a robot does not redo it every step.
+the map, so a robot does not redo it every step. A rebuild is decided at
+`update` and done at the first read of `graph` or `nav` after it, from the
+map as `update` saw it: the same graph as building it there, but most are
+never read (with shared maps the free space grows every step and the
+skeleton was a third of a robot's time at 6 robots, 224 builds in an
+84-round episode).
 """
 
 from __future__ import annotations
@@ -138,16 +143,19 @@ class Topology:
         self.radius = radius
         self.min_spur_m = min_spur_m
         self.rebuild_cells = rebuild_cells
-        self.graph = nx.Graph()  # nodes: world (x, y) rounded to the cell centre
-        self.nav = np.zeros((0, 0), bool)
+        self._graph = nx.Graph()  # nodes: world (x, y) rounded to the cell centre
+        self._nav = np.zeros((0, 0), bool)
         self.offset = (0, 0)  # the crop's array offset in the map
         self._origin = (0, 0)
         self._built_free = -1
         self._built_version = -1
-        self.builds = 0
+        self._pending: tuple[np.ndarray, np.ndarray, float, tuple[int, int]] | None = None
+        self.builds = 0  # rebuilds decided (`update` returned True)
+        self.built = 0  # rebuilds done (read before the next was decided)
 
     def update(self, smap: SemanticMap, force: bool = False) -> bool:
-        """Rebuild if the free space changed enough; True when rebuilt."""
+        """Rebuild if the free space changed enough; True when rebuilt (the
+        work is done when the graph is next read)."""
         free_cells = smap.explored_cells
         if not force and (smap.version == self._built_version or
                           abs(free_cells - self._built_free) < self.rebuild_cells):
@@ -159,24 +167,44 @@ class Topology:
         h, w = smap.shape
         r0, r1 = max(0, box[0] - m), min(h, box[1] + m)
         c0, c1 = max(0, box[2] - m), min(w, box[3] + m)
-        free = smap.free()[r0:r1, c0:c1]
-        obstacle = smap.obstacle[r0:r1, c0:c1]
-        self.nav = navigable(free, obstacle, smap.res, self.radius)
+        self._pending = (smap.free()[r0:r1, c0:c1], smap.obstacle[r0:r1, c0:c1].copy(), smap.res, smap.origin)
         self.offset = (r0, c0)
         self._origin = smap.origin
-        g = skeleton_graph(self.nav, smap.res, self.min_spur_m)
-        self.graph = nx.Graph()
-        for n, data in g.nodes(data=True):
-            self.graph.add_node(self._world(smap, n), kind=data["kind"], cell=(n[0] + r0, n[1] + c0))
-        for a, b, data in g.edges(data=True):
-            self.graph.add_edge(self._world(smap, a), self._world(smap, b), length=data["length"])
         self._built_free = free_cells
         self._built_version = smap.version
         self.builds += 1
         return True
 
-    def _world(self, smap: SemanticMap, cell: tuple[int, int]) -> tuple[float, float]:
-        x, y = smap.cell_to_world(cell[0] + self.offset[0], cell[1] + self.offset[1])
+    @property
+    def graph(self) -> nx.Graph:
+        self.build()
+        return self._graph
+
+    @property
+    def nav(self) -> np.ndarray:
+        self.build()
+        return self._nav
+
+    def build(self) -> None:
+        """Do the rebuild `update` decided, if not done yet (the first read of `graph` or `nav` does it)."""
+        if self._pending is None:
+            return
+        free, obstacle, res, origin = self._pending
+        self._pending = None
+        self._nav = navigable(free, obstacle, res, self.radius)
+        g = skeleton_graph(self._nav, res, self.min_spur_m)
+        r0, c0 = self.offset
+        self._graph = nx.Graph()
+        for n, data in g.nodes(data=True):
+            self._graph.add_node(self._world(res, origin, n), kind=data["kind"], cell=(n[0] + r0, n[1] + c0))
+        for a, b, data in g.edges(data=True):
+            self._graph.add_edge(self._world(res, origin, a), self._world(res, origin, b), length=data["length"])
+        self.built += 1
+
+    def _world(self, res: float, origin: tuple[int, int], cell: tuple[int, int]) -> tuple[float, float]:
+        """World (x, y) of a crop cell's centre, as `SemanticMap.cell_to_world` gives it for the map then."""
+        x = (np.asarray(cell[1] + self.offset[1]) + origin[1] + 0.5) * res
+        y = (np.asarray(cell[0] + self.offset[0]) + origin[0] + 0.5) * res
         return (round(float(x), 3), round(float(y), 3))
 
     def nearest_node(self, x: float, y: float) -> tuple[float, float] | None:

@@ -116,6 +116,7 @@ def score_tour(world, tour: TourResult) -> PerceptionScore:
     topo = Topology()
     t0 = time.perf_counter()
     topo.update(smap, force=True)
+    topo.build()
     topology_ms = (time.perf_counter() - t0) * 1000
     seg = RoomSegmenter()
     t0 = time.perf_counter()
