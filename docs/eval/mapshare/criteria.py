@@ -4,8 +4,10 @@ virtual environment). after.tar.xz: seeds 1200-1259 on the code with map
 sharing; before.tar.xz: the same seeds on the code before it (5d4fbcd).
 Medium houses, 4 goals, 500 steps. large.tar.xz: the addendum's run 6,
 large houses, 8 goals, 1500 steps, seeds 1100-1119, paired with the same
-seeds before map sharing (../paired/large.tar.xz). A run that did not
-happen has no episodes, and its part says so."""
+seeds before map sharing (../paired/large.tar.xz). headings.tar.xz: the
+second addendum's runs 7-9 (the teammates' headings summed), paired with
+after.tar.xz and large.tar.xz. A run that did not happen has no episodes,
+and its part says so."""
 
 from __future__ import annotations
 
@@ -112,6 +114,51 @@ def large() -> None:
                   f"{interval(series(new, 'camon', n, 'makespan'), series(old, 'camon', n, 'makespan'))}")
 
 
+def headings() -> None:
+    """The second addendum's runs 7-9: the bars with the new team episodes
+    and the lone and two-robot ones of before (with no teammate or one, the
+    cost is what it was: the runs that check it), and after minus before."""
+    new, old, big_old = load("headings"), load("after"), load("large")
+    print("Second addendum: the teammates' headings summed (runs 7-9)")
+    if not new:
+        print("  not run")
+        return
+    same_episodes(new, old, "camon", 1, "  A lone robot")
+    same_episodes(new, big_old, "camon", 2, "  Two robots, large houses,")
+    medium = {k: r for k, r in new.items() if r["config"]["house"] == "medium"}
+    large_new = {k: r for k, r in new.items() if r["config"]["house"] == "large"}
+    team = {**{k: r for k, r in old.items() if k[0] == "camon" and k[1] == 1}, **medium}
+    per_step = table(team, "camon", (1, 3, 6))
+    if 3 in per_step and 6 in per_step:
+        ratio, lo, hi, n = collision_ratio(team, "camon", 3, 6)
+        print(f"  collisions per robot-step, 6 over 3: {ratio:.2f} [{lo:.2f}, {hi:.2f}] (n {n}, bar 1.5)")
+    print("\n".join(speedup_lines(team, "camon")))
+    for org, n in (("camon", 3), ("camon", 6), ("broadcast", 6)):
+        if series(medium, org, n, "makespan"):
+            table(medium, org, (n,), seeds=SEEDS if org == "camon" else 20)
+            for k in ("makespan", "ppl", "success"):
+                print(f"  {org} {n} robots, after minus before, {k}: "
+                      f"{interval(series(medium, org, n, k), series(old, org, n, k))}")
+    # Independent robots hear no traffic, so their episodes of before stand;
+    # broadcast's change too, so camon is set against the 20 seeds of run 9.
+    for n, other, rival in ((3, "independent", old), (6, "independent", old), (6, "broadcast", medium)):
+        if series(medium, "camon", n, "makespan") and series(rival, other, n, "makespan"):
+            for k in ("ppl", "makespan"):
+                print(f"  {n} robots, camon minus {other}, {k}: "
+                      f"{interval(series(medium, 'camon', n, k), series(rival, other, n, k))}")
+    line = message_ratio(medium)
+    if line:
+        print(line)
+    if large_new:
+        both = {**{k: r for k, r in big_old.items() if k[1] == 2}, **large_new}
+        table(both, "camon", (2, 4, 8), seeds=20)
+        print("\n".join(large_lines(both)))
+        for n in (4, 8):
+            if series(large_new, "camon", n, "makespan"):
+                print(f"  camon {n} robots, large, after minus before, makespan: "
+                      f"{interval(series(large_new, 'camon', n, 'makespan'), series(big_old, 'camon', n, 'makespan'))}")
+
+
 def main() -> int:
     new, old = load("after"), load("before")
     if not new:
@@ -125,6 +172,7 @@ def main() -> int:
     else:
         print("before: not run")
     large()
+    headings()
     return 0
 
 
