@@ -45,10 +45,8 @@ def test_a_frontier_near_a_teammates_heading_costs_more_the_nearer_the_more():
     assert heading_cost((3.0, 3.0), [(3.0, 3.0)]) == HEADING_COST_M
     assert heading_cost((3.0, 3.0), [(3.0, 3.0 + HEADING_NEAR_M / 2)]) == pytest.approx(HEADING_COST_M / 2)
     assert heading_cost((0.0, 0.0), [(HEADING_NEAR_M, 0.0)]) == 0.0
-    # Every teammate's heading counts: 6 m * (1 - 7/8) + 6 m * (1 - 2/8) = 0.75 + 4.5.
-    assert heading_cost((0.0, 0.0), [(7.0, 0.0), (0.0, 2.0)]) == pytest.approx(5.25)
-    # Three teammates heading to one place cost three times what one does.
-    assert heading_cost((3.0, 3.0), [(3.0, 3.0)] * 3) == pytest.approx(3 * HEADING_COST_M)
+    # The nearest heading counts: 6 m * (1 - 2/8) = 4.5.
+    assert heading_cost((0.0, 0.0), [(7.0, 0.0), (0.0, 2.0)]) == pytest.approx(4.5)
 
 
 def test_a_kept_frontier_goes_to_the_lower_id_only():

@@ -5,9 +5,8 @@ its teammates are and where they head, as their traffic says
 it; here each robot does it for itself, in the simulator's turns, from
 the heading every teammate puts in its traffic each step:
 
-- a frontier near where teammates head costs more, the nearer the more,
-  once for each of them (`heading_cost`): the others leave that part of
-  the house to them;
+- a frontier near where a teammate heads costs more, the nearer the more
+  (`heading_cost`): the others leave that part of the house to it;
 - a frontier a teammate stands nearer to, by the way there on this robot's
   own map, costs more (`nearer_by_path`): robots that start together take
   different ways out, not the same nearest frontier;
@@ -37,15 +36,10 @@ _FROM_CELLS = 3  # a teammate's distances are measured from the free cells this 
 
 
 def heading_cost(point: tuple[float, float], headings: Sequence[tuple[float, float]]) -> float:
-    """What a frontier costs more for the teammates' headings: each adds
-    from HEADING_COST_M on the heading itself down to 0 at HEADING_NEAR_M,
-    as Burgard et al. (2005) lower a target's utility once for every robot
-    assigned near it. Summed, not the nearest one's alone: where three
-    teammates head costs three times what one does, so the more robots
-    crowd a part of the house, the farther the rest go (in seed 1005 at 6
-    robots, five of them searched the west of the house for 100 rounds; the
-    refrigerator and the oven, in the east, were found at round 260)."""
-    return sum(HEADING_COST_M * max(0.0, 1.0 - math.dist(point, h) / HEADING_NEAR_M) for h in headings)
+    """What a frontier costs more for the nearest teammate's heading: from
+    HEADING_COST_M on the heading itself down to 0 at HEADING_NEAR_M."""
+    near = min((math.dist(point, h) for h in headings), default=math.inf)
+    return HEADING_COST_M * max(0.0, 1.0 - near / HEADING_NEAR_M)
 
 
 def taken_by_lower_id(point: tuple[float, float], me: int, teammates: Sequence[Teammate]) -> bool:
