@@ -54,6 +54,16 @@ def table(eps: dict, org: str, sizes: tuple[int, ...], seeds: int = SEEDS) -> di
     return per_step
 
 
+def against(eps: dict, rivals: list[tuple[int, str, dict]]) -> None:
+    """Camon minus another organization on PPL and makespan, paired by seed:
+    for each (robots, organization, the episodes it is taken from) that ran."""
+    for n, other, rival in rivals:
+        if series(eps, "camon", n, "makespan") and series(rival, other, n, "makespan"):
+            for k in ("ppl", "makespan"):
+                print(f"  {n} robots, camon minus {other}, {k}: "
+                      f"{interval(series(eps, 'camon', n, k), series(rival, other, n, k))}")
+
+
 def after(eps: dict) -> None:
     print("After (map sharing), seeds 1200-1259, medium houses, 4 goals, 500 steps")
     per_step = table(eps, "camon", (1, 3, 6))
@@ -63,11 +73,7 @@ def after(eps: dict) -> None:
     print("\n".join(speedup_lines(eps, "camon")))
     for other in ("broadcast", "independent"):
         table(eps, other, (3, 6))
-        for n in (3, 6):
-            if series(eps, other, n, "makespan"):
-                for k in ("ppl", "makespan"):
-                    print(f"  {n} robots, camon minus {other}, {k}: "
-                          f"{interval(series(eps, 'camon', n, k), series(eps, other, n, k))}")
+        against(eps, [(n, other, eps) for n in (3, 6)])
     line = message_ratio(eps)
     if line:
         print(line)
@@ -141,11 +147,7 @@ def headings() -> None:
                       f"{interval(series(medium, org, n, k), series(old, org, n, k))}")
     # Independent robots hear no traffic, so their episodes of before stand;
     # broadcast's change too, so camon is set against the 20 seeds of run 9.
-    for n, other, rival in ((3, "independent", old), (6, "independent", old), (6, "broadcast", medium)):
-        if series(medium, "camon", n, "makespan") and series(rival, other, n, "makespan"):
-            for k in ("ppl", "makespan"):
-                print(f"  {n} robots, camon minus {other}, {k}: "
-                      f"{interval(series(medium, 'camon', n, k), series(rival, other, n, k))}")
+    against(medium, [(3, "independent", old), (6, "independent", old), (6, "broadcast", medium)])
     line = message_ratio(medium)
     if line:
         print(line)
