@@ -69,6 +69,12 @@ class DetectionNoise:
         return self.miss_rate > 0 or self.confuse_rate > 0
 
 
+def cell_centres(r, c, origin: tuple[int, int], res: float):
+    """World (x, y) of the centres of array cells (r, c) of a map with this
+    origin and resolution (`SemanticMap.cell_to_world`, for a map as it was)."""
+    return (np.asarray(c) + origin[1] + 0.5) * res, (np.asarray(r) + origin[0] + 0.5) * res
+
+
 class SemanticMap:
     """A growing grid. Cell (r, c) of the arrays covers world x in
     [x0 + c*res, x0 + (c+1)*res) and y in [y0 + r*res, ...) with x0, y0 the
@@ -118,9 +124,7 @@ class SemanticMap:
 
     def cell_to_world(self, r, c):
         """World (x, y) of cell centres."""
-        x = (np.asarray(c) + self.origin[1] + 0.5) * self.res
-        y = (np.asarray(r) + self.origin[0] + 0.5) * self.res
-        return x, y
+        return cell_centres(r, c, self.origin, self.res)
 
     def cell_key(self, r: int, c: int) -> tuple[int, int]:
         return (int(r) + self.origin[0], int(c) + self.origin[1])

@@ -22,7 +22,7 @@ import numpy as np
 from skimage.morphology import skeletonize
 
 from camon.protocol import ROBOT_RADIUS
-from camon.robot.perception.mapping import SemanticMap, cells_by_label
+from camon.robot.perception.mapping import SemanticMap, cell_centres, cells_by_label
 
 MIN_SPUR_M = 0.5
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
@@ -146,7 +146,6 @@ class Topology:
         self._graph = nx.Graph()  # nodes: world (x, y) rounded to the cell centre
         self._nav = np.zeros((0, 0), bool)
         self.offset = (0, 0)  # the crop's array offset in the map
-        self._origin = (0, 0)
         self._built_free = -1
         self._built_version = -1
         self._pending: tuple[np.ndarray, np.ndarray, float, tuple[int, int]] | None = None
@@ -169,7 +168,6 @@ class Topology:
         c0, c1 = max(0, box[2] - m), min(w, box[3] + m)
         self._pending = (smap.free()[r0:r1, c0:c1], smap.obstacle[r0:r1, c0:c1].copy(), smap.res, smap.origin)
         self.offset = (r0, c0)
-        self._origin = smap.origin
         self._built_free = free_cells
         self._built_version = smap.version
         self.builds += 1
@@ -202,9 +200,8 @@ class Topology:
         self.built += 1
 
     def _world(self, res: float, origin: tuple[int, int], cell: tuple[int, int]) -> tuple[float, float]:
-        """World (x, y) of a crop cell's centre, as `SemanticMap.cell_to_world` gives it for the map then."""
-        x = (np.asarray(cell[1] + self.offset[1]) + origin[1] + 0.5) * res
-        y = (np.asarray(cell[0] + self.offset[0]) + origin[0] + 0.5) * res
+        """World (x, y) of a crop cell's centre, in the map as it was at `update`."""
+        x, y = cell_centres(cell[0] + self.offset[0], cell[1] + self.offset[1], origin, res)
         return (round(float(x), 3), round(float(y), 3))
 
     def nearest_node(self, x: float, y: float) -> tuple[float, float] | None:
