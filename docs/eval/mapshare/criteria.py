@@ -6,8 +6,10 @@ Medium houses, 4 goals, 500 steps. large.tar.xz: the addendum's run 6,
 large houses, 8 goals, 1500 steps, seeds 1100-1119, paired with the same
 seeds before map sharing (../paired/large.tar.xz). headings.tar.xz: the
 second addendum's runs 7-9 (the teammates' headings summed), paired with
-after.tar.xz and large.tar.xz. A run that did not happen has no episodes,
-and its part says so."""
+after.tar.xz and large.tar.xz. lookahead.tar.xz: the third addendum's
+runs 10-13 (straight on when a turn gains nothing), every bar from its own
+episodes, paired with after.tar.xz and large.tar.xz. A run that did not
+happen has no episodes, and its part says so."""
 
 from __future__ import annotations
 
@@ -64,8 +66,8 @@ def against(eps: dict, rivals: list[tuple[int, str, dict]]) -> None:
                       f"{interval(series(eps, 'camon', n, k), series(rival, other, n, k))}")
 
 
-def after(eps: dict) -> None:
-    print("After (map sharing), seeds 1200-1259, medium houses, 4 goals, 500 steps")
+def after(eps: dict, title: str = "After (map sharing)") -> None:
+    print(f"{title}, seeds 1200-1259, medium houses, 4 goals, 500 steps")
     per_step = table(eps, "camon", (1, 3, 6))
     if 3 in per_step and 6 in per_step:
         ratio, lo, hi, n = collision_ratio(eps, "camon", 3, 6)
@@ -161,6 +163,47 @@ def headings() -> None:
                       f"{interval(series(large_new, 'camon', n, 'makespan'), series(big_old, 'camon', n, 'makespan'))}")
 
 
+def lookahead() -> None:
+    """The third addendum's runs 10-13 (straight on when a turn gains
+    nothing): every bar from the new episodes alone, since the change
+    reaches every robot, and after minus before for each run."""
+    new, old, big_old = load("lookahead"), load("after"), load("large")
+    print("Third addendum: straight on when a turn gains nothing (runs 10-13)")
+    if not new:
+        print("  not run")
+        return
+    medium = {k: r for k, r in new.items() if r["config"]["house"] == "medium"}
+    large_new = {k: r for k, r in new.items() if r["config"]["house"] == "large"}
+    after(medium, "  The bars after")
+    print("  After minus before, paired by seed")
+    for org in ORGS:
+        for n in (1, 3, 6):
+            if series(medium, org, n, "makespan") and series(old, org, n, "makespan"):
+                for k in ("makespan", "ppl", "success"):
+                    print(f"  {org} {n} robots, {k}: {interval(series(medium, org, n, k), series(old, org, n, k))}")
+    if large_new:
+        table(large_new, "camon", (2, 4, 8), seeds=20)
+        print("\n".join(large_lines(large_new)))
+        for n in (2, 4, 8):
+            if series(large_new, "camon", n, "makespan"):
+                print(f"  camon {n} robots, large, after minus before, makespan: "
+                      f"{interval(series(large_new, 'camon', n, 'makespan'), series(big_old, 'camon', n, 'makespan'))}")
+    else:
+        print("  large houses: not run")
+
+
+def oracle() -> None:
+    """The speed-up bars with the oracle's T* (the least makespan of a team
+    that knows where every goal is, sim_server/oracle.py) in place of the
+    makespan: what the houses allow, whatever the robots do."""
+    med, big = load("after"), load("large")
+    print("The bars on the oracle's T* (the same seeds and houses)")
+    for eps, a, b, f in ((med, 3, 1, 0.55), (med, 6, 3, 0.8), (big, 8, 2, 0.5)):
+        if series(eps, "camon", a, "t_star") and series(eps, "camon", b, "t_star"):
+            print(f"  T*({a}) - {f} T*({b}): "
+                  f"{interval(series(eps, 'camon', a, 't_star'), series(eps, 'camon', b, 't_star'), f)}")
+
+
 def main() -> int:
     new, old = load("after"), load("before")
     if not new:
@@ -175,6 +218,8 @@ def main() -> int:
         print("before: not run")
     large()
     headings()
+    lookahead()
+    oracle()
     return 0
 
 
