@@ -21,7 +21,6 @@ from camon.robot.motion import (
     midterm_goal,
     nearest_room_point,
     next_action,
-    straight_on,
 )
 from camon.robot.perception.mapping import SemanticMap
 from camon.robot.team_link import Assignment, IndependentTeam
@@ -66,30 +65,6 @@ def test_next_action_turns_then_goes():
     assert next_action(g, d, x, y, math.radians(15)).action == "forward"
     gx, gy = g.world(10, 18)
     assert next_action(g, d, gx, gy, 0.0).reached
-
-
-@pytest.mark.parametrize("off_deg, forward", [(20, True), (28, True), (50, False), (-50, False)])
-def test_a_heading_a_little_off_the_path_goes_straight_on(off_deg, forward):
-    # Goal far to the east; the robot faces off_deg from it. Four steps
-    # straight on gain 4 cos(off) of a step; a turn then three gain 3
-    # cos(off - 30): straight on wins up to about 40 degrees.
-    g = grid_of(["." * 80] * 40)
-    goal = np.zeros_like(g.traversable)
-    goal[20, 78] = True
-    d = distance_field(g.traversable, goal, g.res)
-    x, y = g.world(20, 5)
-    yaw = math.radians(off_deg)
-    assert straight_on(g, d, x, y, yaw, 4) is forward
-    assert next_action(g, d, x, y, yaw).action == ("forward" if forward else "right" if off_deg > 0 else "left")
-
-
-def test_straight_on_never_walks_into_a_wall():
-    g = grid_of(["." * 30] * 10 + ["...." + "#" * 16 + "." * 10] + ["." * 30] * 10)
-    goal = np.zeros_like(g.traversable)
-    goal[10, 28] = True
-    d = distance_field(g.traversable, goal, g.res)
-    x, y = g.world(8, 6)  # just below the wall, which straight on (20 degrees up) would hit within a metre
-    assert not straight_on(g, d, x, y, math.radians(20), 4)
 
 
 def test_next_action_unreachable():

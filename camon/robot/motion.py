@@ -27,7 +27,6 @@ CLEARANCE = 0.04  # kept free around the robot's body on top of its radius
 FORWARD_M = 0.25
 TURN_RAD = math.radians(30.0)
 HEADING_TOLERANCE = math.radians(16.0)  # a little over half a turn: never see-saw
-LOOKAHEAD_STEPS = 4  # further off than that, straight on still wins if it leaves less to go after this many steps
 POOL = 2  # map cells per planning cell along each axis
 MARGIN_M = 1.5  # planning reaches this far beyond the known area
 
@@ -218,28 +217,6 @@ class Step:
     then: list[str] | None = None  # actions committed to after this one
 
 
-def _after(grid: PlanGrid, dist: np.ndarray, x: float, y: float, yaw: float, forwards: int) -> float:
-    """What is left to go (the field's value) after `forwards` steps straight
-    on from (x, y); inf if one of them is not free."""
-    for _ in range(forwards):
-        if not forward_free(grid, x, y, yaw):
-            return math.inf
-        x, y = x + FORWARD_M * math.cos(yaw), y + FORWARD_M * math.sin(yaw)
-    r, c = grid.cell(x, y)
-    return float(dist[r, c]) if grid.inside(r, c) else math.inf
-
-
-def straight_on(grid: PlanGrid, dist: np.ndarray, x: float, y: float, yaw: float, horizon: int) -> bool:
-    """Whether `horizon` steps straight on leave less to go than a turn or
-    two each way and the rest of the steps forward: a 30-degree turn costs
-    a whole step, and a heading a little off the path's still gains most
-    of a step each step."""
-    ahead = _after(grid, dist, x, y, yaw, horizon)
-    if not math.isfinite(ahead):
-        return False
-    return all(ahead < _after(grid, dist, x, y, yaw + k * TURN_RAD, horizon - abs(k)) for k in (1, -1, 2, -2))
-
-
 def next_action(grid: PlanGrid, dist: np.ndarray, x: float, y: float, yaw: float, tolerance_m: float = 0.2) -> Step:
     """The next discrete action along the FMM path to the goal of `dist`."""
     r, c = grid.cell(x, y)
@@ -268,7 +245,7 @@ def next_action(grid: PlanGrid, dist: np.ndarray, x: float, y: float, yaw: float
             break
     heading = math.atan2(ty - y, tx - x)
     turn = turn_towards(yaw, heading)
-    if turn is not None and not straight_on(grid, dist, x, y, yaw, LOOKAHEAD_STEPS):
+    if turn is not None:
         return Step(turn, distance=here)
     if not forward_free(grid, x, y, yaw):
         # The straight step clips a corner of the path: turn to the nearest
