@@ -81,13 +81,18 @@ def after(eps: dict, title: str = "After (map sharing)") -> None:
         print(line)
 
 
-def before_after(new: dict, old: dict) -> None:
-    print("After minus before, paired by seed")
+def each_org(new: dict, old: dict) -> None:
+    """After minus before for every organization and team size both ran."""
     for org in ORGS:
         for n in (1, 3, 6):
             if series(new, org, n, "makespan") and series(old, org, n, "makespan"):
                 for k in ("makespan", "ppl", "success"):
                     print(f"  {org} {n} robots, {k}: {interval(series(new, org, n, k), series(old, org, n, k))}")
+
+
+def before_after(new: dict, old: dict) -> None:
+    print("After minus before, paired by seed")
+    each_org(new, old)
     print("Before, for reference")
     table(old, "camon", (1, 3, 6))
     print("\n".join(speedup_lines(old, "camon")))
@@ -176,11 +181,7 @@ def lookahead() -> None:
     large_new = {k: r for k, r in new.items() if r["config"]["house"] == "large"}
     after(medium, "  The bars after")
     print("  After minus before, paired by seed")
-    for org in ORGS:
-        for n in (1, 3, 6):
-            if series(medium, org, n, "makespan") and series(old, org, n, "makespan"):
-                for k in ("makespan", "ppl", "success"):
-                    print(f"  {org} {n} robots, {k}: {interval(series(medium, org, n, k), series(old, org, n, k))}")
+    each_org(medium, old)
     if large_new:
         table(large_new, "camon", (2, 4, 8), seeds=20)
         print("\n".join(large_lines(large_new)))
