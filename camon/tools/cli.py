@@ -83,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "machines)")
     ev.add_argument("--fresh-processes", action="store_true",
                     help="start a simulator and robots for every episode (default: a team's processes are kept "
-                         "for up to 10 seeds, each episode a reset over Zenoh; the same results, less start-up)")
+                         "for up to 10 seeds, each episode a reset over Zenoh; with --in-process --jobs N, a "
+                         "worker process is kept for each job; the same results, less start-up)")
     ev.add_argument("--in-process", action="store_true",
                     help="each team episode as one process over an in-process bus (`camon run --in-process`): "
                          "the same results as real runs, a little faster")

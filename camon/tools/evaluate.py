@@ -12,6 +12,7 @@ logs go to DIR/logs/<name>/ and stay there only when it failed (or with
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -32,23 +33,27 @@ from camon.tools.evaltable import (  # noqa: F401 - the table's functions are ca
     write_atomic,
     write_table,
 )
+from camon.tools.executor import Workers
 
 
-def _run_one(cfg: EvalConfig, row: str, n: int, seed: int, stop: threading.Event) -> dict:
+def _run_one(cfg: EvalConfig, row: str, n: int, seed: int, stop: threading.Event,
+             workers: Workers | None = None) -> dict:
     from camon.tools.executor import isolated
     from camon.tools.launcher import run_episode, run_in_process
     from camon.tools.solo import greedy_row
 
     # A row is an organization, or the greedy explorer's row. Several jobs at
-    # once need a process each to use the cores; one job is a call.
+    # once need a process each to use the cores (a kept worker's, where the
+    # caller keeps them); one job is a call.
+    child = workers.run if workers is not None else isolated
     if row == GREEDY:
         if cfg.jobs > 1:
-            return isolated("greedy", {"seed": seed, "agents": n, "goals": cfg.goals, "max_steps": cfg.max_steps,
-                                       "house": cfg.house}, stop)
+            return child("greedy", {"seed": seed, "agents": n, "goals": cfg.goals, "max_steps": cfg.max_steps,
+                                    "house": cfg.house}, stop)
         return greedy_row(seed=seed, agents=n, goals=cfg.goals, max_steps=cfg.max_steps, house=cfg.house)
     run = _run_config(cfg, row, n, seed)
     if cfg.in_process:
-        return isolated("team", asdict(run), stop) if cfg.jobs > 1 else run_in_process(run, progress=False, stop=stop)
+        return child("team", asdict(run), stop) if cfg.jobs > 1 else run_in_process(run, progress=False, stop=stop)
     return run_episode(run, progress=False, stop=stop)
 
 
@@ -263,9 +268,13 @@ def _run_concurrently(cfg: EvalConfig, todo: list[tuple[str, int, int]], runner,
                 f(*a)
         return call
 
-    with ThreadPoolExecutor(max_workers=cfg.jobs, thread_name_prefix="episode") as pool:
+    batches = _batches(cfg, todo, runner)
+    workers = Workers()
+    if runner is _run_one and cfg.keep_processes:  # a worker kept by each thread for all its episodes
+        runner = functools.partial(_run_one, workers=workers)
+    with workers, ThreadPoolExecutor(max_workers=cfg.jobs, thread_name_prefix="episode") as pool:
         futures = [pool.submit(_run_batch, cfg, b, runner, locked(on_result), locked(on_error), stop)
-                   for b in _batches(cfg, todo, runner)]
+                   for b in batches]
         pending = set(futures)
         while pending:
             _, pending = wait(pending, timeout=0.5)
