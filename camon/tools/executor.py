@@ -226,6 +226,7 @@ def _serve() -> int:
     signal.signal(signal.SIGTERM, handler)
     for line in sys.stdin:
         busy[0] = True
+        reply: dict[str, object]
         try:
             request = json.loads(line)
             reply = {"result": _episode(request["what"], request["config"], stop)}
