@@ -112,3 +112,11 @@ def test_eval_with_jobs_keeps_a_worker_a_job_and_gets_the_same_episodes(tmp_path
         name = f"camon-2r-seed{seed}.json"
         a, b = (json.loads((d / "episodes" / name).read_text()) for d in (kept, fresh))
         assert differences(exact_episode_of(a), exact_episode_of(b)) == []
+
+
+@pytest.mark.slow
+def test_a_kept_worker_runs_the_greedy_row_as_a_child_does():
+    stop, config = threading.Event(), {"seed": 1, "agents": 2, "goals": 2, "max_steps": 40, "house": "small"}
+    with Workers() as workers:
+        kept = workers.run("greedy", config, stop)
+    assert kept["metrics"] == isolated("greedy", config, stop)["metrics"]
