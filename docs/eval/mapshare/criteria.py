@@ -8,8 +8,10 @@ seeds before map sharing (../paired/large.tar.xz). headings.tar.xz: the
 second addendum's runs 7-9 (the teammates' headings summed), paired with
 after.tar.xz and large.tar.xz. lookahead.tar.xz: the third addendum's
 runs 10-13 (straight on when a turn gains nothing), every bar from its own
-episodes, paired with after.tar.xz and large.tar.xz. A run that did not
-happen has no episodes, and its part says so."""
+episodes, paired with after.tar.xz and large.tar.xz. fixedleader.tar.xz
+and fixedleader_before.tar.xz: the fourth addendum's runs 14-17, the fixed
+leader after and before map sharing. A run that did not happen has no
+episodes, and its part says so."""
 
 from __future__ import annotations
 
@@ -193,6 +195,37 @@ def lookahead() -> None:
         print("  large houses: not run")
 
 
+def fixed_leader() -> None:
+    """The fourth addendum's runs 14-17: the fixed leader after minus before
+    map sharing (the 'no organization gets worse' bar), and against camon's
+    episodes of after.tar.xz on the same seeds, for information."""
+    new, old, camon = load("fixedleader"), load("fixedleader_before"), load("after")
+    print("Fourth addendum: fixed-leader before and after (runs 14-17)")
+    if not new and not old:
+        print("  not run")
+        return
+    for eps, when in ((new, "after"), (old, "before")):
+        for n in (3, 6):
+            if not series(eps, "fixed-leader", n, "makespan"):
+                print(f"  fixed-leader {n} robots, {when}: not run")
+                continue
+            rs = [r for (o, k, _), r in eps.items() if o == "fixed-leader" and k == n]
+            print(f"  fixed-leader {n} robots, {when}: {len(rs)} episodes, makespan "
+                  f"{np.mean([r['metrics']['makespan'] for r in rs]):.1f}, success "
+                  f"{np.mean([r['metrics']['success'] for r in rs]):.3f}, PPL "
+                  f"{np.mean([r['metrics']['ppl'] for r in rs]):.3f}, messages "
+                  f"{np.mean([r['comm']['messages'] for r in rs]):.1f}")
+    for n in (3, 6):
+        if series(new, "fixed-leader", n, "makespan") and series(old, "fixed-leader", n, "makespan"):
+            for k in ("makespan", "ppl", "success"):
+                print(f"  fixed-leader {n} robots, after minus before, {k}: "
+                      f"{interval(series(new, 'fixed-leader', n, k), series(old, 'fixed-leader', n, k))}")
+        if series(new, "fixed-leader", n, "makespan"):
+            for k in ("makespan", "ppl"):
+                print(f"  {n} robots, camon minus fixed-leader, {k}: "
+                      f"{interval(series(camon, 'camon', n, k), series(new, 'fixed-leader', n, k))}")
+
+
 def oracle() -> None:
     """The speed-up bars with the oracle's T* (the least makespan of a team
     that knows where every goal is, sim_server/oracle.py) in place of the
@@ -220,6 +253,7 @@ def main() -> int:
     large()
     headings()
     lookahead()
+    fixed_leader()
     oracle()
     return 0
 
