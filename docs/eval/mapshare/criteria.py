@@ -10,8 +10,9 @@ after.tar.xz and large.tar.xz. lookahead.tar.xz: the third addendum's
 runs 10-13 (straight on when a turn gains nothing), every bar from its own
 episodes, paired with after.tar.xz and large.tar.xz. fixedleader.tar.xz
 and fixedleader_before.tar.xz: the fourth addendum's runs 14-17, the fixed
-leader after and before map sharing. A run that did not happen has no
-episodes, and its part says so."""
+leader after and before map sharing. power31.tar.xz: the fifth addendum's
+runs 18-19, camon at 1 and 3 robots on seeds 1300-1539. A run that did not
+happen has no episodes, and its part says so."""
 
 from __future__ import annotations
 
@@ -226,6 +227,18 @@ def fixed_leader() -> None:
                       f"{interval(series(camon, 'camon', n, k), series(new, 'fixed-leader', n, k))}")
 
 
+def power31() -> None:
+    """The fifth addendum's runs 18-19: the 3/1 speed-up bar on 240 new
+    seeds, the code unchanged."""
+    eps = load("power31")
+    print("Fifth addendum: the speed-up 3/1 on seeds 1300-1539 (runs 18-19)")
+    if not eps:
+        print("  not run")
+        return
+    table(eps, "camon", (1, 3), seeds=240)
+    print("\n".join(speedup_lines(eps, "camon", (1, 3), ((3, 1, 0.55),))))
+
+
 def oracle() -> None:
     """The speed-up bars with the oracle's T* (the least makespan of a team
     that knows where every goal is, sim_server/oracle.py) in place of the
@@ -254,6 +267,7 @@ def main() -> int:
     headings()
     lookahead()
     fixed_leader()
+    power31()
     oracle()
     return 0
 
