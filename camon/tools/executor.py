@@ -38,18 +38,14 @@ def child_result(argv: list[str], stop: threading.Event) -> dict:
     SIGTERM to it when `stop` is set (SIGKILL 10 s later). RunError when it
     fails or is stopped."""
     child = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
-    asked_at = None
+    asked_at: float | None = None
     try:
         while True:
             try:  # reading all along: a result larger than the pipe's buffer must not block the child
                 stdout, _ = child.communicate(timeout=0.2)
                 break
             except subprocess.TimeoutExpired:
-                if stop.is_set() and asked_at is None:
-                    child.terminate()  # it ends its episode and exits 130
-                    asked_at = time.monotonic()
-                elif asked_at is not None and time.monotonic() - asked_at > 10.0:
-                    child.kill()
+                asked_at = _stop_child(child, stop, asked_at)
     finally:
         if child.poll() is None:
             child.kill()
@@ -67,6 +63,17 @@ def child_result(argv: list[str], stop: threading.Event) -> dict:
 
 EPISODES_PER_WORKER = 40  # then a new one: whatever a long-lived process gathers is bounded
 KILL_AFTER_S = 10.0
+
+
+def _stop_child(child: subprocess.Popen, stop: threading.Event, asked_at: float | None) -> float | None:
+    """Once `stop` is set, SIGTERM to the child (it ends its episode and
+    exits 130), SIGKILL KILL_AFTER_S later; when it was asked, for the next call."""
+    if stop.is_set() and asked_at is None:
+        child.terminate()
+        return time.monotonic()
+    if asked_at is not None and time.monotonic() - asked_at > KILL_AFTER_S:
+        child.kill()
+    return asked_at
 
 
 class Worker:
@@ -127,16 +134,12 @@ class Worker:
         """The child's next line (None at its end), read all along so that a
         large result never blocks it; SIGTERM when `stop` is set, SIGKILL
         KILL_AFTER_S later."""
-        asked_at = None
+        asked_at: float | None = None
         while True:
             try:
                 return self._lines.get(timeout=0.2)
             except queue.Empty:
-                if stop.is_set() and asked_at is None:
-                    child.terminate()  # it ends its episode, replies and exits 130
-                    asked_at = time.monotonic()
-                elif asked_at is not None and time.monotonic() - asked_at > KILL_AFTER_S:
-                    child.kill()
+                asked_at = _stop_child(child, stop, asked_at)
 
     def close(self) -> None:
         """End the child: its stdin closed is its cue to exit; SIGKILL when it
