@@ -11,8 +11,10 @@ runs 10-13 (straight on when a turn gains nothing), every bar from its own
 episodes, paired with after.tar.xz and large.tar.xz. fixedleader.tar.xz
 and fixedleader_before.tar.xz: the fourth addendum's runs 14-17, the fixed
 leader after and before map sharing. power31.tar.xz: the fifth addendum's
-runs 18-19, camon at 1 and 3 robots on seeds 1300-1539. A run that did not
-happen has no episodes, and its part says so."""
+runs 18-19, camon at 1 and 3 robots on seeds 1300-1539. midterm.tar.xz:
+the sixth addendum's runs 20-21 (no mid-term waypoint behind the robot),
+camon and broadcast paired with after.tar.xz. A run that did not happen
+has no episodes, and its part says so."""
 
 from __future__ import annotations
 
@@ -239,6 +241,22 @@ def power31() -> None:
     print("\n".join(speedup_lines(eps, "camon", (1, 3), ((3, 1, 0.55),))))
 
 
+def midterm() -> None:
+    """The sixth addendum's runs 20-21 (no mid-term waypoint behind the
+    robot): the bars these runs measure, from their own episodes, and after
+    minus before for each run. Independent robots and the large houses were
+    not part of the test."""
+    new, old = load("midterm"), load("after")
+    print("Sixth addendum: no mid-term waypoint behind the robot (runs 20-21)")
+    if not new:
+        print("  not run")
+        return
+    after(new, "  The bars after")
+    print("  After minus before, paired by seed")
+    each_org(new, old)
+    print("  independent robots, large houses: not run")
+
+
 def oracle() -> None:
     """The speed-up bars with the oracle's T* (the least makespan of a team
     that knows where every goal is, sim_server/oracle.py) in place of the
@@ -268,6 +286,7 @@ def main() -> int:
     lookahead()
     fixed_leader()
     power31()
+    midterm()
     oracle()
     return 0
 
