@@ -153,13 +153,6 @@ def test_nearest_room_point_and_midterm_goal():
     # Dijkstra: the first waypoint 0.6 m or more along the way.
     assert midterm_goal(g, 0.1, 0.0, (3.2, 0.5)) == (1.5, 0.0)
     assert midterm_goal(g, 1.4, 0.0, (3.2, 0.5)) == (3.2, 0.5)
-    # Past the nearest waypoint along its next edge: that one is behind, not a goal.
-    assert midterm_goal(g, 0.65, 0.0, (3.2, 0.5)) == (1.5, 0.0)
-    # ... the same waypoint, on the way to a target the other way.
-    assert midterm_goal(g, 0.65, 0.0, (-2.0, 0.0)) == (0.0, 0.0)
-    # ... and beside it, not yet past it: it stays the way.
-    g.add_edge((0.0, 0.0), (0.0, 2.0), length=2.0)
-    assert midterm_goal(g, -0.7, 0.0, (0.0, 2.0)) == (0.0, 0.0)
     # No graph: the target itself.
     assert midterm_goal(nx.Graph(), 0.0, 0.0, (3.0, 0.0)) == (3.0, 0.0)
 

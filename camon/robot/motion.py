@@ -289,15 +289,8 @@ def nearest_room_point(graph: nx.Graph, labels: np.ndarray, room_id: int, smap: 
 def midterm_goal(graph: nx.Graph, x: float, y: float, target: tuple[float, float],
                  min_ahead_m: float = 0.6) -> tuple[float, float]:
     """Dijkstra along the waypoint graph from the node nearest the robot to the
-    node nearest the target; the first waypoint at least `min_ahead_m` away,
-    of those the robot is not already past, is the mid-term goal. Without a
-    path on the graph, the target itself.
-
-    The robot is past a waypoint when it stands beyond it along the path's
-    next edge. The nearest node is often behind a robot that has just
-    walked on from it: aimed at, it turned the robot round, and once it was
-    reached the next waypoint turned it round again (seed 1001 at 6 robots:
-    12 turns and 6 steps to come back where it was)."""
+    node nearest the target; the first waypoint at least `min_ahead_m` away is
+    the mid-term goal. Without a path on the graph, the target itself."""
     if graph.number_of_nodes() == 0:
         return target
     start = min(graph.nodes, key=lambda n: (n[0] - x) ** 2 + (n[1] - y) ** 2)
@@ -308,17 +301,10 @@ def midterm_goal(graph: nx.Graph, x: float, y: float, target: tuple[float, float
         path = nx.dijkstra_path(graph, start, end, weight="length")
     except nx.NetworkXNoPath:
         return target
-    while len(path) >= 2 and _past(path[0], path[1], x, y):
-        path = path[1:]
     for node in path:
         if math.dist(node, (x, y)) >= min_ahead_m:
             return node
     return target
-
-
-def _past(a: tuple[float, float], b: tuple[float, float], x: float, y: float) -> bool:
-    """The point (x, y) lies beyond waypoint a in the direction of the next one, b."""
-    return (x - a[0]) * (b[0] - a[0]) + (y - a[1]) * (b[1] - a[1]) > 0.0
 
 
 def frontier_cells(smap: SemanticMap) -> np.ndarray:
