@@ -2,7 +2,8 @@
 127.0.0.1, plain TCP, no access control): claims with an overflowing epoch,
 for a ghost and for a live robot that never claimed, an ask in a live
 robot's name, a last observation far in the future on a robot's key, and
-map patches from the wrong party or walling off a corner of the house.
+map patches from the wrong party or walling off a corner of the house (refuted
+by the robot whose name it bears).
 No robot exits, the episode completes, the drops are counted, the forged
 claim for a live robot is refuted, and the invariants hold."""
 
@@ -61,3 +62,8 @@ def test_forged_claims_and_asks_change_nothing_that_matters(tmp_path):
     # And map patches that are garbage, in another robot's name, or from a ghost.
     assert dropped.get("malformed_map", 0) >= 4 and dropped.get("map_not_from_sender", 0) >= 3, dropped
     assert dropped.get("map_out_of_house", 0) >= 3, dropped
+    # The well-formed patch in robot 1's name (a 10 m square of obstacles) is heard by robot 1 as one it
+    # never put, and refuted on the wire with its own cells there, which its teammates take.
+    assert dropped.get("map_forged", 0) == 1, dropped
+    assert comm["wire"]["messages"].get("unmap", 0) >= 1, comm["wire"]
+    assert not any("unmap" in k for k in dropped), dropped

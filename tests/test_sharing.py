@@ -2,18 +2,28 @@
 robot's own patch, what a teammate takes in and what it leaves alone, its
 own view winning over a teammate's word, and what a receiver refuses."""
 
+import asyncio
 import zlib
 from types import SimpleNamespace
 
 import numpy as np
 
 from camon.bus import Sample
-from camon.protocol import MapPatch, encode
+from camon.bus.local import LocalBus
+from camon.protocol import MapPatch, MapRefutation, TeamKeys, encode
 from camon.robot.motion import frontier_cells
 from camon.robot.perception.mapping import SemanticMap
-from camon.robot.perception.sharing import LAYERS, forget_borrowed, own_patch, take_in, unpack
+from camon.robot.perception.sharing import (
+    LAYERS,
+    forget_borrowed,
+    forget_lent,
+    own_cells,
+    own_patch,
+    take_in,
+    unpack,
+)
 from camon.team.checks import House
-from camon.team.mapshare import PENDING_MAX, MapView
+from camon.team.mapshare import PENDING_MAX, REFUTE_MAX, MapView
 
 WALL_AHEAD = np.full((240, 320), 2.0, np.float32)  # a wall 2 m ahead across the whole view
 
@@ -121,8 +131,8 @@ def _patch_sample(robot: int, key_robot: int | None = None, row: int = 20, col: 
 def test_what_a_robot_takes_from_the_wire():
     view, drops, put = _view()
     view.on_map(_patch_sample(1))
-    [(row, col, layers)] = view.take()
-    assert (row, col, layers.shape) == (20, 20, (LAYERS, 4, 4)) and layers.all()
+    [(robot, row, col, layers, refutes)] = view.take()
+    assert (robot, row, col, layers.shape, refutes) == (1, 20, 20, (LAYERS, 4, 4), False) and layers.all()
     assert view.take() == []  # each patch once
     view.on_map(_patch_sample(2, key_robot=1))  # in another's name
     view.on_map(_patch_sample(1, row=-2000))  # 100 m off the house
@@ -157,3 +167,120 @@ def test_a_robot_with_nothing_left_forgets_what_teammates_said():
     assert forget_borrowed(me) == 80 * 40
     assert np.array_equal(me.known(), known) and me.explored_cells == explored_cells and not me.borrowed.any()
     assert forget_borrowed(me) == 0
+
+
+def _wall_east(me: SemanticMap, rows: int = 40, cols: int = 4, east_m: float = 1.0) -> tuple[int, int, np.ndarray]:
+    """A forged patch: a band of obstacles east of the robot, where it has not looked."""
+    r, c = (int(v) for v in me.world_to_cell(east_m, -1.0))
+    layers = np.zeros((LAYERS, rows, cols), bool)
+    layers[1] = True
+    return r + me.origin[0], c + me.origin[1], layers
+
+
+def test_a_forgery_in_a_robots_name_is_owed_a_refutation_once_a_window():
+    view, drops, put = _view(me=0)
+    view.on_map(_patch_sample(0))  # ours, never put by us
+    view.on_map(_patch_sample(0))  # the same window again
+    view.on_map(_patch_sample(0, row=30))
+    assert drops == ["map_forged"] * 3
+    assert view.forged() == [(20, 20, 4, 4), (30, 20, 4, 4)] and view.forged() == []
+    view.refute(5, 20, 20, 4, 4, zlib.compress(bytes(6)))
+    [(key, mine, kind)] = put
+    assert key == "team/unmap/0" and kind == "map" and view.refuted == 1
+    view.on_unmap(Sample("team/unmap/0", mine))  # our own, back from the bus: nothing owed
+    assert view.forged() == [] and len(drops) == 3
+    # A refutation in our name we never put is answered like a forged patch.
+    forged = MapRefutation(robot=0, round=5, row=40, col=40, rows=2, cols=2, cells=zlib.compress(bytes(2)))
+    view.on_unmap(Sample("team/unmap/0", encode(forged)))
+    assert drops[-1] == "unmap_forged" and view.forged() == [(40, 40, 2, 2)]
+    # A flood of forgeries is answered a few windows a step, not one put each.
+    for k in range(3 * REFUTE_MAX):
+        view.on_map(_patch_sample(0, row=k))
+    assert len(view.forged()) == REFUTE_MAX and len(view.forged()) == REFUTE_MAX
+    # Refutations from the wrong party are dropped like patches.
+    view.on_unmap(Sample("team/unmap/1", encode(MapRefutation(robot=2, round=1, row=0, col=0, rows=1, cols=1,
+                                                             cells=zlib.compress(bytes(1))))))
+    view.on_unmap(Sample("team/unmap/1", b"\x93garbage"))
+    assert drops[-2:] == ["unmap_not_from_sender", "malformed_unmap"], drops
+    # A teammate's refutation is heard as one.
+    view.on_unmap(Sample("team/unmap/1", encode(MapRefutation(robot=1, round=1, row=20, col=20, rows=4, cols=4,
+                                                             cells=zlib.compress(np.packbits(np.zeros(48, bool))
+                                                                                 .tobytes())))))
+    [heard] = view.take()
+    assert heard.refutes and heard.robot == 1 and not heard.layers.any()
+
+
+def test_a_refutation_forgets_what_that_robot_lent_in_the_window_and_nothing_else():
+    me = _seen(0.0, 0.0, np.pi)
+    known, explored_cells = me.known().copy(), me.explored_cells
+    row, col, wall = _wall_east(me)
+    assert take_in(me, row, col, wall, lender=1) > 0  # forged in robot 1's name
+    other = np.zeros((LAYERS, 40, 4), bool)
+    other[0] = True
+    assert take_in(me, row, col + 4, other, lender=2) > 0  # robot 2's word beside it, overlapping the window
+    lent2 = me.borrowed.copy()
+    assert forget_lent(me, 2, row - 1000, col, 10, 10) == 0  # a window off the map
+    assert forget_lent(me, 1, row, col, 40, 8) == 40 * 4  # robot 1's cells only
+    o = me.origin
+    sl = (slice(row - o[0], row - o[0] + 40), slice(col + 4 - o[1], col + 8 - o[1]))
+    assert me.borrowed[sl].all() and me.free()[sl].all()  # robot 2's stand
+    assert not (me.borrowed & (me.lender == 1 + 1)).any()  # (a lender is its id + 1)
+    assert np.array_equal(me.borrowed, lent2 & (me.lender == 2 + 1))
+    assert np.array_equal(me.known() & ~me.borrowed, known)  # its own view untouched
+    assert me.explored_cells == explored_cells + 40 * 4
+
+
+def test_own_cells_of_a_window_beyond_the_map_are_unknown_there():
+    m = _seen()
+    row, col, rows, cols, cells = own_patch(m)
+    assert own_cells(m, row, col, rows, cols) == cells  # the last frame's window: its patch
+    wide = unpack(rows + 20, cols + 20, own_cells(m, row - 10, col - 10, rows + 20, cols + 20))
+    assert wide is not None and np.array_equal(wide[:, 10:-10, 10:-10], unpack(rows, cols, cells))
+    assert not wide[:, :10].any() and not wide[:, -10:].any()
+    far = unpack(5, 5, own_cells(m, row + 10_000, col, 5, 5))
+    assert far is not None and not far.any()
+
+
+def test_a_forged_patch_lasts_until_the_robot_it_names_refutes_it_over_a_bus():
+    """Three MapViews on one in-process bus (the same keys as over Zenoh):
+    another client forges a wall in robot 1's name; robot 2 takes it in as
+    any patch; robot 1 hears a patch it never put and refutes it with its
+    own cells there; robot 2 then holds no cell of the forgery."""
+
+    async def run() -> None:
+        net = LocalBus.Net()
+        house = House(("bed",), 3, None)
+        views, maps, drops = {}, {}, []
+        for rid, yaw in ((1, 0.0), (2, np.pi)):
+            bus = LocalBus(net)
+            views[rid] = MapView(bus, rid, lambda: house, lambda reason, *a: drops.append(reason))
+            bus.subscribe(TeamKeys.MAPS, "map").handle_with(views[rid].on_map)
+            bus.subscribe(TeamKeys.UNMAPS, "map").handle_with(views[rid].on_unmap)
+            maps[rid] = _seen(0.0, 0.0, yaw)
+        me = maps[2]
+        known = me.known().copy()
+        row, col, wall = _wall_east(me)
+        forger = LocalBus(net)
+        forger.put(TeamKeys.map(1), encode(MapPatch(robot=1, round=7, row=row, col=col, rows=40, cols=4,
+                                                    cells=zlib.compress(np.packbits(wall).tobytes()))), "map")
+        await net.settle()
+        for heard in views[2].take():
+            take_in(me, heard.row, heard.col, heard.layers, lender=heard.robot)
+        assert me.obstacle.sum() > 0 and (me.borrowed & me.obstacle).sum() == 40 * 4  # believed at first
+        assert drops == ["map_forged"]
+        for w in views[1].forged():
+            views[1].refute(8, *w, own_cells(maps[1], *w))
+        await net.settle()
+        [heard] = views[2].take()
+        assert heard.refutes and heard.robot == 1
+        forget_lent(me, heard.robot, heard.row, heard.col, *heard.layers.shape[1:])
+        take_in(me, heard.row, heard.col, heard.layers, lender=heard.robot)
+        o = me.origin
+        sl = (slice(row - o[0], row - o[0] + 40), slice(col - o[1], col - o[1] + 4))
+        assert not me.obstacle[sl][~known[sl]].any()  # no forged obstacle left
+        # What robot 1 saw there itself is what robot 2 holds there now.
+        theirs = unpack(40, 4, own_cells(maps[1], row, col, 40, 4))
+        assert np.array_equal(me.free()[sl] & me.borrowed[sl], theirs[0] & ~known[sl])
+        assert drops == ["map_forged"] and views[1].refuted == 1
+
+    asyncio.run(run())

@@ -81,6 +81,7 @@ class TeamKeys:
     FINDINGS = "team/finding/*"
     TRAFFIC = "team/traffic/*"
     MAPS = "team/map/*"
+    UNMAPS = "team/unmap/*"
 
     @staticmethod
     def alive_agent(robot: int | str) -> str:
@@ -126,6 +127,10 @@ class TeamKeys:
     @staticmethod
     def map(robot: int | str) -> str:
         return f"team/map/{robot}"
+
+    @staticmethod
+    def unmap(robot: int | str) -> str:
+        return f"team/unmap/{robot}"
 
     @staticmethod
     def telemetry(robot: int | str) -> str:

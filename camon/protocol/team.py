@@ -202,6 +202,16 @@ class MapPatch(Message):
     cells: bytes  # zlib of the packed bits: free, then obstacle, then wall
 
 
+class MapRefutation(MapPatch):
+    """A robot's answer, on team/unmap/<robot>, to a map patch (or a
+    refutation) put in its name that it never put: the window that patch
+    covered, with the robot's own cells there. Teammates forget the cells
+    they took from this robot in the window and take these instead, so a
+    forged patch lasts a step or two, not until each teammate looks. A
+    forged refutation can only make teammates forget (and is itself
+    refuted by the robot it names)."""
+
+
 class Telemetry(Message):
     """A robot's report on telemetry/<id>, for the dashboard and the launcher."""
 

@@ -40,7 +40,7 @@ from camon.robot.motion import (
 )
 from camon.robot.perception.mapping import SemanticMap, robots_in_view
 from camon.robot.perception.rooms import RoomSegmenter
-from camon.robot.perception.sharing import own_patch, take_in
+from camon.robot.perception.sharing import forget_lent, own_cells, own_patch, take_in
 from camon.robot.perception.topology import Topology
 from camon.robot.rooms import RoomSearch
 from camon.robot.state import AgentParts
@@ -250,11 +250,15 @@ class Agent(AgentParts):
         self._last_obs = obs
         if self.explorer == "camon":
             # Teammates' maps where this robot knows nothing; its own view then wins.
-            for row, col, layers in self.team.map_patches():
-                take_in(self.map, row, col, layers)
+            for heard in self.team.map_patches():
+                if heard.refutes:  # a forgery in its name: what it said there stands, nothing else of it
+                    forget_lent(self.map, heard.robot, heard.row, heard.col, *heard.layers.shape[1:])
+                take_in(self.map, heard.row, heard.col, heard.layers, lender=heard.robot)
         self.map.update(obs.depth, obs.x, obs.y, obs.yaw, obs.semantic, obs.instance)
         if self.explorer == "camon" and (patch := own_patch(self.map)) is not None:
             self.team.tell_map(self.step, *patch)
+        for row, col, rows, cols in self.team.forged_maps():
+            self.team.refute_map(self.step, row, col, rows, cols, own_cells(self.map, row, col, rows, cols))
         self.exploration._sync_collisions()
         if self.explorer == "camon":
             self._see_teammates(obs)

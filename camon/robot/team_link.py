@@ -8,14 +8,13 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, cast
 
-import numpy as np
-
 from camon.planning import Decision, MemberContext, Option, Progress, Proposal, RobotRecord, RoomRecord
 from camon.robot.motion import (
     distance_field,
     nearest_room_point,
 )
 from camon.robot.perception.rooms import Room
+from camon.robot.perception.sharing import HeardMap
 from camon.robot.state import AgentParts
 from camon.robot.tuning import POINT_STEPS
 
@@ -73,11 +72,17 @@ class Team(Protocol):
         """Say where this robot is and stands next (before its action goes), whether it makes way, and
         where it is heading."""
 
-    def map_patches(self) -> list[tuple[int, int, np.ndarray]]:
-        """Teammates' map patches heard since the last call: (row, col, layers)."""
+    def map_patches(self) -> list[HeardMap]:
+        """Teammates' map patches (and refutations) heard since the last call."""
 
     def tell_map(self, step: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
         """Say what this robot's map newly holds (camon.robot.perception.sharing)."""
+
+    def forged_maps(self) -> list[tuple[int, int, int, int]]:
+        """Windows (row, col, rows, cols) of map patches forged in this robot's name, to refute."""
+
+    def refute_map(self, step: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
+        """Answer a forgery in this robot's name with its own cells in that window."""
 
 
 class IndependentTeam:
@@ -119,10 +124,16 @@ class IndependentTeam:
                      yielding: bool = False, goal: tuple[float, float] | None = None) -> None:
         pass
 
-    def map_patches(self) -> list[tuple[int, int, np.ndarray]]:
+    def map_patches(self) -> list[HeardMap]:
         return []  # no messages: its map is what it saw
 
     def tell_map(self, step: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
+        pass
+
+    def forged_maps(self) -> list[tuple[int, int, int, int]]:
+        return []
+
+    def refute_map(self, step: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
         pass
 
 

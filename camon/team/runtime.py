@@ -138,7 +138,7 @@ class TeamRuntime(SharesMaps):
         self.listen(bus.watch("alive/agent/*"), self._on_alive)
         self.listen(bus.subscribe(TeamKeys.SCORE, "score"), self._on_score)
         self.listen(bus.subscribe(TeamKeys.TRAFFIC, "traffic"), self.traffic_view.on_traffic)
-        self.listen(bus.subscribe(TeamKeys.MAPS, "map"), self.map_view.on_map)
+        self.listen_maps()
         self._handles.append(bus.serve(TeamKeys.ask(self.me, "*"), self._serve_direct, "direct_ask"))
         self.organization.start()
 

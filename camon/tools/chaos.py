@@ -190,7 +190,7 @@ async def _forge_other(ch: Chaos, watch, bus: Bus, cfg, entry: dict) -> dict:
         bus.put(TeamKeys.finding(ghost), encode(Finding(robot=ghost, category="bed", kind="found")), "forged_garbage")
         # Map patches: in robot 2's name on robot 1's key, from a ghost, and a
         # well-formed one in robot 1's name that says a 10 m square round
-        # the house's origin is all obstacle (each robot's own view replaces it).
+        # the house's origin is all obstacle (robot 1 refutes it).
         import zlib
 
         from camon.protocol import MapPatch

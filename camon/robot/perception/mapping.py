@@ -94,6 +94,9 @@ class SemanticMap:
         # Cells taken from a teammate's map (camon.robot.perception.sharing),
         # not seen by this robot: its own next view of one replaces it.
         self.borrowed = np.zeros((0, 0), bool)
+        # Which teammate a borrowed cell came from (its id + 1; read only where
+        # borrowed): a teammate's refutation forgets its own cells, no others'.
+        self.lender = np.zeros((0, 0), np.int16)
         self.last_window: tuple[int, int, int, int] | None = None  # the last frame's, in the world grid
         self.category = np.zeros((len(OBJECT_CATEGORIES), 0, 0), bool)
         self.instances: dict[int, ObjectInstance] = {}
@@ -162,7 +165,7 @@ class SemanticMap:
             return out
 
         self.obstacle, self.explored, self.wall = grown(self.obstacle), grown(self.explored), grown(self.wall)
-        self.borrowed = grown(self.borrowed)
+        self.borrowed, self.lender = grown(self.borrowed), grown(self.lender)
         self.category = grown(self.category)
 
     # ------------------------------------------------------------- update

@@ -15,11 +15,17 @@ borrowed, and the robot's next sight of it replaces it. So a false patch
 (a forged one, a teammate's mistake) lasts only until the robot looks, and
 no single patch can shut a robot in for good. Patches carry only the
 robot's own cells, never borrowed ones: nothing is passed on twice.
+
+A patch forged in a robot's name is heard by the robot it names too, which
+refutes it (camon.team.mapshare): its teammates forget what they took from
+it in that window (`forget_lent`) and take its own cells there instead
+(`own_cells`), so the forgery lasts a step or two, not until they look.
 """
 
 from __future__ import annotations
 
 import zlib
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,6 +33,18 @@ from camon.protocol.team import MAP_CELLS_MAX
 from camon.robot.perception.mapping import SemanticMap
 
 LAYERS = 3  # free floor, obstacle, wall
+
+
+class HeardMap(NamedTuple):
+    """A teammate's patch as heard: its cells from (row, col) of the world
+    grid, and whether it refutes a forgery in that robot's name (then what
+    was taken from it in the window goes first)."""
+
+    robot: int
+    row: int
+    col: int
+    layers: np.ndarray
+    refutes: bool = False
 
 
 def own_patch(smap: SemanticMap) -> tuple[int, int, int, int, bytes] | None:
@@ -38,16 +56,35 @@ def own_patch(smap: SemanticMap) -> tuple[int, int, int, int, bytes] | None:
     if win is None:
         return None
     g0, g1, h0, h1 = win
-    o = smap.origin
-    r0, c0 = g0 - o[0], h0 - o[1]
     rows, cols = min(g1 - g0, MAP_CELLS_MAX), min(h1 - h0, MAP_CELLS_MAX)
     if rows <= 0 or cols <= 0:
         return None
-    sl = (slice(r0, r0 + rows), slice(c0, c0 + cols))
-    mine = ~smap.borrowed[sl]
-    obstacle = smap.obstacle[sl] & mine
-    layers = np.stack([smap.explored[sl] & ~obstacle & mine, obstacle, smap.wall[sl] & mine])
-    return g0, h0, rows, cols, zlib.compress(np.packbits(layers).tobytes(), 1)
+    return g0, h0, rows, cols, own_cells(smap, g0, h0, rows, cols)
+
+
+def own_cells(smap: SemanticMap, row: int, col: int, rows: int, cols: int) -> bytes:
+    """The robot's own free, obstacle and wall cells in a window of the world
+    grid, packed as `MapPatch.cells` (nothing where the map does not reach)."""
+    layers = np.zeros((LAYERS, rows, cols), bool)
+    sl, out = _overlap(smap, row, col, rows, cols)
+    if sl is not None:
+        mine = ~smap.borrowed[sl]
+        obstacle = smap.obstacle[sl] & mine
+        layers[(slice(None), *out)] = np.stack([smap.explored[sl] & ~obstacle & mine, obstacle, smap.wall[sl] & mine])
+    return zlib.compress(np.packbits(layers).tobytes(), 1)
+
+
+def _overlap(smap: SemanticMap, row: int, col: int, rows: int, cols: int
+             ) -> tuple[tuple[slice, slice] | None, tuple[slice, slice]]:
+    """A window of the world grid met with the map's arrays: the map's
+    slices and the window's own, or None where they do not meet."""
+    o, (h, w) = smap.origin, smap.shape
+    r0, c0 = max(row - o[0], 0), max(col - o[1], 0)
+    r1, c1 = min(row + rows - o[0], h), min(col + cols - o[1], w)
+    if r0 >= r1 or c0 >= c1:
+        return None, (slice(0, 0), slice(0, 0))
+    wr, wc = r0 + o[0] - row, c0 + o[1] - col
+    return (slice(r0, r1), slice(c0, c1)), (slice(wr, wr + r1 - r0), slice(wc, wc + c1 - c0))
 
 
 def unpack(rows: int, cols: int, cells: bytes) -> np.ndarray | None:
@@ -65,10 +102,10 @@ def unpack(rows: int, cols: int, cells: bytes) -> np.ndarray | None:
     return bits.reshape(LAYERS, rows, cols).astype(bool)
 
 
-def take_in(smap: SemanticMap, row: int, col: int, layers: np.ndarray) -> int:
-    """Write a teammate's cells into the map where this robot has not seen
-    for itself (unknown, or borrowed before: a later patch is newer), and
-    mark them borrowed. Returns how many cells changed."""
+def take_in(smap: SemanticMap, row: int, col: int, layers: np.ndarray, lender: int = -1) -> int:
+    """Write a teammate's (`lender`'s) cells into the map where this robot
+    has not seen for itself (unknown, or borrowed before: a later patch is
+    newer), and mark them borrowed. Returns how many cells changed."""
     if smap.shape[0] == 0:
         return 0  # no frame of its own yet: the map has no frame to grow from
     _, rows, cols = layers.shape
@@ -88,6 +125,7 @@ def take_in(smap: SemanticMap, row: int, col: int, layers: np.ndarray) -> int:
     obst[...] = new_obstacle
     walls[...] = np.where(open_, wall, walls)
     borrowed |= open_
+    smap.lender[sl][open_] = lender + 1
     if changed:
         smap.version += 1
         box = (row, row + rows, col, col + cols)
@@ -95,6 +133,22 @@ def take_in(smap: SemanticMap, row: int, col: int, layers: np.ndarray) -> int:
         smap._bbox = box if b is None else (min(b[0], box[0]), max(b[1], box[1]), min(b[2], box[2]),
                                             max(b[3], box[3]))
     return changed
+
+
+def forget_lent(smap: SemanticMap, lender: int, row: int, col: int, rows: int, cols: int) -> int:
+    """Forget the cells taken from `lender` in a window of the world grid
+    (it refuted a patch forged in its name there). Returns how many."""
+    sl, _ = _overlap(smap, row, col, rows, cols)
+    if sl is None:
+        return 0
+    lent = smap.borrowed[sl] & (smap.lender[sl] == lender + 1)
+    n = int(lent.sum())
+    if n:
+        smap.explored_cells -= int((smap.explored[sl] & lent).sum())
+        for layer in (smap.explored, smap.obstacle, smap.wall, smap.borrowed):
+            layer[sl] &= ~lent
+        smap.version += 1
+    return n
 
 
 def forget_borrowed(smap: SemanticMap) -> int:
