@@ -13,8 +13,10 @@ and fixedleader_before.tar.xz: the fourth addendum's runs 14-17, the fixed
 leader after and before map sharing. power31.tar.xz: the fifth addendum's
 runs 18-19, camon at 1 and 3 robots on seeds 1300-1539. midterm.tar.xz:
 the sixth addendum's runs 20-21 (no mid-term waypoint behind the robot),
-camon and broadcast paired with after.tar.xz. A run that did not happen
-has no episodes, and its part says so."""
+camon and broadcast paired with after.tar.xz. power82.tar.xz: the seventh
+addendum's runs 22-23, camon at 2, 8 and 4 robots on large houses, seeds
+1540-1579. A run that did not happen has no episodes, and its part says
+so."""
 
 from __future__ import annotations
 
@@ -257,6 +259,56 @@ def midterm() -> None:
     print("  independent robots, large houses: not run")
 
 
+def power82() -> None:
+    """The seventh addendum's runs 22-23: the large-house bars on seeds
+    1540-1579 alone (the test), then pooled with 1100-1119 (not the test)."""
+    eps = load("power82")
+    print("Seventh addendum: the large-house bars on seeds 1540-1579 (runs 22-23)")
+    if not eps:
+        print("  not run")
+        return
+    for n in (2, 4, 8):
+        if len(series(eps, "camon", n, "makespan")) not in (0, 40):
+            print(f"  (camon {n}: {len(series(eps, 'camon', n, 'makespan'))} of 40 seeds: not the test)")
+    print("\n".join(large_lines(eps)))
+    print("  Pooled with seeds 1100-1119 (60 seeds; not the test: those 20 were seen first)")
+    print("\n".join(large_lines({**load("large"), **eps})))
+
+
+def find_times(r: dict) -> list[float]:
+    """The rounds at which the team found its first, second, ... goal (the
+    makespan for one not found)."""
+    first: dict[str, float] = {}
+    for a in r["agents"]:
+        for goal, t in a["found_rounds"].items():
+            first[goal] = min(first.get(goal, np.inf), t)
+    times = sorted(first.values())
+    return (times + [r["metrics"]["makespan"]] * len(r["goals"]))[:len(r["goals"])]
+
+
+def find_gaps() -> None:
+    """Where 6 robots lose the 6/3 bar: the rounds to the team's first find
+    and between finds, at 3 and 6 robots on after.tar.xz, with 6 − 3 and
+    6 − 0.8 × 3 paired by seed (analysis of runs already made, not a test),
+    and the same on seeds 0-49 (../seeds0-49/)."""
+    for name, eps in (("after.tar.xz", load("after")),
+                      ("../seeds0-49/episodes.tar.xz", episodes(HERE.parent / "seeds0-49" / "episodes.tar.xz"))):
+        print(f"Rounds to each find, 3 and 6 robots ({name})")
+        _find_gaps(eps)
+
+
+def _find_gaps(eps: dict) -> None:
+    for org in ("camon", "broadcast"):
+        f = {n: {s: find_times(r) for (o, k, s), r in eps.items() if o == org and k == n} for n in (3, 6)}
+        for j, name in enumerate(("first find", "to the second", "to the third", "to the fourth")):
+            gap = {n: {s: t[j] - (t[j - 1] if j else 0.0) for s, t in f[n].items()} for n in (3, 6)}
+            if not gap[3] or not gap[6]:
+                continue
+            print(f"  {org} {name}: 3 robots {np.mean(list(gap[3].values())):.1f}, 6 robots "
+                  f"{np.mean(list(gap[6].values())):.1f}; 6 - 3 {interval(gap[6], gap[3])}; "
+                  f"6 - 0.8 x 3 {interval(gap[6], gap[3], 0.8)}")
+
+
 def oracle() -> None:
     """The speed-up bars with the oracle's T* (the least makespan of a team
     that knows where every goal is, sim_server/oracle.py) in place of the
@@ -287,6 +339,8 @@ def main() -> int:
     fixed_leader()
     power31()
     midterm()
+    power82()
+    find_gaps()
     oracle()
     return 0
 
