@@ -146,8 +146,9 @@ def test_what_a_robot_takes_from_the_wire():
                      "malformed_map", "malformed_map", "oversize_map"], drops
     assert view.take() == []
     view.tell(4, 20, 20, 4, 4, zlib.compress(bytes(6)))
-    view.on_map(Sample("team/map/0", view._mine))  # our own, back from the bus
-    assert len(drops) == 7 and view.sent == 1 and put[0][0] == "team/map/0"
+    view.tell(5, 24, 20, 4, 4, zlib.compress(bytes(6)))
+    view.on_map(Sample("team/map/0", view._mine[0]))  # our own, back from the bus after the next put
+    assert len(drops) == 7 and view.sent == 2 and put[0][0] == "team/map/0" and view.forged() == [(20, 20, 4, 4)]
 
 
 def test_a_flood_of_patches_holds_only_the_latest():

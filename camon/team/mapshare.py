@@ -50,15 +50,17 @@ class MapView:
         self.pending: deque[HeardMap] = deque(maxlen=PENDING_MAX)
         self.sent = 0
         self.refuted = 0  # refutations this robot put
-        self._mine: bytes | None = None
+        # Its own latest puts, to know them back from the bus (a few: an echo
+        # may come after the next put when the clock is real).
+        self._mine: deque[bytes] = deque(maxlen=4)
         self._my_refutations: deque[bytes] = deque(maxlen=2 * REFUTE_MAX)
         # Windows (row, col, rows, cols) of forgeries in this robot's name, to refute.
         self.owed: deque[tuple[int, int, int, int]] = deque(maxlen=4 * REFUTE_MAX)
 
     def tell(self, round_: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
-        self._mine = encode(MapPatch(robot=self.me, round=round_, row=row, col=col, rows=rows, cols=cols,
-                                     cells=cells))
-        self.bus.put(TeamKeys.map(self.me), self._mine, "map", lossy=self.lossy)
+        data = encode(MapPatch(robot=self.me, round=round_, row=row, col=col, rows=rows, cols=cols, cells=cells))
+        self._mine.append(data)
+        self.bus.put(TeamKeys.map(self.me), data, "map", lossy=self.lossy)
         self.sent += 1
 
     def refute(self, round_: int, row: int, col: int, rows: int, cols: int, cells: bytes) -> None:
@@ -96,7 +98,7 @@ class MapView:
             self._drop(f"{what}_not_from_sender", "%s of robot %s on %s", what, p.robot, s.key)
             return
         if p.robot == self.me:
-            mine = s.payload == self._mine if kind is MapPatch else s.payload in self._my_refutations
+            mine = s.payload in (self._mine if kind is MapPatch else self._my_refutations)
             if not mine:
                 self._drop(f"{what}_forged", "a %s in this robot's name it never put", what)
                 self.owed.append((p.row, p.col, p.rows, p.cols))
